@@ -1,0 +1,189 @@
+"""The optimal control problem as a description, independent of any controller.
+
+    minimise   sum_k h ||r(x_k, u_k, p_k)||^2_W + E(x_N)
+    subject to x_{k+1} = Phi(x_k, u_k)           multiple shooting, RK4
+               x_0 = measured state
+               u_k in U                           hard box
+               x_k in X, k = 1..N                 box, soft (exact L1 penalty) or hard
+               c_lo <= c(x_k, u_k) <= c_up        nonlinear node constraints
+               x_N in terminal sets               equality, ellipsoid (SOC), polytope
+
+on a uniform grid of N intervals of length h = T_p / N with inputs piecewise
+constant per interval. This is the direct discretisation of the OCPs (2.3), (3.15),
+(5.6) and (5.19); the stage cost is in weighted-residual form so that the SQP can
+use a Gauss–Newton Hessian, with the residuals' own curvature added where the
+description supplies it (MPFC's e = h(x) - p(theta) bends with p''(theta)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from drake_mpfc.plants.base import Box
+
+from .sets import TerminalSet
+
+
+def _check_psd(W, name: str, n: int) -> np.ndarray:
+    W = np.asarray(W, dtype=float)
+    if W.ndim == 1:
+        W = np.diag(W)
+    if W.shape != (n, n):
+        raise ValueError(f"{name} must be a vector of {n} or a {n}x{n} matrix, got {W.shape}")
+    if not np.all(np.isfinite(W)):
+        raise ValueError(f"{name} must be finite")
+    if not np.allclose(W, W.T, rtol=1e-10, atol=1e-12 * (1 + np.abs(W).max())):
+        raise ValueError(f"{name} must be symmetric")
+    lam = np.linalg.eigvalsh(W)
+    if lam.min() < -1e-12 * max(1.0, lam.max()):
+        raise ValueError(f"{name} must be positive semidefinite, smallest eigenvalue {lam.min():.3g}")
+    return W
+
+
+@dataclass
+class ResidualCost:
+    """Stage cost F = ||r(x, u, p)||^2_W.
+
+    ``residual(x, u, p)`` -> (r (N, nr), r_x (N, nr, nx), r_u (N, nr, nu)), vectorised
+    over nodes (p is (N, n_p) or None). ``curvature(x, u, p, lam)``, optional, returns
+    sum_i lam_i * Hessian(r_i) as blocks (H_xx, H_xu, H_uu) of shapes (N, nx, nx),
+    (N, nx, nu), (N, nu, nu); the SQP adds it (projected to PSD) to Gauss–Newton.
+    """
+
+    residual: Callable
+    size: int
+    weights: np.ndarray
+    curvature: Callable | None = None
+
+    def __post_init__(self):
+        self.weights = _check_psd(self.weights, "stage cost weights", self.size)
+
+
+@dataclass
+class TerminalCost:
+    """Terminal cost (end penalty) E(x_N): ``fun(x)`` -> (value, gradient (nx,), Hessian (nx, nx)).
+
+    The Hessian need not be PSD; the SQP projects it.
+    """
+
+    fun: Callable
+
+
+@dataclass
+class NodeConstraint:
+    """lower <= c(x_k, u_k) <= upper at the nodes k in ``nodes`` (default 0..N-1).
+
+    ``fun(x, u)`` -> (c (M, nc), c_x (M, nc, nx), c_u (M, nc, nu)), vectorised.
+    """
+
+    fun: Callable
+    lower: np.ndarray
+    upper: np.ndarray
+    nodes: tuple[int, ...] | None = None
+
+    def __post_init__(self):
+        box = Box(self.lower, self.upper)
+        self.lower, self.upper = box.lower, box.upper
+
+    @property
+    def size(self) -> int:
+        return self.lower.size
+
+
+@dataclass
+class OCP:
+    """Description of one discretised OCP (see the module docstring).
+
+    ``dynamics`` is any model with nx, nu, f(x, u) and jacobians(x, u) (a plant,
+    or plant and timing law stacked, the augmented system (5.17)).
+    """
+
+    dynamics: object
+    horizon: float
+    intervals: int
+    stage_cost: ResidualCost
+    input_bounds: Box
+    state_bounds: Box | None = None
+    soft_state_bounds: bool = True
+    soft_penalty: float = 1e4
+    terminal_cost: TerminalCost | None = None
+    constraints: list[NodeConstraint] = field(default_factory=list)
+    terminal_sets: list[TerminalSet] = field(default_factory=list)
+    substeps: int = 1
+    state_scale: np.ndarray | None = None
+    input_scale: np.ndarray | None = None
+    n_params: int = 0
+
+    def __post_init__(self):
+        nx, nu = self.dynamics.nx, self.dynamics.nu
+        if not (np.isfinite(self.horizon) and self.horizon > 0):
+            raise ValueError(f"horizon must be positive, got {self.horizon}")
+        if int(self.intervals) != self.intervals or self.intervals < 1:
+            raise ValueError(f"intervals must be a positive integer, got {self.intervals}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {self.substeps}")
+        if self.input_bounds.size != nu:
+            raise ValueError(f"input_bounds has {self.input_bounds.size} entries, dynamics nu={nu}")
+        if self.state_bounds is None:
+            self.state_bounds = Box.unbounded(nx)
+        if self.state_bounds.size != nx:
+            raise ValueError(f"state_bounds has {self.state_bounds.size} entries, dynamics nx={nx}")
+        if not self.soft_penalty > 0:
+            raise ValueError("soft_penalty must be positive")
+        self.state_scale = self._scale(self.state_scale, nx, "state_scale")
+        self.input_scale = self._scale(self.input_scale, nu, "input_scale")
+        for c in self.constraints:
+            if c.nodes is not None and any(not 0 <= k < self.intervals for k in c.nodes):
+                raise ValueError(f"constraint nodes must lie in 0..{self.intervals - 1}")
+
+    @staticmethod
+    def _scale(s, n, name):
+        s = np.ones(n) if s is None else np.asarray(s, dtype=float).reshape(-1)
+        if s.size != n or not np.all(np.isfinite(s)) or np.any(s <= 0):
+            raise ValueError(f"{name} must be {n} positive finite numbers, got {s}")
+        return s
+
+    @property
+    def step(self) -> float:
+        """h = T_p / N."""
+        return self.horizon / self.intervals
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.linspace(0.0, self.horizon, self.intervals + 1)
+
+
+@dataclass
+class StackedDynamics:
+    """Two models side by side: x = (x_a, x_b), u = (u_a, u_b), e.g. plant + timing law (5.17)."""
+
+    a: object
+    b: object
+
+    def __post_init__(self):
+        self.nx = self.a.nx + self.b.nx
+        self.nu = self.a.nu + self.b.nu
+
+    def _split(self, x, u):
+        return (x[..., : self.a.nx], x[..., self.a.nx:], u[..., : self.a.nu], u[..., self.a.nu:])
+
+    def f(self, x, u):
+        xa, xb, ua, ub = self._split(np.asarray(x, float), np.asarray(u, float))
+        return np.concatenate([self.a.f(xa, ua), self.b.f(xb, ub)], axis=-1)
+
+    def jacobians(self, x, u):
+        xa, xb, ua, ub = self._split(np.asarray(x, float), np.asarray(u, float))
+        Aa, Ba = self.a.jacobians(xa, ua)
+        Ab, Bb = self.b.jacobians(xb, ub)
+        lead = np.broadcast_shapes(Aa.shape[:-2], Ab.shape[:-2])
+        A = np.zeros(lead + (self.nx, self.nx))
+        B = np.zeros(lead + (self.nx, self.nu))
+        na, ma = self.a.nx, self.a.nu
+        A[..., :na, :na] = Aa
+        A[..., na:, na:] = Ab
+        B[..., :na, :ma] = Ba
+        B[..., na:, ma:] = Bb
+        return A, B

@@ -1,0 +1,63 @@
+"""Multiple shooting: RK4 over one interval with exact sensitivities, vectorised over nodes.
+
+For a model with ``f(x, u)`` and ``jacobians(x, u)`` (leading axes broadcast), the
+interval map x_{k+1} = Phi(x_k, u_k) of ``substeps`` classical Runge–Kutta steps
+with the input held constant is evaluated for all N intervals at once together
+with A_k = dPhi/dx and B_k = dPhi/du (the chain rule through every stage).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def rk4(model, x, u, h: float, substeps: int = 1) -> np.ndarray:
+    """Phi(x, u): ``substeps`` RK4 steps of length h/substeps, u constant."""
+    dt = h / substeps
+    for _ in range(substeps):
+        k1 = model.f(x, u)
+        k2 = model.f(x + 0.5 * dt * k1, u)
+        k3 = model.f(x + 0.5 * dt * k2, u)
+        k4 = model.f(x + dt * k3, u)
+        x = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def rk4_with_sensitivities(model, x, u, h: float, substeps: int = 1):
+    """Phi(x, u) and its Jacobians (A, B), vectorised over the leading axis.
+
+    x: (N, nx), u: (N, nu). Returns Phi (N, nx), A (N, nx, nx), B (N, nx, nu).
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    n, nx = x.shape
+    nu = u.shape[-1]
+    dt = h / substeps
+    Sx = np.broadcast_to(np.eye(nx), (n, nx, nx)).copy()
+    Su = np.zeros((n, nx, nu))
+    for _ in range(substeps):
+        ks, kxs, kus = [], [], []
+        xi, Sxi, Sui = x, Sx, Su
+        for c in (0.0, 0.5, 0.5, 1.0):
+            if ks:
+                xi = x + c * dt * ks[-1]
+                Sxi = Sx + c * dt * kxs[-1]
+                Sui = Su + c * dt * kus[-1]
+            fi = model.f(xi, u)
+            Ai, Bi = model.jacobians(xi, u)
+            ks.append(fi)
+            kxs.append(Ai @ Sxi)
+            kus.append(Ai @ Sui + Bi)
+        w = dt / 6.0
+        x = x + w * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
+        Sx = Sx + w * (kxs[0] + 2.0 * kxs[1] + 2.0 * kxs[2] + kxs[3])
+        Su = Su + w * (kus[0] + 2.0 * kus[1] + 2.0 * kus[2] + kus[3])
+    return x, Sx, Su
+
+
+def simulate(model, x0, u, h: float, substeps: int = 1) -> np.ndarray:
+    """Single-shooting rollout: states (N+1, nx) under inputs u (N, nu)."""
+    xs = [np.asarray(x0, dtype=float)]
+    for uk in np.asarray(u, dtype=float):
+        xs.append(rk4(model, xs[-1], uk, h, substeps))
+    return np.array(xs)

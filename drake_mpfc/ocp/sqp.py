@@ -1,0 +1,449 @@
+"""Sequential quadratic programming for an `OCP`, with Clarabel as its only solver.
+
+One `MathematicalProgram` holds the QP subproblem in the step variables
+(dx_0..dx_N, du_0..du_{N-1}, slacks), scaled by the OCP's state and input scales.
+It is built once; each iteration only updates coefficients and bounds of the
+bindings kept at construction (`UpdateCoefficients`, `set_bounds`).
+
+Hessian: Gauss–Newton 2h J^T W J of the residuals plus their curvature
+2h sum_i (W r)_i Hess(r_i) where the description supplies it, each node's block
+projected onto the PSD cone. Globalisation: backtracking line search on the exact
+L1 merit function phi = J + rho * soft violation + mu * hard violation, with mu
+raised above the QP multipliers (Nocedal & Wright, 18.3).
+
+Termination: at the linearisation point w_k with the QP multipliers lambda_k,
+the Lagrangian gradient is g - sum A_i^T lambda_i = -H d (the QP's stationarity);
+w_k is accepted when ||H d||_inf / max(1, ||g||_inf) <= tolerance, the step and
+the constraint violation are small. The returned solution is that point; its KKT
+residual is reported. A real-time iteration is the same code with one iteration.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolutionResult, SolverOptions
+
+from .problem import OCP
+from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
+from .shooting import rk4, rk4_with_sensitivities
+
+
+@dataclass
+class SQPOptions:
+    """Settings of the SQP (all tolerances in the scaled variables)."""
+
+    max_iterations: int = 100
+    """Iteration limit; 1 gives a real-time iteration."""
+    tolerance: float = 1e-6
+    """Relative stationarity ||grad L||_inf / max(1, ||grad J||_inf) for convergence."""
+    constraint_tolerance: float = 1e-7
+    """Largest constraint violation (scaled) for convergence."""
+    step_tolerance: float = 1e-5
+    """Largest step (scaled) for convergence."""
+    line_search: bool = True
+    armijo: float = 1e-4
+    backtrack: float = 0.5
+    min_step_length: float = 1e-6
+    regularization: float = 1e-9
+    """Added to the scaled Hessian's diagonal, keeps every QP strictly convex."""
+    qp_tolerance: float = 1e-9
+    qp_max_iterations: int = 200
+
+    def __post_init__(self):
+        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
+            raise ValueError("max_iterations must be a positive integer")
+        for name in ("tolerance", "constraint_tolerance", "step_tolerance", "qp_tolerance"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive")
+        if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
+            raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
+
+
+@dataclass
+class OCPSolution:
+    """States (N+1, nx), inputs (N, nu) and how they were obtained."""
+
+    x: np.ndarray
+    u: np.ndarray
+    success: bool
+    status: str
+    iterations: int
+    objective: float
+    kkt_residual: float
+    """max(relative stationarity, constraint violation) at the returned point."""
+    stationarity: float
+    constraint_violation: float
+    step_norm: float
+    solve_time: float
+    qp_time: float
+    qp_iterations: int
+    multipliers: dict = field(default_factory=dict)
+
+
+class SQPSolver:
+    """SQP / real-time iteration for one `OCP` structure (built once)."""
+
+    def __init__(self, ocp: OCP, options: SQPOptions | None = None):
+        self.ocp = ocp
+        self.options = options or SQPOptions()
+        self._solver = ClarabelSolver()
+        self._solver_options = SolverOptions()
+        sid = self._solver.solver_id()
+        tol = self.options.qp_tolerance
+        for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
+            self._solver_options.SetOption(sid, key, tol)
+        self._solver_options.SetOption(sid, "max_iter", int(self.options.qp_max_iterations))
+        self._build()
+
+    # ------------------------------------------------------------------ structure
+    def _build(self):
+        o = self.ocp
+        nx, nu, N = o.dynamics.nx, o.dynamics.nu, o.intervals
+        self.nx, self.nu, self.N = nx, nu, N
+        self.Dx, self.Du = o.state_scale, o.input_scale
+        lo, up = o.state_bounds.lower, o.state_bounds.upper
+        self._bounded = np.flatnonzero(np.isfinite(lo) | np.isfinite(up))
+        nsoft = N * self._bounded.size if o.soft_state_bounds else 0
+        self.n_s, self.n_q = (N + 1) * nx, N * nu
+        nw = self.n_s + self.n_q + nsoft
+        prog = MathematicalProgram()
+        w = prog.NewContinuousVariables(nw, "w")
+        self.prog, self.w = prog, w
+        ds = w[: self.n_s].reshape(N + 1, nx)
+        dq = w[self.n_s: self.n_s + self.n_q].reshape(N, nu)
+        sigma = w[self.n_s + self.n_q:]
+        self._ds, self._dq, self._sigma = ds, dq, sigma
+
+        # Costs: one quadratic per node block (x_k, u_k) and one on x_N.
+        m = nx + nu
+        self._stage_costs = [
+            prog.AddQuadraticCost(np.eye(m), np.zeros(m), np.concatenate([ds[k], dq[k]]),
+                                  is_convex=True)
+            for k in range(N)
+        ]
+        self._terminal_cost = prog.AddQuadraticCost(np.eye(nx), np.zeros(nx), ds[N],
+                                                    is_convex=True)
+        # Multiple-shooting continuity, one sparse equality with a fixed pattern (6.x):
+        #   A_k dx_k + B_k du_k - dx_{k+1} = -(Phi_k - x_{k+1})   (scaled rows)
+        rows, cols = [], []
+        for k in range(N):
+            r = k * nx + np.arange(nx)
+            rows.append(np.repeat(r, nx)); cols.append(np.tile(k * nx + np.arange(nx), nx))
+        for k in range(N):
+            r = k * nx + np.arange(nx)
+            rows.append(np.repeat(r, nu))
+            cols.append(np.tile(self.n_s + k * nu + np.arange(nu), nx))
+        rows.append(np.arange(N * nx)); cols.append(nx + np.arange(N * nx))
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        self._dyn_perm = np.lexsort((rows, cols))
+        pattern = sp.csc_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)),
+                                shape=(N * nx, self.n_s + self.n_q))
+        if not np.array_equal(pattern.data.astype(int) - 1, self._dyn_perm):
+            raise AssertionError("continuity pattern has duplicate entries")
+        self._dyn_indices, self._dyn_indptr = pattern.indices.copy(), pattern.indptr.copy()
+        self._dyn = prog.AddLinearEqualityConstraint(
+            self._dyn_matrix(np.zeros((N, nx, nx)), np.zeros((N, nx, nu))),
+            np.zeros(N * nx), w[: self.n_s + self.n_q])
+        self._init = prog.AddLinearEqualityConstraint(np.eye(nx), np.zeros(nx), ds[0])
+        self._input_box = prog.AddBoundingBoxConstraint(
+            np.full(self.n_q, -np.inf), np.full(self.n_q, np.inf), dq.reshape(-1))
+        # State bounds at nodes 1..N (not at the measured node 0).
+        b = self._bounded
+        self._state_box = self._soft_rows = self._slack_cost = None
+        if b.size and o.soft_state_bounds:
+            nb = N * b.size
+            E = sp.csc_matrix((np.ones(nb), (np.arange(nb), (np.arange(1, N + 1)[:, None] * nx
+                                                               + b[None, :]).reshape(-1))),
+                              shape=(nb, self.n_s))
+            I = sp.identity(nb, format="csc")
+            A = sp.vstack([sp.hstack([E, I]), sp.hstack([E, -I])]).tocsc()
+            self._soft_rows = prog.AddLinearConstraint(
+                A, np.full(2 * nb, -np.inf), np.full(2 * nb, np.inf),
+                np.concatenate([w[: self.n_s], sigma]))
+            prog.AddBoundingBoxConstraint(0.0, np.inf, sigma)
+            self._slack_cost = prog.AddLinearCost(np.full(nb, o.soft_penalty), 0.0, sigma)
+        elif b.size:
+            self._state_box = prog.AddBoundingBoxConstraint(
+                np.full(N * b.size, -np.inf), np.full(N * b.size, np.inf),
+                ds[1:, b].reshape(-1))
+        # Nonlinear node constraints: one linear constraint per description.
+        self._node_constraints = []
+        for c in o.constraints:
+            nodes = np.arange(N) if c.nodes is None else np.asarray(c.nodes)
+            vars_ = np.concatenate([np.concatenate([ds[k], dq[k]]) for k in nodes])
+            M = nodes.size * c.size
+            binding = prog.AddLinearConstraint(
+                sp.csc_matrix((M, nodes.size * m)), np.full(M, -np.inf), np.full(M, np.inf),
+                vars_)
+            self._node_constraints.append((c, nodes, binding))
+        # Terminal sets on dx_N.
+        self._terminal = []
+        for ts in o.terminal_sets:
+            if isinstance(ts, TerminalEquality):
+                binding = prog.AddLinearEqualityConstraint(
+                    np.zeros((ts.size, nx)), np.zeros(ts.size), ds[N])
+            elif isinstance(ts, TerminalEllipsoid):
+                binding = prog.AddLorentzConeConstraint(
+                    np.zeros((ts.size + 1, nx)), np.r_[1.0, np.zeros(ts.size)], ds[N])
+            elif isinstance(ts, TerminalPolytope):
+                binding = prog.AddLinearConstraint(
+                    ts.A * self.Dx[None, :], np.full(ts.b.size, -np.inf), ts.b, ds[N])
+            else:
+                raise TypeError(f"unknown terminal set {type(ts).__name__}")
+            self._terminal.append((ts, binding))
+
+    def _dyn_matrix(self, At, Bt):
+        N, nx = self.N, self.nx
+        data = np.concatenate([At.reshape(-1), Bt.reshape(-1), -np.ones(N * nx)])
+        return sp.csc_matrix((data[self._dyn_perm], self._dyn_indices, self._dyn_indptr),
+                             shape=(N * nx, self.n_s + self.n_q))
+
+    # ------------------------------------------------------------------ evaluation
+    def _stage(self, x, u, params, derivatives: bool):
+        c = self.ocp.stage_cost
+        r, rx, ru = c.residual(x, u, params)
+        Wr = r @ c.weights.T
+        value = self.ocp.step * float(np.sum(r * Wr))
+        if not derivatives:
+            return value, None, None
+        h = self.ocp.step
+        J = np.concatenate([rx, ru], axis=2)
+        g = 2.0 * h * np.einsum("kri,kr->ki", J, Wr)
+        H = 2.0 * h * np.einsum("kri,rs,ksj->kij", J, c.weights, J)
+        if c.curvature is not None:
+            Hxx, Hxu, Huu = c.curvature(x, u, params, Wr)
+            C = np.concatenate([np.concatenate([Hxx, Hxu], 2),
+                                np.concatenate([np.swapaxes(Hxu, 1, 2), Huu], 2)], 1)
+            H = _project_psd(H + 2.0 * h * C)
+        return value, g, H
+
+    def _terminal_value(self, xN, derivatives: bool):
+        tc = self.ocp.terminal_cost
+        if tc is None:
+            return 0.0, np.zeros(self.nx), np.zeros((self.nx, self.nx))
+        v, g, H = tc.fun(xN)
+        return float(v), np.asarray(g, float), _project_psd(np.asarray(H, float)[None])[0]
+
+    def _violations(self, s, q, Phi):
+        """(soft violation in scaled units, hard violation, max hard violation)."""
+        o = self.ocp
+        dyn = np.abs((Phi - s[1:]) / self.Dx)
+        hard = [dyn.reshape(-1)]
+        ib = o.input_bounds
+        hard.append((np.maximum(ib.lower - q, 0) + np.maximum(q - ib.upper, 0)).reshape(-1)
+                    / np.tile(self.Du, self.N))
+        soft = 0.0
+        b = self._bounded
+        if b.size:
+            lo, up = o.state_bounds.lower[b], o.state_bounds.upper[b]
+            xs = s[1:, b]
+            v = (np.maximum(lo - xs, 0) + np.maximum(xs - up, 0)) / self.Dx[b]
+            if o.soft_state_bounds:
+                soft = float(np.sum(v))
+            else:
+                hard.append(v.reshape(-1))
+        for c, nodes, _ in self._node_constraints:
+            val = c.fun(s[nodes], q[nodes])[0]
+            hard.append((np.maximum(c.lower - val, 0) + np.maximum(val - c.upper, 0)).reshape(-1))
+        for ts, _ in self._terminal:
+            if isinstance(ts, TerminalEquality):
+                hard.append(np.abs(ts.fun(s[-1])[0]))
+            else:
+                hard.append(np.atleast_1d(ts.violation(s[-1])))
+        hard = np.concatenate(hard)
+        return soft, float(np.sum(hard)), float(np.max(hard, initial=0.0))
+
+    def _merit(self, s, q, params, mu):
+        Phi = rk4(self.ocp.dynamics, s[:-1], q, self.ocp.step, self.ocp.substeps)
+        J = self._stage(s[:-1], q, params, False)[0] + self._terminal_value(s[-1], False)[0]
+        soft, hard, _ = self._violations(s, q, Phi)
+        return J + self.ocp.soft_penalty * soft + mu * hard
+
+    # ------------------------------------------------------------------ QP update
+    def _update_qp(self, x0, s, q, params):
+        o, N, nx, nu = self.ocp, self.N, self.nx, self.nu
+        Dx, Du = self.Dx, self.Du
+        Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, o.step, o.substeps)
+        J, g, H = self._stage(s[:-1], q, params, True)
+        JN, gN, HN = self._terminal_value(s[-1], True)
+        D = np.concatenate([Dx, Du])
+        reg = self.options.regularization
+        Hs = H * D[None, :, None] * D[None, None, :] + reg * np.eye(nx + nu)
+        gs = g * D
+        for k, binding in enumerate(self._stage_costs):
+            binding.evaluator().UpdateCoefficients(Hs[k], gs[k], 0.0, True)
+        HNs = HN * Dx[:, None] * Dx[None, :] + reg * np.eye(nx)
+        self._terminal_cost.evaluator().UpdateCoefficients(HNs, gN * Dx, 0.0, True)
+        self._hessian = (Hs, HNs)
+        self._gradient = (gs, gN * Dx)
+        At = A * (Dx[None, None, :] / Dx[None, :, None])
+        Bt = B * (Du[None, None, :] / Dx[None, :, None])
+        defect = (Phi - s[1:]) / Dx
+        self._dyn.evaluator().UpdateCoefficients(self._dyn_matrix(At, Bt), -defect.reshape(-1))
+        self._init.evaluator().UpdateCoefficients(np.eye(nx), (x0 - s[0]) / Dx)
+        ib = o.input_bounds
+        self._input_box.evaluator().set_bounds(((ib.lower - q) / Du).reshape(-1),
+                                               ((ib.upper - q) / Du).reshape(-1))
+        b = self._bounded
+        if b.size:
+            lo = ((o.state_bounds.lower[b] - s[1:, b]) / Dx[b]).reshape(-1)
+            up = ((o.state_bounds.upper[b] - s[1:, b]) / Dx[b]).reshape(-1)
+            if self._soft_rows is not None:
+                inf = np.full(lo.size, np.inf)
+                self._soft_rows.evaluator().set_bounds(np.r_[lo, -inf], np.r_[inf, up])
+            else:
+                self._state_box.evaluator().set_bounds(lo, up)
+        for c, nodes, binding in self._node_constraints:
+            val, cx, cu = c.fun(s[nodes], q[nodes])
+            blocks = np.concatenate([cx * Dx[None, None, :], cu * Du[None, None, :]], axis=2)
+            binding.evaluator().UpdateCoefficients(
+                sp.block_diag(list(blocks), format="csc"),
+                (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
+        for ts, binding in self._terminal:
+            if isinstance(ts, TerminalEquality):
+                gv, G = ts.fun(s[-1])
+                binding.evaluator().UpdateCoefficients(G * Dx[None, :], -np.asarray(gv))
+            elif isinstance(ts, TerminalEllipsoid):
+                r, R = ts.fun(s[-1])
+                Aq = np.vstack([np.zeros((1, nx)), ts.L @ R * Dx[None, :]])
+                binding.evaluator().UpdateCoefficients(Aq, np.r_[ts.radius, ts.L @ r])
+            else:
+                binding.evaluator().UpdateCoefficients(ts.A * Dx[None, :],
+                                                       np.full(ts.b.size, -np.inf),
+                                                       ts.b - ts.A @ s[-1])
+        return Phi, J + JN
+
+    def _dual_bound(self, result):
+        """Largest multiplier of the QP's hard constraints (for the merit's mu)."""
+        bindings = [self._dyn, self._input_box] + [b for _, _, b in self._node_constraints]
+        bindings += [b for _, b in self._terminal]
+        if self._state_box is not None:
+            bindings.append(self._state_box)
+        return max((float(np.max(np.abs(result.GetDualSolution(b)), initial=0.0))
+                    for b in bindings), default=0.0)
+
+    def stationarity_from_duals(self, result) -> np.ndarray:
+        """grad J - sum_i A_i^T lambda_i of the last QP at its linearisation point.
+
+        Drake's convention: L = f - lambda^T (A w (+ b)); at the QP's solution this
+        equals -H d (used by the tests to check the reported KKT residual).
+        """
+        prog = self.prog
+        grad = np.zeros(self.w.size)
+        for cost in prog.GetAllCosts():
+            idx = prog.FindDecisionVariableIndices(cost.variables())
+            e = cost.evaluator()
+            grad[idx] += e.b() if hasattr(e, "Q") else e.a()
+        for c in prog.GetAllConstraints():
+            idx = prog.FindDecisionVariableIndices(c.variables())
+            e = c.evaluator()
+            lam = result.GetDualSolution(c)
+            if hasattr(e, "A_dense"):
+                A = e.A_dense()
+            elif hasattr(e, "GetDenseA"):
+                A = e.GetDenseA()
+            else:
+                A = np.eye(len(idx))
+            grad[idx] -= A.T @ lam
+        return grad
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, x0, x_guess=None, u_guess=None, params=None,
+              max_iterations: int | None = None) -> OCPSolution:
+        """Solve from the measured state x0, warm-started at (x_guess, u_guess)."""
+        o, N, nx, nu = self.ocp, self.N, self.nx, self.nu
+        opts = self.options
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.size != nx or not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 must be {nx} finite numbers, got {x0}")
+        q = (np.tile(o.input_bounds.clip(np.zeros(nu)), (N, 1)) if u_guess is None
+             else np.array(u_guess, dtype=float).reshape(N, nu))
+        q = o.input_bounds.clip(q)
+        s = (np.tile(x0, (N + 1, 1)) if x_guess is None
+             else np.array(x_guess, dtype=float).reshape(N + 1, nx))
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(q))):
+            raise ValueError("initial guess must be finite")
+        if o.n_params:
+            params = np.asarray(params, dtype=float).reshape(N, o.n_params)
+        iters = max_iterations or opts.max_iterations
+        t_start = time.perf_counter()
+        qp_time, qp_iters, mu = 0.0, 0, 0.0
+        status, success = "max_iterations", False
+        stat = viol = step = np.inf
+        objective = np.nan
+        result = None
+        it = 0
+        for it in range(1, iters + 1):
+            Phi, objective = self._update_qp(x0, s, q, params)
+            t0 = time.perf_counter()
+            result = self._solver.Solve(self.prog, None, self._solver_options)
+            qp_time += time.perf_counter() - t0
+            qp_iters += int(result.get_solver_details().iterations)
+            if not result.is_success():
+                code = result.get_solution_result()
+                status = ("infeasible" if code in (SolutionResult.kInfeasibleConstraints,
+                                                   SolutionResult.kInfeasibleOrUnbounded)
+                          else f"qp_failed ({code.name})")
+                break
+            d = result.GetSolution(self.w)
+            dss = d[: self.n_s].reshape(N + 1, nx)
+            dqs = d[self.n_s: self.n_s + self.n_q].reshape(N, nu)
+            Hs, HNs = self._hessian
+            gs, gNs = self._gradient
+            z = np.concatenate([dss[:-1], dqs], axis=1)
+            Hd = max(np.abs(np.einsum("kij,kj->ki", Hs, z)).max(initial=0.0),
+                     np.abs(HNs @ dss[-1]).max(initial=0.0))
+            gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gNs).max(initial=0.0), 1.0)
+            stat = float(Hd) / gnorm
+            soft, hard, viol = self._violations(s, q, Phi)
+            step = float(np.abs(d[: self.n_s + self.n_q]).max(initial=0.0))
+            objective += o.soft_penalty * soft
+            if viol <= opts.constraint_tolerance and stat <= opts.tolerance and (
+                    step <= opts.step_tolerance):
+                status, success = "converged", True
+                break
+            ds, dq = dss * self.Dx, dqs * self.Du
+            alpha = 1.0
+            if opts.line_search:
+                mu = max(mu, 1.5 * self._dual_bound(result) + 1e-8)
+                phi0 = objective + mu * hard
+                sig = d[self.n_s + self.n_q:]
+                grad_dir = float(np.sum(gs * z) + gNs @ dss[-1])
+                dphi = grad_dir + o.soft_penalty * (float(np.sum(sig)) - soft) - mu * hard
+                dphi = min(dphi, 0.0)
+                while True:
+                    trial = self._merit(s + alpha * ds, q + alpha * dq, params, mu)
+                    if trial <= phi0 + opts.armijo * alpha * dphi or (
+                            alpha <= opts.min_step_length):
+                        break
+                    alpha *= opts.backtrack
+            s, q = s + alpha * ds, q + alpha * dq
+            if opts.line_search and alpha <= opts.min_step_length:
+                status = "line_search_failed"
+                break
+        if result is not None and it == iters and status == "max_iterations":
+            objective = self._merit(s, q, params, 0.0)
+            viol = self._violations(s, q, rk4(o.dynamics, s[:-1], q, o.step, o.substeps))[2]
+        multipliers = {}
+        if result is not None and result.is_success():
+            multipliers["dynamics"] = result.GetDualSolution(self._dyn).reshape(N, nx)
+        self._last_result = result
+        return OCPSolution(
+            x=s, u=q, success=success, status=status, iterations=it, objective=float(objective),
+            kkt_residual=float(max(stat, viol)), stationarity=float(stat),
+            constraint_violation=float(viol), step_norm=float(step),
+            solve_time=time.perf_counter() - t_start, qp_time=qp_time, qp_iterations=qp_iters,
+            multipliers=multipliers)
+
+
+def _project_psd(H, floor: float = 0.0):
+    """Symmetrise a stack of matrices and clip their eigenvalues at ``floor``."""
+    H = 0.5 * (H + np.swapaxes(H, -1, -2))
+    lam, V = np.linalg.eigh(H)
+    if lam.min(initial=0.0) >= floor:
+        return H
+    return np.einsum("...ij,...j,...kj->...ik", V, np.maximum(lam, floor), V)

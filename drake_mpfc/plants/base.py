@@ -1,0 +1,151 @@
+"""The plant model interface and the generic continuous-time plant `LeafSystem`.
+
+A plant model holds the physical system once: x' = f(x, u), its exact Jacobians,
+the output y = h(x) and its Jacobian, and the bounds of states and inputs. The OCP
+core and the simulated `LeafSystem` use the same model object.
+
+Every method is vectorised over leading axes: ``x`` has shape (..., nx), ``u``
+(..., nu); ``f`` returns (..., nx), ``jacobians`` returns (A, B) of shapes
+(..., nx, nx) and (..., nx, nu), ``h`` (..., ny), ``output_jacobian`` (..., ny, nx).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+
+@dataclass(frozen=True)
+class Box:
+    """Componentwise bounds lower <= w <= upper (entries may be +-inf)."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def __post_init__(self):
+        lower = np.asarray(self.lower, dtype=float).reshape(-1)
+        upper = np.asarray(self.upper, dtype=float).reshape(-1)
+        if lower.shape != upper.shape:
+            raise ValueError(f"Box bounds of different sizes: {lower.shape} vs {upper.shape}")
+        if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+            raise ValueError("Box bounds must not be NaN")
+        if np.any(lower > upper):
+            bad = np.flatnonzero(lower > upper)
+            raise ValueError(f"Box bounds inverted at components {bad.tolist()}: "
+                             f"lower={lower[bad].tolist()} > upper={upper[bad].tolist()}")
+        object.__setattr__(self, "lower", lower)
+        object.__setattr__(self, "upper", upper)
+
+    @staticmethod
+    def unbounded(n: int) -> Box:
+        return Box(np.full(n, -np.inf), np.full(n, np.inf))
+
+    @property
+    def size(self) -> int:
+        return self.lower.size
+
+    def violation(self, w) -> np.ndarray:
+        """Largest violation of the bounds along the last axis (0 where inside)."""
+        w = np.asarray(w, dtype=float)
+        return np.max(np.maximum(np.maximum(self.lower - w, w - self.upper), 0.0), axis=-1)
+
+    def clip(self, w) -> np.ndarray:
+        return np.clip(w, self.lower, self.upper)
+
+
+class PlantModel:
+    """Base class of plant models x' = f(x, u), y = h(x).
+
+    Subclasses set ``nx``, ``nu``, ``ny``, ``state_names``, ``input_names``,
+    ``state_bounds`` and ``input_bounds`` and implement ``f`` and ``jacobians``;
+    they override ``h``/``output_jacobian`` where the output is not the state.
+    """
+
+    nx: int
+    nu: int
+    ny: int
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    state_bounds: Box
+    input_bounds: Box
+
+    def f(self, x, u) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+    def h(self, x) -> np.ndarray:
+        return np.asarray(x, dtype=float)
+
+    def output_jacobian(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        return np.broadcast_to(np.eye(self.nx), x.shape[:-1] + (self.nx, self.nx)).copy()
+
+    def check_state(self, x, name: str = "x") -> np.ndarray:
+        """Return x as a float vector of size nx, or raise a clear ValueError."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.size != self.nx:
+            raise ValueError(f"{name} must have {self.nx} entries {self.state_names}, "
+                             f"got {x.size}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"{name} must be finite, got {x.tolist()}")
+        return x
+
+    def check_input(self, u, name: str = "u") -> np.ndarray:
+        u = np.asarray(u, dtype=float).reshape(-1)
+        if u.size != self.nu:
+            raise ValueError(f"{name} must have {self.nu} entries {self.input_names}, "
+                             f"got {u.size}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"{name} must be finite, got {u.tolist()}")
+        return u
+
+
+class PlantSystem(LeafSystem):
+    """A `PlantModel` as a continuous-time Drake system.
+
+    @system
+    name: PlantSystem
+    input_ports:
+    - control
+    output_ports:
+    - state
+    - output
+    @endsystem
+
+    ``output`` is y = h(x) (equal to the state where the model has no output map).
+    """
+
+    def __init__(self, model: PlantModel, x0=None):
+        super().__init__()
+        self.model = model
+        x0 = np.zeros(model.nx) if x0 is None else model.check_state(x0, "x0")
+        self._control = self.DeclareVectorInputPort("control", model.nu)
+        state_index = self.DeclareContinuousState(BasicVector(x0), 0, 0, model.nx)
+        self._state = self.DeclareStateOutputPort("state", state_index)
+        self._output = self.DeclareVectorOutputPort(
+            "output", model.ny, self._calc_output, {self.all_state_ticket()})
+
+    def get_control_input_port(self):
+        return self._control
+
+    def get_state_output_port(self):
+        return self._state
+
+    def get_output_port_y(self):
+        return self._output
+
+    def set_state(self, context, x):
+        context.SetContinuousState(self.model.check_state(x))
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        x = context.get_continuous_state_vector().CopyToVector()
+        u = self._control.Eval(context)
+        derivatives.get_mutable_vector().SetFromVector(self.model.f(x, u))
+
+    def _calc_output(self, context, output):
+        x = context.get_continuous_state_vector().CopyToVector()
+        output.SetFromVector(self.model.h(x))

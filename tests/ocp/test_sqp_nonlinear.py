@@ -1,0 +1,109 @@
+"""The SQP against an independent NLP solver (CasADi + Ipopt) on the same
+discretisation: a pendulum swing-up with input bounds and soft state bounds."""
+
+import numpy as np
+import pytest
+
+from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
+from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
+from drake_mpfc.plants.base import Box
+
+casadi = pytest.importorskip("casadi")
+
+TARGET = np.array([np.pi, 0.0])
+W = np.array([1.0, 0.1, 0.5])  # weights on (phi - pi, omega, u)
+U_MAX, OMEGA_MAX = 0.6, 2.0
+
+
+class Pendulum:
+    nx, nu = 2, 1
+
+    def f(self, x, u):
+        return np.stack([x[..., 1], -np.sin(x[..., 0]) - 0.1 * x[..., 1] + u[..., 0]], -1)
+
+    def jacobians(self, x, u):
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        A = np.zeros(lead + (2, 2))
+        A[..., 0, 1] = 1.0
+        A[..., 1, 0] = -np.cos(x[..., 0])
+        A[..., 1, 1] = -0.1
+        B = np.zeros(lead + (2, 1))
+        B[..., 1, 0] = 1.0
+        return A, B
+
+
+def residual(x, u, p):
+    n = x.shape[0]
+    r = np.concatenate([x - TARGET, u], axis=1)
+    rx = np.zeros((n, 3, 2))
+    rx[:, 0, 0] = rx[:, 1, 1] = 1.0
+    ru = np.zeros((n, 3, 1))
+    ru[:, 2, 0] = 1.0
+    return r, rx, ru
+
+
+def make_ocp(N=40, T=8.0):
+    return OCP(dynamics=Pendulum(), horizon=T, intervals=N,
+               stage_cost=ResidualCost(residual, 3, W),
+               input_bounds=Box([-U_MAX], [U_MAX]),
+               state_bounds=Box([-np.inf, -OMEGA_MAX], [np.inf, OMEGA_MAX]),
+               soft_state_bounds=False,
+               terminal_cost=TerminalCost(lambda x: (
+                   10 * (x - TARGET) @ (x - TARGET), 20 * (x - TARGET), 20 * np.eye(2))))
+
+
+def ipopt_solution(ocp, x0, u_guess):
+    N, h = ocp.intervals, ocp.step
+    opti = casadi.Opti()
+    X = opti.variable(2, N + 1)
+    U = opti.variable(1, N)
+
+    def f(x, u):
+        return casadi.vertcat(x[1], -casadi.sin(x[0]) - 0.1 * x[1] + u)
+
+    J = 0
+    for k in range(N):
+        xk, uk = X[:, k], U[:, k]
+        k1 = f(xk, uk)
+        k2 = f(xk + h / 2 * k1, uk)
+        k3 = f(xk + h / 2 * k2, uk)
+        k4 = f(xk + h * k3, uk)
+        opti.subject_to(X[:, k + 1] == xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+        J += h * (W[0] * (xk[0] - np.pi) ** 2 + W[1] * xk[1] ** 2 + W[2] * uk**2)
+        opti.subject_to(opti.bounded(-U_MAX, uk, U_MAX))
+        opti.subject_to(opti.bounded(-OMEGA_MAX, X[1, k + 1], OMEGA_MAX))
+    e = X[:, N] - TARGET
+    J += 10 * casadi.dot(e, e)
+    opti.subject_to(X[:, 0] == x0)
+    opti.minimize(J)
+    opti.set_initial(U, u_guess.T)
+    opti.set_initial(X, np.tile(x0, (N + 1, 1)).T)
+    opti.solver("ipopt", {"print_time": False},
+                {"print_level": 0, "tol": 1e-10, "sb": "yes"})
+    sol = opti.solve()
+    return float(sol.value(J)), np.atleast_2d(sol.value(U)).T
+
+
+def test_sqp_reaches_ipopt_optimum():
+    ocp = make_ocp()
+    x0 = np.array([0.0, 0.0])
+    u_guess = np.full((ocp.intervals, 1), 0.3)
+    sol = SQPSolver(ocp, SQPOptions(max_iterations=200, tolerance=1e-8)).solve(
+        x0, u_guess=u_guess)
+    assert sol.success, sol.status
+    J_ref, u_ref = ipopt_solution(ocp, x0, u_guess)
+    assert abs(sol.objective - J_ref) <= 1e-6 * abs(J_ref)
+    np.testing.assert_allclose(sol.u, u_ref, atol=1e-4)
+    assert sol.kkt_residual <= 1e-7
+    assert np.all(np.abs(sol.u) <= U_MAX + 1e-9)
+    assert np.all(np.abs(sol.x[1:, 1]) <= OMEGA_MAX + 1e-7)
+
+
+def test_real_time_iteration_improves_merit():
+    ocp = make_ocp()
+    solver = SQPSolver(ocp)
+    x0 = np.array([0.0, 0.0])
+    first = solver.solve(x0, max_iterations=1)
+    assert first.iterations == 1 and not first.success
+    second = solver.solve(x0, first.x, first.u, max_iterations=1)
+    assert second.objective < first.objective

@@ -55,6 +55,22 @@ class Box:
         return np.clip(w, self.lower, self.upper)
 
 
+def check_last_axis(w, n: int, name: str) -> np.ndarray:
+    """w as a float array of shape (..., n), or a ValueError naming it."""
+    w = np.asarray(w, dtype=float)
+    if w.ndim == 0 or w.shape[-1] != n:
+        raise ValueError(f"{name} must have shape (..., {n}), got {w.shape}")
+    return w
+
+
+def broadcast_pair(a, b, na: int, nb: int, name_a: str = "x", name_b: str = "u"):
+    """a, b as float arrays of shapes S + (na,), S + (nb,) over their common leading shape S."""
+    a = check_last_axis(a, na, name_a)
+    b = check_last_axis(b, nb, name_b)
+    lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+    return np.broadcast_to(a, lead + (na,)), np.broadcast_to(b, lead + (nb,))
+
+
 class PlantModel:
     """Base class of plant models x' = f(x, u), y = h(x).
 
@@ -76,6 +92,10 @@ class PlantModel:
 
     def jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
         raise NotImplementedError
+
+    def broadcast(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """x, u over their common leading shape, last axes checked against nx, nu."""
+        return broadcast_pair(x, u, self.nx, self.nu)
 
     def h(self, x) -> np.ndarray:
         return np.asarray(x, dtype=float)

@@ -1,0 +1,208 @@
+"""The sampled-data predictive controller: a periodic update every δ, a zero-order hold.
+
+A predictive controller has two faces. As an object, ``solve(x, z, t, previous)``
+computes one sample's `Decision` without any Diagram. As a LeafSystem it runs that
+solve in a periodic unrestricted update (t_k = k δ), keeps the decision in its
+abstract state and holds its inputs until the next sample, so a solve runs once per
+sample, never when an output is evaluated.
+
+A failed solve never raises inside a simulation: the controller falls back to the
+previous decision's prediction shifted to the current time (then to the
+subclass's terminal law) and says so in ``solver_status``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from drake_mpfc.ocp.sqp import OCPSolution
+
+from .status import SolverStatus
+
+
+_NO_DECISION = ()  # abstract values cannot hold None: the empty tuple before the first sample
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One sample's decision: inputs to hold and the prediction behind them.
+
+    ``x_pred`` (N+1, n) and ``u_pred`` (N, m) are the predicted (augmented) states and
+    inputs on the OCP grid starting at ``t``; ``u`` and ``v`` are the first real and
+    virtual inputs; ``solution`` is the raw OCP solution (None for a fallback).
+    """
+
+    t: float
+    u: np.ndarray
+    v: np.ndarray
+    x_pred: np.ndarray
+    u_pred: np.ndarray
+    step: float
+    status: SolverStatus
+    solution: OCPSolution | None = None
+
+    def shifted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Warm start at time t: the prediction shifted by t - self.t.
+
+        States are interpolated on the grid, inputs taken piecewise constant; beyond
+        the horizon the last state and input are held (DESIGN: shift by δ, not by
+        one interval, when δ is shorter than the OCP's interval).
+        """
+        N = self.u_pred.shape[0]
+        tau = (t - self.t) + self.step * np.arange(N + 1)
+        grid = self.step * np.arange(N + 1)
+        x = np.stack([np.interp(tau, grid, self.x_pred[:, i])
+                      for i in range(self.x_pred.shape[1])], axis=1)
+        k = np.clip(np.floor(tau[:-1] / self.step + 1e-9).astype(int), 0, N - 1)
+        return x, self.u_pred[k]
+
+    def input_at(self, t: float) -> np.ndarray:
+        """The predicted (real and virtual) input at time t (held after the horizon)."""
+        k = int(np.clip(np.floor((t - self.t) / self.step + 1e-9), 0, self.u_pred.shape[0] - 1))
+        return self.u_pred[k]
+
+
+class SampledDataController(LeafSystem):
+    """Base of the predictive controllers.
+
+    @system
+    name: SampledDataController
+    input_ports:
+    - estimated_state
+    - path_state (only with a timing law, nz > 0)
+    output_ports:
+    - control
+    - virtual_input (only with a timing law)
+    - predicted_trajectory (abstract Decision)
+    - solver_status (abstract SolverStatus)
+    @endsystem
+
+    Subclasses implement ``_solve(t, x, z, previous) -> Decision`` and
+    ``_fallback_input(t, x, z)`` (the safe terminal law, used when there is no
+    previous decision to shift), and may declare more outputs.
+    """
+
+    def __init__(self, period: float, nx: int, nu: int, nz: int = 0, nv: int = 0):
+        super().__init__()
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"sampling period δ must be positive, got {period}")
+        self.period, self.nx, self.nu, self.nz, self.nv = float(period), nx, nu, nz, nv
+        self._estimated_state = self.DeclareVectorInputPort("estimated_state", nx)
+        self._path_state = self.DeclareVectorInputPort("path_state", nz) if nz else None
+        self._decision_index = self.DeclareAbstractState(AbstractValue.Make(_NO_DECISION))
+        # t_0 by an initialisation event (so outputs hold u(t_0) from the start), then k δ.
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._on_sample)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self.period, self.period, self._on_sample)
+        state = {self.abstract_state_ticket(self._decision_index)}
+        self._control = self.DeclareVectorOutputPort(
+            "control", nu, lambda c, o: o.SetFromVector(self._held(c)[0]), state)
+        self._virtual_input = (self.DeclareVectorOutputPort(
+            "virtual_input", nv, lambda c, o: o.SetFromVector(self._held(c)[1]), state)
+            if nv else None)
+        self._predicted = self.DeclareAbstractOutputPort(
+            "predicted_trajectory", lambda: AbstractValue.Make(_NO_DECISION),
+            lambda c, o: o.set_value(self.decision(c) or _NO_DECISION), state)
+        self._status = self.DeclareAbstractOutputPort(
+            "solver_status", lambda: AbstractValue.Make(_NO_DECISION),
+            lambda c, o: o.set_value(_NO_DECISION if self.decision(c) is None
+                                     else self.decision(c).status), state)
+
+    # ports ------------------------------------------------------------------
+    def get_estimated_state_input_port(self):
+        return self._estimated_state
+
+    def get_path_state_input_port(self):
+        return self._path_state
+
+    def get_control_output_port(self):
+        return self._control
+
+    def get_virtual_input_output_port(self):
+        return self._virtual_input
+
+    def get_predicted_trajectory_output_port(self):
+        return self._predicted
+
+    def get_solver_status_output_port(self):
+        return self._status
+
+    def decision(self, context) -> Decision | None:
+        """The decision held in the context (None before the first sample)."""
+        d = context.get_abstract_state(int(self._decision_index)).get_value()
+        return d if isinstance(d, Decision) else None
+
+    # the object face ---------------------------------------------------------
+    def solve(self, x, z=None, t: float = 0.0, previous: Decision | None = None) -> Decision:
+        """One sample's decision from the measured state x (and path state z).
+
+        Raises ValueError for malformed measurements; a numerical failure is
+        returned as a fallback decision with ``status.fallback`` set.
+        """
+        x = self._check(x, self.nx, "estimated_state")
+        z = self._check(z, self.nz, "path_state") if self.nz else np.zeros(0)
+        start = time.perf_counter()
+        try:
+            decision = self._solve(float(t), x, z, previous)
+            failure = None if decision.status.success else decision.status.message
+        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as err:
+            decision, failure = None, f"{type(err).__name__}: {err}"
+        if failure is None:
+            return decision
+        return self._fall_back(float(t), x, z, previous, decision, failure,
+                               time.perf_counter() - start)
+
+    def _fall_back(self, t, x, z, previous, failed, message, elapsed) -> Decision:
+        iterations = failed.status.iterations if failed is not None else 0
+        kkt = failed.status.kkt_residual if failed is not None else float("nan")
+        if previous is not None:
+            x_pred, u_pred = previous.shifted(t)
+            status = SolverStatus(False, True, iterations, kkt, elapsed,
+                                  f"{message}; shifted previous solution")
+            return replace(previous, t=t, u=u_pred[0, : self.nu], v=u_pred[0, self.nu:],
+                           x_pred=x_pred, u_pred=u_pred, status=status, solution=None)
+        w = np.asarray(self._fallback_input(t, x, z), dtype=float)
+        status = SolverStatus(False, True, iterations, kkt, elapsed, f"{message}; terminal law")
+        N = 1
+        return Decision(t=t, u=w[: self.nu], v=w[self.nu:],
+                        x_pred=np.tile(np.r_[x, z], (N + 1, 1)), u_pred=w[None, :],
+                        step=self.period, status=status)
+
+    @staticmethod
+    def _check(w, n, name):
+        w = np.asarray(w, dtype=float).reshape(-1)
+        if w.size != n:
+            raise ValueError(f"{name} must have {n} entries, got {w.size}")
+        if not np.all(np.isfinite(w)):
+            raise ValueError(f"{name} must be finite, got {w.tolist()}")
+        return w
+
+    # the system face -----------------------------------------------------------
+    def _on_sample(self, context, state):
+        x = self._estimated_state.Eval(context)
+        z = self._path_state.Eval(context) if self.nz else None
+        try:
+            decision = self.solve(x, z, context.get_time(), self.decision(context))
+        except ValueError as err:  # a NaN measurement: hold the previous inputs
+            previous = self.decision(context)
+            decision = self._fall_back(context.get_time(), np.nan_to_num(x),
+                                       np.zeros(self.nz) if z is None else np.nan_to_num(z),
+                                       previous, None, str(err), 0.0)
+        state.get_mutable_abstract_state(int(self._decision_index)).set_value(decision)
+
+    def _held(self, context):
+        d = self.decision(context)
+        if d is None:
+            return np.zeros(self.nu), np.zeros(self.nv)
+        return d.u, d.v
+
+    # hooks -------------------------------------------------------------------
+    def _solve(self, t, x, z, previous) -> Decision:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _fallback_input(self, t, x, z) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError

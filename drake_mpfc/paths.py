@@ -1,0 +1,317 @@
+"""Regular curves p: [θ0, θ1] → R^n with exact derivatives, and the paths of the thesis.
+
+A path (5.2) is data: a domain and `derivatives(theta, order)` returning p, p', ..., p^(k),
+vectorised over θ. `FunctionPath` differentiates a formula exactly by Taylor arithmetic
+(`drake_mpfc.jets`), `SplinePath` interpolates waypoints by a quintic (C^4) spline. The thesis's
+paths are built by `car_path` (5.14), `robot_path` (5.23), `ship_path` (4.48) and
+`vdv_path_p1`, `vdv_path_p2` (Section 4.4.2).
+"""
+
+from __future__ import annotations
+
+from numbers import Integral
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+
+from drake_mpfc.jets import SUPPORTED_UFUNCS, Jet, derivative
+
+__all__ = [
+    "Path",
+    "FunctionPath",
+    "SplinePath",
+    "car_path",
+    "robot_path",
+    "ship_path",
+    "vdv_path_p1",
+    "vdv_path_p2",
+]
+
+
+class Path:
+    """A regular curve p: [θ0, θ1] → R^n (5.2). Subclasses implement `_derivatives`."""
+
+    def __init__(self, dim: int, domain, name: str = ""):
+        theta0, theta1 = (float(t) for t in domain)
+        if not (np.isfinite(theta0) and np.isfinite(theta1) and theta0 < theta1):
+            raise ValueError(f"path domain must be finite with theta0 < theta1, got {domain}")
+        if int(dim) < 1:
+            raise ValueError(f"path dimension must be >= 1, got {dim}")
+        self.dim = int(dim)
+        self.domain = (theta0, theta1)
+        self.name = name
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, dim={self.dim}, domain={self.domain})"
+
+    def _derivatives(self, theta: np.ndarray, order: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def _check_theta(self, theta) -> np.ndarray:
+        th = np.asarray(theta, dtype=float)
+        if np.isnan(th).any():
+            raise ValueError(f"theta is NaN (path {self.name!r}, domain {self.domain})")
+        theta0, theta1 = self.domain
+        tol = 1e-9 * (1.0 + np.abs(th))
+        bad = (th < theta0 - tol) | (th > theta1 + tol) | np.isinf(th)
+        if bad.any():
+            raise ValueError(
+                f"theta = {th[bad].flat[0]!r} outside the domain {self.domain} "
+                f"of path {self.name!r}"
+            )
+        return np.clip(th, theta0, theta1)
+
+    def derivatives(self, theta, order: int) -> np.ndarray:
+        """p, p', ..., p^(order) at θ: shape (order+1, *np.shape(theta), n); exact, not FD."""
+        if isinstance(order, bool) or not isinstance(order, Integral) or order < 0:
+            raise ValueError(f"order must be an integer >= 0, got {order!r}")
+        return self._derivatives(self._check_theta(theta), int(order))
+
+    def __call__(self, theta) -> np.ndarray:
+        """p(θ), shape (*np.shape(theta), n)."""
+        return self.derivatives(theta, 0)[0]
+
+    def _grid(self, num: int) -> np.ndarray:
+        return np.linspace(*self.domain, int(num))
+
+    def closest_parameter(self, y, weights=None, num: int = 4001) -> float:
+        """θ* = argmin_{θ∈[θ0,θ1]} ||y - p(θ)||²_W, W = diag(weights) (5.7), over the whole domain.
+
+        Dense sampling on `num` points, then safeguarded Newton on the best local minima of the
+        samples; among minima equal up to 1e-12 max_grid ||y - p||²_W the smallest θ is returned.
+        """
+        y = np.asarray(y, dtype=float)
+        if y.size != self.dim or not np.isfinite(y).all():
+            raise ValueError(f"y must be {self.dim} finite numbers, got {y!r}")
+        y = y.reshape(self.dim)
+        w = np.ones(self.dim) if weights is None else np.asarray(weights, dtype=float)
+        if w.shape != (self.dim,) or not np.isfinite(w).all() or (w < 0).any() or not w.any():
+            raise ValueError(f"weights must be {self.dim} numbers >= 0, not all 0, got {weights!r}")
+
+        def fun(th):  # f, f', f'' of f(θ) = ||y - p(θ)||²_W
+            d = self.derivatives(th, 2)
+            r = y - d[0]
+            return (
+                np.sum(w * r * r, -1),
+                -2.0 * np.sum(w * r * d[1], -1),
+                2.0 * np.sum(w * (d[1] * d[1] - r * d[2]), -1),
+            )
+
+        return self._global_minimum(fun, num, rtol=1e-12)[0]
+
+    def _global_minimum(self, fun, num: int, rtol: float = 0.0, few: int = 8):
+        """Global minimum on the domain of a scalar f (fun returns f, f', f'' vectorised).
+
+        Values within rtol * (max f on the grid) of the minimum count as ties: smallest θ wins.
+        """
+        grid = self._grid(max(int(num), 3))
+        f = fun(grid)[0]
+        if not np.isfinite(f).all():
+            bad = grid[~np.isfinite(f)][0]
+            raise ValueError(f"path {self.name!r} is not finite at theta = {bad!r}")
+        left = np.r_[np.inf, f[:-1]]
+        right = np.r_[f[1:], np.inf]
+        cand = np.flatnonzero((f <= left) & (f <= right))
+        cand = cand[np.argsort(f[cand], kind="stable")[:few]]
+        tol = rtol * np.max(np.abs(f))
+        cand = np.union1d(cand, np.flatnonzero(f <= f.min() + tol)[:1])
+        lo = grid[np.maximum(cand - 1, 0)]
+        hi = grid[np.minimum(cand + 1, len(grid) - 1)]
+        x = _safeguarded_newton(fun, lo, hi, grid[cand].copy())
+        xs = np.r_[x, grid[cand]]
+        fs = np.r_[fun(x)[0], f[cand]]
+        best = np.min(fs)
+        ties = fs <= best + tol
+        i = np.flatnonzero(ties)[np.argmin(xs[ties])]
+        return float(xs[i]), float(fs[i]), f
+
+    def check_regular(self, num: int = 2001, tol: float | None = None) -> float:
+        """Raise ValueError where |p'(θ)| < tol (default 1e-8 max|p'|); return min |p'|.
+
+        The minimum of |p'|² is searched globally like (5.7): grid, then Newton refinement.
+        """
+
+        def speed2(th):
+            d = self.derivatives(th, 3)
+            return (
+                np.sum(d[1] * d[1], -1),
+                2.0 * np.sum(d[1] * d[2], -1),
+                2.0 * np.sum(d[2] * d[2] + d[1] * d[3], -1),
+            )
+
+        theta, s2, s2_grid = self._global_minimum(speed2, num)
+        vmax = float(np.sqrt(np.max(s2_grid)))
+        tol = 1e-8 * vmax if tol is None else float(tol)
+        vmin = float(np.sqrt(max(s2, 0.0)))
+        if not vmin >= tol:
+            raise ValueError(
+                f"path {self.name!r} is not regular: |p'({theta!r})| = {vmin:.3g} < {tol:.3g}"
+            )
+        return vmin
+
+
+def _safeguarded_newton(fun, lo, hi, x, iters: int = 100):
+    """Stationary points of f in [lo, hi] by Newton on f' with bisection (vectorised)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(iters):
+            _, g, h = fun(x)
+            lo = np.where(g < 0, x, lo)
+            hi = np.where(g > 0, x, hi)
+            step = x - g / h
+            ok = (h > 0) & (step > lo) & (step < hi)
+            x_new = np.where(g == 0, x, np.where(ok, step, 0.5 * (lo + hi)))
+            done = np.all(np.abs(x_new - x) <= 4e-16 * (1.0 + np.abs(x)))
+            x = x_new
+            if done:
+                break
+    return x
+
+
+class FunctionPath(Path):
+    """Path given by a formula fn(θ) -> (p_1, ..., p_n), differentiated exactly by jets.
+
+    fn is called with a `drake_mpfc.jets.Jet` and may use +, -, *, /, ** and the numpy
+    functions in `jets.SUPPORTED_UFUNCS`; constant components are allowed. A formula that needs
+    ρ'(θ) may call `jets.derivative`; the lost orders are detected and added back.
+    """
+
+    def __init__(self, fn, domain, dim: int | None = None, name: str = ""):
+        super().__init__(1, domain, name)
+        self.fn = fn
+        probe_order = 6
+        comps = self._evaluate(np.linspace(*self.domain, 3), probe_order)
+        if dim is not None and int(dim) != len(comps):
+            raise ValueError(f"fn returns {len(comps)} components, dim = {dim}")
+        if len(comps) < 1:
+            raise ValueError("fn returns no components")
+        orders = [c.order for c in comps if isinstance(c, Jet)]
+        self.dim = len(comps)
+        self._lost = probe_order - min(orders, default=probe_order)
+        self.check_regular()
+
+    def _evaluate(self, theta, order):
+        try:
+            comps = self.fn(Jet.variable(theta, order))
+        except TypeError as err:
+            raise TypeError(f"{err}; fn may use +, -, *, /, ** and {SUPPORTED_UFUNCS}") from err
+        if isinstance(comps, Jet):
+            raise TypeError("fn must return a sequence of components, not a single Jet")
+        return list(comps)
+
+    def _derivatives(self, theta, order):
+        shape = theta.shape
+        out = np.zeros((order + 1, *shape, self.dim))
+        for i, c in enumerate(self._evaluate(theta, order + self._lost)):
+            if isinstance(c, Jet):
+                d = c.derivatives()[: order + 1]
+                out[..., i] = np.broadcast_to(d, (order + 1, *shape))
+            else:
+                out[0, ..., i] = np.broadcast_to(np.asarray(c, dtype=float), shape)
+        return out
+
+
+class SplinePath(Path):
+    """Quintic (C^4) interpolating spline through waypoints (m, n), m >= 6.
+
+    Parameterised by chord length ending at 0 (θ from -L to 0, the convention p(0) = path end
+    of Chapter 5), or by the given strictly increasing `theta` of length m.
+    """
+
+    degree = 5
+
+    def __init__(self, waypoints, theta=None, name: str = ""):
+        w = np.asarray(waypoints, dtype=float)
+        k = self.degree
+        if w.ndim != 2 or w.shape[0] < k + 1 or w.shape[1] < 1 or not np.isfinite(w).all():
+            raise ValueError(f"waypoints must be finite, shape (m >= {k + 1}, n), got {w.shape}")
+        chords = np.linalg.norm(np.diff(w, axis=0), axis=1)
+        rep = np.flatnonzero(chords <= 1e-12 * (1.0 + np.abs(w).max()))
+        if rep.size:
+            raise ValueError(f"waypoints {rep[0]} and {rep[0] + 1} coincide: {w[rep[0]]}")
+        if theta is None:
+            s = np.r_[0.0, np.cumsum(chords)]
+            theta = s - s[-1]
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (w.shape[0],) or not np.isfinite(theta).all():
+            raise ValueError(f"theta must be {w.shape[0]} finite numbers, got shape {theta.shape}")
+        if (np.diff(theta) <= 0).any():
+            raise ValueError(f"theta must be strictly increasing, got {theta}")
+        self.waypoints = w
+        self.theta = theta
+        self.spline = make_interp_spline(theta, w, k=k, axis=0)
+        self._splines = [self.spline] + [self.spline.derivative(j) for j in range(1, k + 1)]
+        super().__init__(w.shape[1], (theta[0], theta[-1]), name)
+        self.check_regular(num=max(2001, 20 * w.shape[0]))
+
+    def _grid(self, num):
+        return np.union1d(np.linspace(*self.domain, int(num)), self.theta)
+
+    def _derivatives(self, theta, order):
+        out = np.zeros((order + 1, *theta.shape, self.dim))
+        for j in range(min(order, self.degree) + 1):
+            out[j] = self._splines[j](theta)
+        return out
+
+
+def car_path(alpha=6.0, beta=5.0, gamma=20.0, omega=0.35, theta0=-30.0) -> FunctionPath:
+    """(5.14): p(θ) = (θ, ρ(θ), arctan ρ'(θ)), ρ(θ) = -α log(γ/(β+|θ|)) sin(ωθ), θ ∈ [θ0, 0].
+
+    On θ ≤ 0, |θ| = -θ, so ρ is written with β - θ: smooth up to the end θ = 0 (left-sided).
+    """
+    if not theta0 < 0:
+        raise ValueError(f"theta0 must be < 0, got {theta0}")
+
+    def rho(th):
+        return -alpha * np.log(gamma / (beta - th)) * np.sin(omega * th)
+
+    def fn(th):
+        r = rho(th)
+        return th, r, np.arctan(derivative(r))
+
+    return FunctionPath(fn, (theta0, 0.0), dim=3, name="car (5.14)")
+
+
+def robot_path(omega1=5.0, omega2=0.6, theta0=-5.3) -> FunctionPath:
+    """(5.23): p(θ) = (θ - π/3, ω1 cos(ω2 (θ - π/3))), θ ∈ [θ0, 0], in joint space (q1, q2)."""
+
+    def fn(th):
+        s = th - np.pi / 3.0
+        return s, omega1 * np.cos(omega2 * s)
+
+    return FunctionPath(fn, (theta0, 0.0), dim=2, name="robot (5.23)")
+
+
+def ship_path(c1=-1e3, c2=-1.5e-3, theta0=0.0, theta1=2e4) -> FunctionPath:
+    """(4.48): p(θ) = (θ, c1 sin(c2 θ)) in metres.
+
+    The thesis leaves θ unbounded (θ grows along the zero dynamics, Fig. 4.3); the default
+    domain [0, 2e4] m covers 2e4 |c2| / (2π) ≈ 4.8 periods of 2π/|c2| ≈ 4189 m.
+    """
+
+    def fn(th):
+        return th, c1 * np.sin(c2 * th)
+
+    return FunctionPath(fn, (theta0, theta1), dim=2, name="ship (4.48)")
+
+
+def vdv_path_p1(T=110.0, theta0=2.2, theta1=2.69) -> FunctionPath:
+    """Van de Vusse P1 (4.4.2): θ ∈ [2.2, 2.69] ↦ (T, θ), flat output y = (T [°C], y2) (4.63)."""
+    return FunctionPath(lambda th: (T, th), (theta0, theta1), dim=2, name="Van de Vusse P1")
+
+
+def vdv_path_p2(
+    theta0=110.0, theta1=114.21, c_in=5.1, k10=1.287e12, k20=9.043e9, E1=9758.3, E2=8560.0
+) -> FunctionPath:
+    """Van de Vusse P2 (4.4.2): θ ∈ [110, 114.21] °C ↦ (θ, 2 sqrt((k1(θ) + c_In k2(θ)) / k1(θ))).
+
+    k_i(T) = k_i0 exp(-E_i / (T + 273.15)); mol/l units (c_In = 5.1 mol/l, k20 = 9.043e9
+    l/(mol h)). E1 = 9758.3 K, not the 9578.3 of Table 4.1: only this value makes P2(110 °C)
+    ≈ 2.696 meet the end 2.69 of P1.
+    """
+
+    def fn(th):
+        k1 = k10 * np.exp(-E1 / (th + 273.15))
+        k2 = k20 * np.exp(-E2 / (th + 273.15))
+        return th, 2.0 * np.sqrt((k1 + c_in * k2) / k1)
+
+    return FunctionPath(fn, (theta0, theta1), dim=2, name="Van de Vusse P2")

@@ -1,0 +1,368 @@
+"""The planar 2-DoF robot (5.21) of Section 5.2.2: prediction model and URDF plant.
+
+The robot is a two-link arm with geared joint motors moving in a vertical plane
+(Siciliano et al. 2009, Sec. 7.3.2). With x1 = q = (q1, q2) and x2 = q':
+
+    x1' = x2,   x2' = B(x1)^-1 (u - C(x1, x2) x2 - g(x1))                  (5.21a)
+    y = x1                                                                  (5.21b)
+    B(q) = [[b1 + b2 cos q2, b3 + b4 cos q2], [b3 + b4 cos q2, b5]]         (5.21d)
+    C(q, q') = [[h q2', h (q1' + q2')], [-h q1', 0]],  h = c1 sin q2         (5.21e)
+    g(q) = (g1 cos q1 + g2 cos(q1 + q2), g2 cos(q1 + q2))                   (5.21f)
+    y_ca = (a1 cos q1 + a2 cos(q1 + q2), a1 sin q1 + a2 sin(q1 + q2))       (5.21g)
+
+Two corrections of the printed equations, both checked numerically against the
+URDF's `MultibodyPlant` (see the tests):
+
+- (5.21e) as printed, -c1 sin q2 [[q1', q1' + q2'], [-q1', 0]], is not the Coriolis
+  matrix of the inertia B(q) (B' - 2C is not skew and C q' differs from the
+  rigid-body bias term). The matrix above, with h = c1 sin q2 = -25 sin q2, is
+  Siciliano's (7.83) and equals `MultibodyPlant.CalcBiasTerm` to round-off.
+- (5.21g) uses the link lengths a1 = a2 = 1 m, not the centre-of-mass distances
+  l1 = l2 = 0.5 m of Table 5.1; the URDF's `tool` frame sits at the tip of link 2.
+
+Convention (URDF `models/two_link_arm.urdf`): the arm moves in the world x-z
+plane, gravity is -z, both joints rotate about the world -y axis and q = 0 is
+the arm stretched horizontally along +x; y_ca is the tool's world (x, z). The
+joints are continuous (q and q + 2 pi are the same configuration), see
+`wrap_to_branch`.
+
+Bounds (5.22): |u|_inf <= 4000 N m, |q'|_inf <= 1.5 pi rad/s; q is unbounded.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer, SceneGraph
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+
+from drake_mpfc.plants.base import Box, PlantModel
+
+PACKAGE_NAME = "drake_mpfc"
+"""The ROS package name under which `ConfigureParser` registers the robot descriptions."""
+
+TWO_LINK_ARM_URL = "package://drake_mpfc/two_link_arm.urdf"
+"""The URDF of the robot of Section 5.2.2, resolvable after `ConfigureParser`."""
+
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class TwoLinkArmParams:
+    """The parameters of (5.21) (Table 5.1, corrected link lengths) and the bounds (5.22)."""
+
+    b1: float = 200.0
+    """Inertia coefficient b1 of B(q) (5.21d) [kg m^2]."""
+    b2: float = 50.0
+    """Inertia coefficient b2 of B(q) (5.21d) [kg m^2]."""
+    b3: float = 23.5
+    """Inertia coefficient b3 of B(q) (5.21d) [kg m^2]."""
+    b4: float = 25.0
+    """Inertia coefficient b4 of B(q) (5.21d) [kg m^2]."""
+    b5: float = 122.5
+    """Inertia coefficient b5 of B(q) (5.21d) [kg m^2]."""
+    c1: float = -25.0
+    """Coriolis coefficient: h = c1 sin q2 in C(q, q') (5.21e, corrected) [kg m^2]."""
+    g1: float = 784.8
+    """Gravity coefficient g1 of g(q) (5.21f) [N m]."""
+    g2: float = 245.3
+    """Gravity coefficient g2 of g(q) (5.21f) [N m]."""
+    a1: float = 1.0
+    """Length of link 1 in the tool position (5.21g, corrected) [m]."""
+    a2: float = 1.0
+    """Length of link 2 in the tool position (5.21g, corrected) [m]."""
+    torque_limit: float = 4000.0
+    """Bound u_bar of (5.22a): |u_i| <= u_bar [N m]."""
+    joint_speed_limit: float = 1.5 * math.pi
+    """Bound q'_bar of (5.22b): |q'_i| <= q'_bar [rad/s]."""
+
+    def __post_init__(self):
+        for field in fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise TypeError(f"TwoLinkArmParams.{field.name} must be a real number, "
+                                f"got {type(value).__name__}")
+            if not math.isfinite(value):
+                raise ValueError(f"TwoLinkArmParams.{field.name} must be finite, got {value}")
+        for name in ("a1", "a2", "b5", "torque_limit", "joint_speed_limit"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"TwoLinkArmParams.{name} must be positive, "
+                                 f"got {getattr(self, name)}")
+        # B(q) is positive definite for all q iff it is at cos q2 = +-1: its diagonal
+        # is affine and its determinant concave in cos q2.
+        for c in (-1.0, 1.0):
+            b11 = self.b1 + self.b2 * c
+            b12 = self.b3 + self.b4 * c
+            if b11 <= 0 or b11 * self.b5 - b12 * b12 <= 0:
+                raise ValueError(
+                    f"TwoLinkArmParams: B(q) (5.21d) is not positive definite at cos q2 = {c:+g} "
+                    f"(b1..b5 = {self.b1}, {self.b2}, {self.b3}, {self.b4}, {self.b5})")
+
+
+class TwoLinkArmModel(PlantModel):
+    """The robot (5.21): x = (q1, q2, q1', q2') [rad, rad/s], u = joint torques [N m], y = q.
+
+    ``f`` and ``jacobians`` are exact and vectorised over leading axes; ``h`` is the
+    joint-space output (5.21b) in which the path (5.23) is stated, ``tool_position``
+    the Cartesian output (5.21g). Bounds (5.22): |q'| <= 1.5 pi, |u| <= 4000.
+    """
+
+    nx = 4
+    nu = 2
+    ny = 2
+    state_names = ("q1", "q2", "q1_dot", "q2_dot")
+    input_names = ("u1", "u2")
+
+    def __init__(self, params: TwoLinkArmParams | None = None):
+        self.params = TwoLinkArmParams() if params is None else params
+        if not isinstance(self.params, TwoLinkArmParams):
+            raise TypeError(f"params must be TwoLinkArmParams, got {type(self.params).__name__}")
+        w, t = self.params.joint_speed_limit, self.params.torque_limit
+        self.state_bounds = Box([-np.inf, -np.inf, -w, -w], [np.inf, np.inf, w, w])  # (5.22b)
+        self.input_bounds = Box([-t, -t], [t, t])  # (5.22a)
+
+    # ---------------------------------------------------------------- terms of (5.21)
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """B(q) (5.21d), shape (..., 2, 2)."""
+        q = _check_last_axis(q, 2, "q")
+        p = self.params
+        c2 = np.cos(q[..., 1])
+        b11 = p.b1 + p.b2 * c2
+        b12 = p.b3 + p.b4 * c2
+        b22 = np.full_like(c2, p.b5)
+        return _mat2(b11, b12, b12, b22)
+
+    def coriolis(self, q, qd) -> np.ndarray:
+        """C(q, q') (5.21e, corrected: h = c1 sin q2), shape (..., 2, 2)."""
+        q, qd = _broadcast_pair(q, qd, 2, 2, "q", "qd")
+        h = self.params.c1 * np.sin(q[..., 1])
+        q1d, q2d = qd[..., 0], qd[..., 1]
+        return _mat2(h * q2d, h * (q1d + q2d), -h * q1d, np.zeros_like(h))
+
+    def gravity(self, q) -> np.ndarray:
+        """g(q) (5.21f), shape (..., 2): the torques that hold the arm still at q."""
+        q = _check_last_axis(q, 2, "q")
+        p = self.params
+        c12 = np.cos(q[..., 0] + q[..., 1])
+        return np.stack([p.g1 * np.cos(q[..., 0]) + p.g2 * c12, p.g2 * c12], axis=-1)
+
+    def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
+        """u = B(q) q'' + C(q, q') q' + g(q), the torques that give q'' (inverse of (5.21a))."""
+        q = _check_last_axis(q, 2, "q")
+        qd = _check_last_axis(qd, 2, "qd")
+        qdd = _check_last_axis(qdd, 2, "qdd")
+        return (_matvec(self.mass_matrix(q), qdd) + _matvec(self.coriolis(q, qd), qd)
+                + self.gravity(q))
+
+    # ---------------------------------------------------------------- dynamics (5.21a)
+
+    def f(self, x, u) -> np.ndarray:
+        """(q', B(q)^-1 (u - C(q, q') q' - g(q))) (5.21a), shape (..., 4)."""
+        x, u = _broadcast_pair(x, u, self.nx, self.nu, "x", "u")
+        qdd = self._accelerations(x, u)[0]
+        return np.concatenate([x[..., 2:], qdd], axis=-1)
+
+    def jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """Exact (df/dx, df/du) of (5.21a), shapes (..., 4, 4) and (..., 4, 2).
+
+        With r = u - C(q, q') q' - g(q) and q'' = B^-1 r, using d(B^-1) = -B^-1 dB B^-1:
+        dq''/dq = B^-1 (dr/dq - dB/dq q''), dq''/dq' = B^-1 dr/dq', dq''/du = B^-1.
+        """
+        x, u = _broadcast_pair(x, u, self.nx, self.nu, "x", "u")
+        p = self.params
+        qdd, binv = self._accelerations(x, u)
+        q1, q2 = x[..., 0], x[..., 1]
+        q1d, q2d = x[..., 2], x[..., 3]
+        s1, s2, c2 = np.sin(q1), np.sin(q2), np.cos(q2)
+        s12 = np.sin(q1 + q2)
+        zero = np.zeros_like(q1)
+
+        # dr/dq = -dg/dq - d(C q')/dq; only q2 enters C q' = h (2 q1' q2' + q2'^2, -q1'^2).
+        dg_dq = _mat2(-p.g1 * s1 - p.g2 * s12, -p.g2 * s12, -p.g2 * s12, -p.g2 * s12)
+        dh = p.c1 * c2
+        dn_dq2 = np.stack([dh * (2.0 * q1d * q2d + q2d * q2d), -dh * q1d * q1d], axis=-1)
+        dr_dq = -dg_dq
+        dr_dq[..., :, 1] -= dn_dq2
+        # dB/dq2 q'' (B depends on q2 only).
+        db_dq2 = _mat2(-p.b2 * s2, -p.b4 * s2, -p.b4 * s2, zero)
+        dr_dq[..., :, 1] -= _matvec(db_dq2, qdd)
+        dqdd_dq = binv @ dr_dq
+
+        h = p.c1 * s2
+        dn_dqd = _mat2(2.0 * h * q2d, 2.0 * h * (q1d + q2d), -2.0 * h * q1d, zero)
+        dqdd_dqd = -(binv @ dn_dqd)
+
+        lead = x.shape[:-1]
+        A = np.zeros(lead + (4, 4))
+        A[..., 0, 2] = 1.0
+        A[..., 1, 3] = 1.0
+        A[..., 2:, :2] = dqdd_dq
+        A[..., 2:, 2:] = dqdd_dqd
+        B = np.zeros(lead + (4, 2))
+        B[..., 2:, :] = binv
+        return A, B
+
+    def _accelerations(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """q'' of (5.21a) and B(q)^-1, for broadcast x (..., 4) and u (..., 2)."""
+        p = self.params
+        q1, q2 = x[..., 0], x[..., 1]
+        q1d, q2d = x[..., 2], x[..., 3]
+        c2 = np.cos(q2)
+        b11 = p.b1 + p.b2 * c2
+        b12 = p.b3 + p.b4 * c2
+        det = b11 * p.b5 - b12 * b12
+        binv = _mat2(p.b5 / det, -b12 / det, -b12 / det, b11 / det)
+        h = p.c1 * np.sin(q2)
+        c12 = np.cos(q1 + q2)
+        r1 = u[..., 0] - h * (2.0 * q1d * q2d + q2d * q2d) - p.g1 * np.cos(q1) - p.g2 * c12
+        r2 = u[..., 1] + h * q1d * q1d - p.g2 * c12
+        return _matvec(binv, np.stack([r1, r2], axis=-1)), binv
+
+    # ---------------------------------------------------------------- outputs
+
+    def h(self, x) -> np.ndarray:
+        """y = q (5.21b), shape (..., 2): the path (5.23) is stated in joint space."""
+        x = _check_last_axis(x, self.nx, "x")
+        return x[..., :2].copy()
+
+    def output_jacobian(self, x) -> np.ndarray:
+        """dy/dx = [I 0], shape (..., 2, 4)."""
+        x = _check_last_axis(x, self.nx, "x")
+        C = np.zeros(x.shape[:-1] + (2, 4))
+        C[..., 0, 0] = 1.0
+        C[..., 1, 1] = 1.0
+        return C
+
+    def tool_position(self, q) -> np.ndarray:
+        """Tool position y_ca (5.21g, link lengths a1, a2), shape (..., 2).
+
+        The world (x, z) of the URDF's ``tool`` frame at the tip of link 2.
+        """
+        q = _check_last_axis(q, 2, "q")
+        p = self.params
+        q12 = q[..., 0] + q[..., 1]
+        return np.stack([p.a1 * np.cos(q[..., 0]) + p.a2 * np.cos(q12),
+                         p.a1 * np.sin(q[..., 0]) + p.a2 * np.sin(q12)], axis=-1)
+
+
+def wrap_to_branch(q, q_ref) -> np.ndarray:
+    """The angles q + 2 pi k (k integer, per entry) nearest to q_ref.
+
+    The joints of the robot are continuous (q and q + 2 pi are one configuration), so a
+    measured angle can be moved to the 2 pi-branch of the path before the first OCP.
+    Example (Section 5.2.2): the measured q2 = 2.43 with p2(theta0) = -3.929 gives
+    2.43 - 2 pi = -3.853. Broadcasts q against q_ref; ties round towards +inf.
+    """
+    q = np.asarray(q, dtype=float)
+    q_ref = np.asarray(q_ref, dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(q_ref))):
+        raise ValueError("wrap_to_branch needs finite angles q and q_ref")
+    k = np.floor((q_ref - q) / _TWO_PI + 0.5)
+    return q + _TWO_PI * k
+
+
+# -------------------------------------------------------------------- URDF plant
+
+
+def two_link_arm_models_dir() -> Path:
+    """The directory holding ``package.xml`` and ``two_link_arm.urdf``.
+
+    In an installed package it is ``drake_mpfc/models``; in a source tree (or an
+    editable install) the repository's top-level ``models/``.
+    """
+    here = Path(__file__).resolve()
+    candidates = (here.parents[1] / "models", here.parents[2] / "models")
+    for directory in candidates:
+        if (directory / "package.xml").is_file() and (directory / "two_link_arm.urdf").is_file():
+            return directory
+    raise FileNotFoundError(
+        "the robot descriptions of drake_mpfc (package.xml, two_link_arm.urdf) are in none of "
+        + ", ".join(str(d) for d in candidates))
+
+
+def two_link_arm_urdf_path() -> Path:
+    """The file path of ``two_link_arm.urdf`` (URL ``package://drake_mpfc/two_link_arm.urdf``)."""
+    return two_link_arm_models_dir() / "two_link_arm.urdf"
+
+
+def ConfigureParser(parser: Parser) -> Parser:
+    """Register the package ``drake_mpfc`` with ``parser`` so ``package://drake_mpfc/...``
+    URLs resolve (in a source tree and after an install). Returns ``parser``."""
+    package_map = parser.package_map()
+    models_dir = two_link_arm_models_dir()
+    if not package_map.Contains(PACKAGE_NAME):
+        package_map.AddPackageXml(str(models_dir / "package.xml"))
+    elif Path(package_map.GetPath(PACKAGE_NAME)).resolve() != models_dir:
+        raise ValueError(f"the parser maps package {PACKAGE_NAME!r} to "
+                         f"{package_map.GetPath(PACKAGE_NAME)}, not to {models_dir}")
+    return parser
+
+
+class TwoLinkArmHandles(NamedTuple):
+    """What `AddTwoLinkArm` added to the builder."""
+
+    plant: MultibodyPlant
+    """The finalised plant; state (q1, q2, q1', q2'), actuation (u1, u2) in N m."""
+    scene_graph: SceneGraph
+    model_instance: ModelInstanceIndex
+    visualizer: MeshcatVisualizer | None
+    """The MeshcatVisualizer (for StartRecording/PublishRecording), or None."""
+
+
+def AddTwoLinkArm(builder, time_step: float = 0.0, meshcat=None) -> TwoLinkArmHandles:
+    """Add the robot of Section 5.2.2 as a `MultibodyPlant` parsed from its URDF.
+
+    Adds a plant ("plant") and scene graph ("scene_graph") with
+    `AddMultibodyPlantSceneGraph`, parses ``package://drake_mpfc/two_link_arm.urdf``,
+    finalises the plant and, if ``meshcat`` is given, adds a `MeshcatVisualizer`.
+    ``time_step = 0`` gives a continuous-time plant. The plant's state output is
+    x = (q1, q2, q1', q2') of (5.21a) and its actuation input is u (joint torques;
+    the gear ratio only enters the reflected rotor inertias of B(q)).
+    """
+    time_step = float(time_step)
+    if not (math.isfinite(time_step) and time_step >= 0.0):
+        raise ValueError(f"time_step must be finite and >= 0, got {time_step}")
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step)
+    parser = ConfigureParser(Parser(plant))
+    (model_instance,) = parser.AddModelsFromUrl(TWO_LINK_ARM_URL)
+    plant.Finalize()
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+    return TwoLinkArmHandles(plant, scene_graph, model_instance, visualizer)
+
+
+# -------------------------------------------------------------------- array helpers
+
+
+def _check_last_axis(w, n: int, name: str) -> np.ndarray:
+    w = np.asarray(w, dtype=float)
+    if w.ndim == 0 or w.shape[-1] != n:
+        raise ValueError(f"{name} must have shape (..., {n}), got {w.shape}")
+    return w
+
+
+def _broadcast_pair(a, b, na: int, nb: int, name_a: str, name_b: str):
+    """a, b as float arrays over their common leading shape."""
+    a = _check_last_axis(a, na, name_a)
+    b = _check_last_axis(b, nb, name_b)
+    lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+    return np.broadcast_to(a, lead + (na,)), np.broadcast_to(b, lead + (nb,))
+
+
+def _mat2(m11, m12, m21, m22) -> np.ndarray:
+    """Stack entries of shape S into matrices of shape S + (2, 2)."""
+    m11, m12, m21, m22 = np.broadcast_arrays(m11, m12, m21, m22)
+    return np.stack([np.stack([m11, m12], axis=-1), np.stack([m21, m22], axis=-1)], axis=-2)
+
+
+def _matvec(m, v) -> np.ndarray:
+    return np.einsum("...ij,...j->...i", m, v)

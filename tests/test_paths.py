@@ -1,0 +1,243 @@
+"""Paths: exact derivatives, domains, closest point (5.7), splines, the thesis's paths."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from drake_mpfc.paths import (
+    FunctionPath,
+    SplinePath,
+    car_path,
+    robot_path,
+    ship_path,
+    vdv_path_p1,
+    vdv_path_p2,
+)
+
+
+def _spiral(num=60):
+    phi = np.linspace(0.0, 6.0 * np.pi, num)
+    r = 1.0 + 0.5 * phi
+    return np.c_[r * np.cos(phi), r * np.sin(phi)]
+
+
+PATHS = {
+    "car": car_path,
+    "robot": robot_path,
+    "ship": ship_path,
+    "vdv_p1": vdv_path_p1,
+    "vdv_p2": vdv_path_p2,
+    "spiral": lambda: SplinePath(_spiral()),
+    "function": lambda: FunctionPath(
+        lambda t: (np.exp(-t) * np.cos(3 * t), np.log(2 + t) * np.sqrt(1 + t * t), np.tan(t / 2)),
+        (-1.0, 1.5),
+    ),
+}
+
+
+@pytest.fixture(scope="module", params=list(PATHS))
+def path(request):
+    return PATHS[request.param]()
+
+
+def test_derivatives_match_central_differences(path):
+    theta0, theta1 = path.domain
+    h = 1e-5 * (theta1 - theta0)
+    theta = np.linspace(theta0 + 2 * h, theta1 - 2 * h, 57)
+    d = path.derivatives(theta, 4)
+    fd = (path.derivatives(theta + h, 3) - path.derivatives(theta - h, 3)) / (2 * h)
+    scale = 1e-6 * (1.0 + np.abs(d[1:]).max(axis=1, keepdims=True))
+    np.testing.assert_array_less(np.abs(fd - d[1:]), np.broadcast_to(scale, fd.shape))
+
+
+def test_vectorised_shapes(path):
+    n, (theta0, theta1) = path.dim, path.domain
+    grid = np.linspace(theta0, theta1, 6).reshape(2, 3)
+    assert path.derivatives(theta0, 4).shape == (5, n)
+    assert path.derivatives(grid[0], 2).shape == (3, 3, n)
+    d = path.derivatives(grid, 3)
+    assert d.shape == (4, 2, 3, n)
+    assert path(grid).shape == (2, 3, n) and path(theta1).shape == (n,)
+    np.testing.assert_allclose(d[:, 1, 2], path.derivatives(grid[1, 2], 3), rtol=1e-12)
+    np.testing.assert_array_equal(path.derivatives(grid, 0)[0], path(grid))
+
+
+def test_domain_and_nan_raise(path):
+    theta0, theta1 = path.domain
+    span = theta1 - theta0
+    for bad in (theta0 - 1e-3 * span, theta1 + 1e-3 * span, np.nan, np.inf):
+        with pytest.raises(ValueError, match="domain"):
+            path.derivatives(np.array([theta0, bad]), 1)
+    np.testing.assert_allclose(path(theta1 + 1e-10 * (1 + abs(theta1))), path(theta1))
+    with pytest.raises(ValueError):
+        path.derivatives(theta0, -1)
+
+
+def test_closest_parameter_agrees_with_dense_grid(path):
+    rng = np.random.default_rng(0)
+    grid = np.linspace(*path.domain, 200001)
+    points = path(grid)
+    lo, hi = points.min(0), points.max(0)
+    w = rng.uniform(0.5, 2.0, path.dim)
+    for y in rng.uniform(lo - 0.2 * (hi - lo), hi + 0.2 * (hi - lo), (5, path.dim)):
+        f = np.sum(w * (y - points) ** 2, -1)
+        theta = path.closest_parameter(y, weights=w)
+        f_star = np.sum(w * (y - path(theta)) ** 2)
+        assert f_star <= f.min() + 1e-9 * (1.0 + f.min())
+
+
+def test_check_regular_reports_speed(path):
+    assert path.check_regular() > 0.0
+
+
+# --- FunctionPath -----------------------------------------------------------------------------
+
+
+def test_non_regular_function_path_refused():
+    with pytest.raises(ValueError, match="not regular"):
+        FunctionPath(lambda t: (t**3, t**3), (-1.0, 1.0))
+    with pytest.raises(ValueError, match="not regular"):
+        FunctionPath(lambda t: (t**3, t**3), (-1.0, 0.7))  # zero speed between grid points
+
+
+def test_function_path_bad_input():
+    with pytest.raises(ValueError):
+        FunctionPath(lambda t: (t, t), (1.0, 0.0))
+    with pytest.raises(ValueError):
+        FunctionPath(lambda t: (t, t), (0.0, 1.0), dim=3)
+    with pytest.raises(TypeError):
+        FunctionPath(lambda t: (t, np.arcsin(t)), (0.0, 0.5))
+    with pytest.raises(ValueError, match="not finite"), np.errstate(all="ignore"):
+        FunctionPath(lambda t: (t, np.sqrt(t)), (-1.0, 1.0))
+
+
+# --- closest point (5.7) ----------------------------------------------------------------------
+
+
+def _local_from_middle(path, y):
+    res = minimize(
+        lambda t: np.sum((y - path(t[0])) ** 2), [np.mean(path.domain)], bounds=[path.domain]
+    )
+    return res.x[0]
+
+
+def test_closest_parameter_is_global_robot():
+    path, y = robot_path(), np.array([-6.3, -1.0])
+    assert path.closest_parameter(y) == pytest.approx(-5.3)  # the start of the path
+    assert _local_from_middle(path, y) > -3.0  # a local search from the middle stays on the
+    #                                            rising branch
+
+
+def test_closest_parameter_is_global_spiral():
+    path, y = SplinePath(_spiral()), np.array([-3.0, 0.5])
+    theta = path.closest_parameter(y)
+    local = _local_from_middle(path, y)
+    f = lambda t: np.sum((y - path(t)) ** 2, -1)  # noqa: E731
+    assert f(theta) < f(local) - 0.1
+    grid = np.linspace(*path.domain, 400001)
+    assert theta == pytest.approx(grid[np.argmin(f(grid))], abs=1e-3)
+    assert path.derivatives(theta, 1)[1] @ (y - path(theta)) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_closest_parameter_ties_and_input():
+    parabola = FunctionPath(lambda t: (t, t * t), (-1.0, 1.0))
+    assert parabola.closest_parameter([0.0, 1.0]) == pytest.approx(-np.sqrt(0.5), abs=1e-12)
+    circle = FunctionPath(lambda t: (np.cos(t), np.sin(t)), (-np.pi / 2, np.pi / 2))
+    assert circle.closest_parameter([0.0, 0.0]) == -np.pi / 2
+    assert parabola.closest_parameter([0.3, 5.0], weights=[1.0, 0.0]) == pytest.approx(0.3)
+    for y, w in (
+        ([0.0], None),
+        ([0.0, 1.0, 2.0], None),
+        ([np.nan, 0.0], None),
+        ([0.0, 0.0], [1.0, -1.0]),
+        ([0.0, 0.0], [0.0, 0.0]),
+        ([0.0, 0.0], [1.0]),
+    ):
+        with pytest.raises(ValueError):
+            parabola.closest_parameter(y, weights=w)
+
+
+# --- SplinePath -------------------------------------------------------------------------------
+
+
+def test_spline_interpolates_with_chord_length_ending_at_zero():
+    w = _spiral()
+    path = SplinePath(w)
+    length = np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1))
+    assert path.domain == pytest.approx((-length, 0.0))
+    np.testing.assert_allclose(path(path.theta), w, atol=1e-10)
+    np.testing.assert_allclose(
+        np.linalg.norm(path.derivatives(path.theta, 1)[1], axis=-1), 1.0, atol=0.05
+    )
+    theta = np.linspace(0.0, 3.0, len(w)) ** 2
+    path = SplinePath(w, theta=theta)
+    assert path.domain == (0.0, 9.0)
+    np.testing.assert_allclose(path(theta), w, atol=1e-10)
+
+
+def test_spline_is_c4_across_knots():
+    path = SplinePath(_spiral(12))
+    knots, eps = path.theta[1:-1], 1e-7
+    left, right = path.derivatives(knots - eps, 4), path.derivatives(knots + eps, 4)
+    scale = np.abs(path.derivatives(path.theta, 5)).max(axis=(1, 2))
+    for k in range(5):  # a jump in p^(k) would be O(1), continuity leaves O(eps) differences
+        assert np.abs(left[k] - right[k]).max() <= 10 * eps * scale[min(k + 1, 5)] + 1e-9
+
+
+def test_spline_refuses_bad_input():
+    w = _spiral(8)
+    with pytest.raises(ValueError, match="shape"):
+        SplinePath(w[:5])
+    with pytest.raises(ValueError, match="coincide"):
+        SplinePath(np.insert(w, 3, w[3], axis=0))
+    with pytest.raises(ValueError, match="increasing"):
+        SplinePath(w, theta=[0, 1, 2, 3, 3, 4, 5, 6])
+    with pytest.raises(ValueError):
+        SplinePath(w, theta=np.arange(7.0))
+    with pytest.raises(ValueError):
+        SplinePath(np.where(np.arange(16).reshape(8, 2) == 5, np.nan, w))
+    with pytest.raises(ValueError):
+        SplinePath(w[:, 0])
+
+
+# --- the thesis's paths -----------------------------------------------------------------------
+
+
+def test_car_path_formulas():
+    alpha, beta, gamma, omega = 6.0, 5.0, 20.0, 0.35
+    path = car_path()
+    assert path.domain == (-30.0, 0.0)
+    theta = np.linspace(-30.0, 0.0, 31)
+    rho = -alpha * np.log(gamma / (beta + np.abs(theta))) * np.sin(omega * theta)
+    drho = -alpha * (
+        np.sin(omega * theta) / (beta + np.abs(theta))
+        + np.log(gamma / (beta + np.abs(theta))) * omega * np.cos(omega * theta)
+    )
+    p = path(theta)
+    np.testing.assert_allclose(p[:, 0], theta)
+    np.testing.assert_allclose(p[:, 1], rho, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(p[:, 2], np.arctan(drho), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(path.derivatives(theta, 1)[1, :, 1], drho, rtol=1e-12, atol=1e-12)
+
+
+def test_robot_and_ship_paths():
+    robot = robot_path()
+    assert robot.domain == (-5.3, 0.0)
+    np.testing.assert_allclose(robot(0.0), [-np.pi / 3, 5 * np.cos(0.6 * np.pi / 3)])
+    np.testing.assert_allclose(robot(-5.3)[1], -3.929, atol=1e-3)  # EXAMPLES.md, 5.2.2
+    ship = ship_path()
+    theta = np.linspace(*ship.domain, 11)
+    np.testing.assert_allclose(ship(theta)[:, 1], -1e3 * np.sin(-1.5e-3 * theta), atol=1e-9)
+    assert (ship.domain[1] - ship.domain[0]) * 1.5e-3 / (2 * np.pi) > 4  # several periods
+
+
+def test_van_de_vusse_paths_meet():
+    p1, p2 = vdv_path_p1(), vdv_path_p2()
+    assert p1.domain == (2.2, 2.69) and p2.domain == (110.0, 114.21)
+    np.testing.assert_allclose(p1(2.5), [110.0, 2.5])
+    np.testing.assert_allclose(p2(110.0)[1], 2.696, atol=5e-4)
+    assert np.abs(p2(110.0) - p1(2.69)).max() < 0.01  # erratum: E1 = 9758.3 K
+    assert vdv_path_p2(E1=9578.3)(110.0)[1] == pytest.approx(2.459, abs=1e-3)  # as printed
+    k1 = 1.287e12 * np.exp(-9758.3 / 387.15)
+    k2 = 9.043e9 * np.exp(-8560.0 / 387.15)
+    assert p2(114.0)[1] == pytest.approx(2 * np.sqrt((k1 + 5.1 * k2) / k1), rel=1e-14)

@@ -43,7 +43,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 
-from drake_mpfc.plants.base import Box, PlantModel
+from drake_mpfc.plants.base import Box, PlantModel, broadcast_pair, check_last_axis
 
 PACKAGE_NAME = "drake_mpfc"
 """The ROS package name under which `ConfigureParser` registers the robot descriptions."""
@@ -132,7 +132,7 @@ class TwoLinkArmModel(PlantModel):
 
     def mass_matrix(self, q) -> np.ndarray:
         """B(q) (5.21d), shape (..., 2, 2)."""
-        q = _check_last_axis(q, 2, "q")
+        q = check_last_axis(q, 2, "q")
         p = self.params
         c2 = np.cos(q[..., 1])
         b11 = p.b1 + p.b2 * c2
@@ -142,23 +142,23 @@ class TwoLinkArmModel(PlantModel):
 
     def coriolis(self, q, qd) -> np.ndarray:
         """C(q, q') (5.21e, corrected: h = c1 sin q2), shape (..., 2, 2)."""
-        q, qd = _broadcast_pair(q, qd, 2, 2, "q", "qd")
+        q, qd = broadcast_pair(q, qd, 2, 2, "q", "qd")
         h = self.params.c1 * np.sin(q[..., 1])
         q1d, q2d = qd[..., 0], qd[..., 1]
         return _mat2(h * q2d, h * (q1d + q2d), -h * q1d, np.zeros_like(h))
 
     def gravity(self, q) -> np.ndarray:
         """g(q) (5.21f), shape (..., 2): the torques that hold the arm still at q."""
-        q = _check_last_axis(q, 2, "q")
+        q = check_last_axis(q, 2, "q")
         p = self.params
         c12 = np.cos(q[..., 0] + q[..., 1])
         return np.stack([p.g1 * np.cos(q[..., 0]) + p.g2 * c12, p.g2 * c12], axis=-1)
 
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
         """u = B(q) q'' + C(q, q') q' + g(q), the torques that give q'' (inverse of (5.21a))."""
-        q = _check_last_axis(q, 2, "q")
-        qd = _check_last_axis(qd, 2, "qd")
-        qdd = _check_last_axis(qdd, 2, "qdd")
+        q = check_last_axis(q, 2, "q")
+        qd = check_last_axis(qd, 2, "qd")
+        qdd = check_last_axis(qdd, 2, "qdd")
         return (_matvec(self.mass_matrix(q), qdd) + _matvec(self.coriolis(q, qd), qd)
                 + self.gravity(q))
 
@@ -166,7 +166,7 @@ class TwoLinkArmModel(PlantModel):
 
     def f(self, x, u) -> np.ndarray:
         """(q', B(q)^-1 (u - C(q, q') q' - g(q))) (5.21a), shape (..., 4)."""
-        x, u = _broadcast_pair(x, u, self.nx, self.nu, "x", "u")
+        x, u = broadcast_pair(x, u, self.nx, self.nu, "x", "u")
         qdd = self._accelerations(x, u)[0]
         return np.concatenate([x[..., 2:], qdd], axis=-1)
 
@@ -176,7 +176,7 @@ class TwoLinkArmModel(PlantModel):
         With r = u - C(q, q') q' - g(q) and q'' = B^-1 r, using d(B^-1) = -B^-1 dB B^-1:
         dq''/dq = B^-1 (dr/dq - dB/dq q''), dq''/dq' = B^-1 dr/dq', dq''/du = B^-1.
         """
-        x, u = _broadcast_pair(x, u, self.nx, self.nu, "x", "u")
+        x, u = broadcast_pair(x, u, self.nx, self.nu, "x", "u")
         p = self.params
         qdd, binv = self._accelerations(x, u)
         q1, q2 = x[..., 0], x[..., 1]
@@ -230,12 +230,12 @@ class TwoLinkArmModel(PlantModel):
 
     def h(self, x) -> np.ndarray:
         """y = q (5.21b), shape (..., 2): the path (5.23) is stated in joint space."""
-        x = _check_last_axis(x, self.nx, "x")
+        x = check_last_axis(x, self.nx, "x")
         return x[..., :2].copy()
 
     def output_jacobian(self, x) -> np.ndarray:
         """dy/dx = [I 0], shape (..., 2, 4)."""
-        x = _check_last_axis(x, self.nx, "x")
+        x = check_last_axis(x, self.nx, "x")
         C = np.zeros(x.shape[:-1] + (2, 4))
         C[..., 0, 0] = 1.0
         C[..., 1, 1] = 1.0
@@ -246,7 +246,7 @@ class TwoLinkArmModel(PlantModel):
 
         The world (x, z) of the URDF's ``tool`` frame at the tip of link 2.
         """
-        q = _check_last_axis(q, 2, "q")
+        q = check_last_axis(q, 2, "q")
         p = self.params
         q12 = q[..., 0] + q[..., 1]
         return np.stack([p.a1 * np.cos(q[..., 0]) + p.a2 * np.cos(q12),
@@ -343,19 +343,6 @@ def AddTwoLinkArm(builder, time_step: float = 0.0, meshcat=None) -> TwoLinkArmHa
 # -------------------------------------------------------------------- array helpers
 
 
-def _check_last_axis(w, n: int, name: str) -> np.ndarray:
-    w = np.asarray(w, dtype=float)
-    if w.ndim == 0 or w.shape[-1] != n:
-        raise ValueError(f"{name} must have shape (..., {n}), got {w.shape}")
-    return w
-
-
-def _broadcast_pair(a, b, na: int, nb: int, name_a: str, name_b: str):
-    """a, b as float arrays over their common leading shape."""
-    a = _check_last_axis(a, na, name_a)
-    b = _check_last_axis(b, nb, name_b)
-    lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
-    return np.broadcast_to(a, lead + (na,)), np.broadcast_to(b, lead + (nb,))
 
 
 def _mat2(m11, m12, m21, m22) -> np.ndarray:

@@ -14,7 +14,7 @@ subclass's terminal law) and says so in ``solver_status``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -45,6 +45,8 @@ class Decision:
     step: float
     status: SolverStatus
     solution: OCPSolution | None = None
+    memory: dict = field(default_factory=dict)
+    """What a controller carries from sample to sample besides the prediction."""
 
     def shifted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Warm start at time t: the prediction shifted by t - self.t.
@@ -170,7 +172,7 @@ class SampledDataController(LeafSystem):
         N = 1
         return Decision(t=t, u=w[: self.nu], v=w[self.nu:],
                         x_pred=np.tile(np.r_[x, z], (N + 1, 1)), u_pred=w[None, :],
-                        step=self.period, status=status)
+                        step=self.period, status=status, memory=self._initial_memory(x, z))
 
     @staticmethod
     def _check(w, n, name):
@@ -206,3 +208,7 @@ class SampledDataController(LeafSystem):
 
     def _fallback_input(self, t, x, z) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def _initial_memory(self, x, z) -> dict:
+        """The memory a first decision starts with (e.g. a joint-angle branch)."""
+        return {}

@@ -1,0 +1,176 @@
+"""Command line: list, run and plot the thesis's scenarios.
+
+    python -m drake_mpfc list
+    python -m drake_mpfc run NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
+                                  [--no-progress] [--no-figures]
+    python -m drake_mpfc figures NAME [--out DIR]
+
+``run`` writes ``metrics.json``, ``config.json``, ``logs.npz`` and the scenario's
+figures into DIR (default ``out/NAME``). A bad ``--set`` or an unknown name prints
+one line on stderr and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+PROG = "drake_mpfc"
+EXIT_USAGE = 2
+_SUMMARY_LINES = 20
+
+
+class _UsageError(Exception):
+    """A mistake on the command line: reported in one line, exit status 2."""
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="Run the thesis's examples as Drake simulations.")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    listing = commands.add_parser("list", help="list the scenarios")
+    listing.set_defaults(handler=_cmd_list)
+
+    run = commands.add_parser("run", help="run a scenario and store its results")
+    run.add_argument("name", help="scenario name (see `list`)")
+    run.add_argument("--set", dest="assignments", action="append", default=[],
+                     metavar="FIELD=JSON",
+                     help="override a Config field, e.g. --set horizon=20 "
+                          "--set 'x0=[0, 1, 0]' (repeatable)")
+    run.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
+                     help="simulated time in seconds (default: the scenario's)")
+    run.add_argument("--out", type=Path, default=None, metavar="DIR",
+                     help="output folder (default: out/NAME)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--no-figures", action="store_true", help="skip the figures")
+    run.set_defaults(handler=_cmd_run)
+
+    figures = commands.add_parser("figures", help="draw the figures of a stored run")
+    figures.add_argument("name", help="scenario name (see `list`)")
+    figures.add_argument("--out", type=Path, default=None, metavar="DIR",
+                         help="folder of the run (default: out/NAME)")
+    figures.set_defaults(handler=_cmd_figures)
+    return parser
+
+
+def _scenario(name: str):
+    from drake_mpfc.scenarios import get_scenario
+
+    try:
+        return get_scenario(name)
+    except ValueError as exc:
+        raise _UsageError(str(exc)) from None
+
+
+def _cmd_list(args) -> int:
+    from drake_mpfc.scenarios import describe, get_scenario, scenario_names
+
+    names = scenario_names()
+    if not names:
+        print("no scenarios registered")
+        return 0
+    width = max(len(n) for n in names)
+    for name in names:
+        try:
+            summary, section = describe(get_scenario(name))
+        except Exception as exc:  # one broken scenario must not hide the others
+            summary, section = f"(cannot load: {type(exc).__name__}: {exc})", None
+        section_text = f"§{section}" if section else "-"
+        print(f"{name:<{width}}  {section_text:<8}  {summary}")
+    return 0
+
+
+def _flatten(metrics: dict, prefix: str = ""):
+    for key, value in metrics.items():
+        label = f"{prefix}{key}"
+        if isinstance(value, dict):
+            yield from _flatten(value, label + ".")
+        elif isinstance(value, (bool, int, float, str)) or value is None:
+            yield label, value
+
+
+def _format_value(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return "null" if value is None else str(value)
+
+
+def _print_figures(paths) -> None:
+    for path in paths or ():
+        print(f"  figure: {path}")
+
+
+def _cmd_run(args) -> int:
+    from drake_mpfc.scenarios.base import (
+        apply_overrides,
+        read_metrics,
+        write_config,
+        write_logs,
+        write_metrics,
+    )
+
+    module = _scenario(args.name)
+    try:
+        config = apply_overrides(module.Config(), args.assignments)
+    except ValueError as exc:
+        raise _UsageError(str(exc)) from None
+    out = args.out if args.out is not None else Path("out") / args.name
+    out.mkdir(parents=True, exist_ok=True)
+    result = module.run(config, out_dir=out, duration=args.duration,
+                        progress=not args.no_progress)
+    metrics_path = write_metrics(result.metrics, out)
+    write_config(config, out)
+    if result.logs:
+        write_logs(result.logs, out)
+    print(f"{args.name}: results in {out}")
+    lines = list(_flatten(read_metrics(out)))
+    for label, value in lines[:_SUMMARY_LINES]:
+        print(f"  {label} = {_format_value(value)}")
+    if len(lines) > _SUMMARY_LINES:
+        print(f"  ... {len(lines) - _SUMMARY_LINES} more in {metrics_path}")
+    if not args.no_figures:
+        _print_figures(_figures(module, out))
+    return 0
+
+
+def _figures(module, out: Path):
+    try:
+        return module.figures(out)
+    except ImportError as exc:  # matplotlib is an optional extra
+        print(f"{PROG}: figures skipped: {exc} (pip install 'drake_mpfc[plot]')",
+              file=sys.stderr)
+        return []
+
+
+def _cmd_figures(args) -> int:
+    module = _scenario(args.name)
+    out = args.out if args.out is not None else Path("out") / args.name
+    if not out.is_dir():
+        raise _UsageError(f"no results in {out}; run `python -m {PROG} run {args.name} "
+                          f"--out {out}` first")
+    _print_figures(_figures(module, out))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m drake_mpfc`` and ``drake-mpfc``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except _UsageError as exc:
+        message = " ".join(str(exc).split())  # one line
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        return EXIT_USAGE

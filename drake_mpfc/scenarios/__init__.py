@@ -1,0 +1,64 @@
+"""The thesis's examples as scenarios: one module per example, looked up by name.
+
+A scenario module exposes
+
+- ``Config``: a (frozen) dataclass with the thesis's numbers as defaults,
+- ``build(config)``: the Diagram and handles to its systems,
+- ``run(config, out_dir=None, duration=None, progress=True) -> Result``
+  (`drake_mpfc.scenarios.base.Result`): simulate and compute the metrics,
+- ``figures(out_dir)``: draw figures from a run stored in ``out_dir`` and return
+  their paths,
+
+a module docstring whose first line says what it is, and ``THESIS_SECTION`` (e.g.
+``"5.1.4"``) naming the thesis section it reproduces.
+
+To add a scenario, add one line ``"name": "module.path"`` to `SCENARIOS`. Modules
+are imported only when asked for, so a broken or slow scenario costs nothing to the
+others.
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+import types
+
+SCENARIOS: dict[str, str] = {
+    # "name": "drake_mpfc.scenarios.module",  (one line per scenario)
+}
+
+REQUIRED_ATTRIBUTES = ("Config", "build", "run", "figures")
+
+_SECTION_PATTERN = re.compile(r"\b(?:Section|Sec\.|Ch\.|Chapter|§)\s*(\d+(?:\.\d+)*)")
+
+
+def scenario_names() -> list[str]:
+    """The registered scenario names, sorted."""
+    return sorted(SCENARIOS)
+
+
+def get_scenario(name: str) -> types.ModuleType:
+    """The scenario module registered as ``name``.
+
+    Raises ValueError for an unknown name (listing the known ones) and TypeError for
+    a module that lacks part of the scenario interface.
+    """
+    if name not in SCENARIOS:
+        known = ", ".join(scenario_names()) or "(none registered)"
+        raise ValueError(f"unknown scenario {name!r}; known scenarios: {known}")
+    module = importlib.import_module(SCENARIOS[name])
+    missing = [attr for attr in REQUIRED_ATTRIBUTES if not hasattr(module, attr)]
+    if missing:
+        raise TypeError(f"scenario module {SCENARIOS[name]} lacks {', '.join(missing)}")
+    return module
+
+
+def describe(module: types.ModuleType) -> tuple[str, str | None]:
+    """(first line of the module docstring, thesis section or None) of a scenario."""
+    doc = (module.__doc__ or "").strip()
+    summary = doc.splitlines()[0].strip() if doc else ""
+    section = getattr(module, "THESIS_SECTION", None)
+    if section is None:
+        match = _SECTION_PATTERN.search(doc)
+        section = match.group(1) if match else None
+    return summary, (str(section) if section is not None else None)

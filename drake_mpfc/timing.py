@@ -58,6 +58,15 @@ class TimingLaw:
     nv: int = 1
     state_names: tuple[str, ...]
 
+    @property
+    def nx(self) -> int:
+        """nz under the model protocol's name, so a timing law stacks like a plant (5.17)."""
+        return self.nz
+
+    @property
+    def nu(self) -> int:
+        return self.nv
+
     def f(self, z, v) -> np.ndarray:  # pragma: no cover - abstract
         """z' = l(z, v), shape (..., nz)."""
         raise NotImplementedError

@@ -52,6 +52,9 @@ class SQPOptions:
     """Added to the scaled Hessian's diagonal, keeps every QP strictly convex."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
+    elastic_penalty: float = 1e3
+    """Initial weight of the terminal sets' elastic slacks; grows x10 while they are used."""
+    elastic_penalty_max: float = 1e9
 
     def __post_init__(self):
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
@@ -180,21 +183,31 @@ class SQPSolver:
                 sp.csc_matrix((M, nodes.size * m)), np.full(M, -np.inf), np.full(M, np.inf),
                 vars_)
             self._node_constraints.append((c, nodes, binding))
-        # Terminal sets on dx_N.
+        # Terminal sets on dx_N, elastic (Sl1QP): each row gets a slack e >= 0 with cost
+        # rho_e * e, so a QP linearised far from the solution stays feasible; rho_e grows
+        # while a slack is needed, and a point is accepted only if the set holds.
         self._terminal = []
         for ts in o.terminal_sets:
             if isinstance(ts, TerminalEquality):
-                binding = prog.AddLinearEqualityConstraint(
-                    np.zeros((ts.size, nx)), np.zeros(ts.size), ds[N])
+                e = prog.NewContinuousVariables(2 * ts.size, "e")
+                A = np.hstack([np.zeros((ts.size, nx)), np.eye(ts.size), -np.eye(ts.size)])
+                binding = prog.AddLinearEqualityConstraint(A, np.zeros(ts.size),
+                                                           np.concatenate([ds[N], e]))
             elif isinstance(ts, TerminalEllipsoid):
+                e = prog.NewContinuousVariables(1, "e")
                 binding = prog.AddLorentzConeConstraint(
-                    np.zeros((ts.size + 1, nx)), np.r_[1.0, np.zeros(ts.size)], ds[N])
+                    np.zeros((ts.size + 1, nx + 1)), np.r_[1.0, np.zeros(ts.size)],
+                    np.concatenate([ds[N], e]))
             elif isinstance(ts, TerminalPolytope):
+                e = prog.NewContinuousVariables(ts.b.size, "e")
                 binding = prog.AddLinearConstraint(
-                    ts.A * self.Dx[None, :], np.full(ts.b.size, -np.inf), ts.b, ds[N])
+                    np.hstack([ts.A * self.Dx[None, :], -np.eye(ts.b.size)]),
+                    np.full(ts.b.size, -np.inf), ts.b, np.concatenate([ds[N], e]))
             else:
                 raise TypeError(f"unknown terminal set {type(ts).__name__}")
-            self._terminal.append((ts, binding))
+            prog.AddBoundingBoxConstraint(0.0, np.inf, e)
+            cost = prog.AddLinearCost(np.ones(e.size), 0.0, e)
+            self._terminal.append((ts, binding, e, cost))
 
     def _dyn_matrix(self, At, Bt):
         N, nx = self.N, self.nx
@@ -249,7 +262,7 @@ class SQPSolver:
         for c, nodes, _ in self._node_constraints:
             val = c.fun(s[nodes], q[nodes])[0]
             hard.append((np.maximum(c.lower - val, 0) + np.maximum(val - c.upper, 0)).reshape(-1))
-        for ts, _ in self._terminal:
+        for ts, *_ in self._terminal:
             if isinstance(ts, TerminalEquality):
                 hard.append(np.abs(ts.fun(s[-1])[0]))
             else:
@@ -303,24 +316,27 @@ class SQPSolver:
             binding.evaluator().UpdateCoefficients(
                 sp.block_diag(list(blocks), format="csc"),
                 (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
-        for ts, binding in self._terminal:
+        for ts, binding, e, cost in self._terminal:
+            cost.evaluator().UpdateCoefficients(np.full(e.size, self._rho_e), 0.0)
             if isinstance(ts, TerminalEquality):
                 gv, G = ts.fun(s[-1])
-                binding.evaluator().UpdateCoefficients(G * Dx[None, :], -np.asarray(gv))
+                A = np.hstack([G * Dx[None, :], np.eye(ts.size), -np.eye(ts.size)])
+                binding.evaluator().UpdateCoefficients(A, -np.asarray(gv))
             elif isinstance(ts, TerminalEllipsoid):
                 r, R = ts.fun(s[-1])
-                Aq = np.vstack([np.zeros((1, nx)), ts.L @ R * Dx[None, :]])
+                Aq = np.zeros((ts.size + 1, nx + 1))
+                Aq[0, nx] = 1.0
+                Aq[1:, :nx] = ts.L @ R * Dx[None, :]
                 binding.evaluator().UpdateCoefficients(Aq, np.r_[ts.radius, ts.L @ r])
             else:
-                binding.evaluator().UpdateCoefficients(ts.A * Dx[None, :],
-                                                       np.full(ts.b.size, -np.inf),
-                                                       ts.b - ts.A @ s[-1])
+                binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
+                                               ts.b - ts.A @ s[-1])
         return Phi, J + JN
 
     def _dual_bound(self, result):
         """Largest multiplier of the QP's hard constraints (for the merit's mu)."""
         bindings = [self._dyn, self._input_box] + [b for _, _, b in self._node_constraints]
-        bindings += [b for _, b in self._terminal]
+        bindings += [b for _, b, _, _ in self._terminal]
         if self._state_box is not None:
             bindings.append(self._state_box)
         return max((float(np.max(np.abs(result.GetDualSolution(b)), initial=0.0))
@@ -375,6 +391,7 @@ class SQPSolver:
         status, success = "max_iterations", False
         stat = viol = step = np.inf
         objective = np.nan
+        self._rho_e = opts.elastic_penalty
         result = None
         it = 0
         for it in range(1, iters + 1):
@@ -402,10 +419,18 @@ class SQPSolver:
             soft, hard, viol = self._violations(s, q, Phi)
             step = float(np.abs(d[: self.n_s + self.n_q]).max(initial=0.0))
             objective += o.soft_penalty * soft
-            if viol <= opts.constraint_tolerance and stat <= opts.tolerance and (
-                    step <= opts.step_tolerance):
-                status, success = "converged", True
-                break
+            elastic = sum(float(np.sum(result.GetSolution(e))) for _, _, e, _ in self._terminal)
+            if stat <= opts.tolerance and step <= opts.step_tolerance:
+                if viol <= opts.constraint_tolerance:
+                    status, success = "converged", True
+                    break
+                if self._rho_e >= opts.elastic_penalty_max:
+                    status = "infeasible"  # a stationary point of the violation
+                    break
+                self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
+                continue
+            if elastic > opts.constraint_tolerance:
+                self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
             ds, dq = dss * self.Dx, dqs * self.Du
             alpha = 1.0
             if opts.line_search:
@@ -413,7 +438,8 @@ class SQPSolver:
                 phi0 = objective + mu * hard
                 sig = d[self.n_s + self.n_q:]
                 grad_dir = float(np.sum(gs * z) + gNs @ dss[-1])
-                dphi = grad_dir + o.soft_penalty * (float(np.sum(sig)) - soft) - mu * hard
+                dphi = (grad_dir + o.soft_penalty * (float(np.sum(sig)) - soft)
+                        + mu * (elastic - hard))
                 dphi = min(dphi, 0.0)
                 while True:
                     trial = self._merit(s + alpha * ds, q + alpha * dq, params, mu)
@@ -423,7 +449,9 @@ class SQPSolver:
                     alpha *= opts.backtrack
             s, q = s + alpha * ds, q + alpha * dq
             if opts.line_search and alpha <= opts.min_step_length:
-                status = "line_search_failed"
+                # No decrease of the merit within rounding: a KKT point if the residuals say so.
+                kkt_ok = stat <= opts.tolerance and viol <= opts.constraint_tolerance
+                status, success = ("converged", True) if kkt_ok else ("line_search_failed", False)
                 break
         if result is not None and it == iters and status == "max_iterations":
             objective = self._merit(s, q, params, 0.0)

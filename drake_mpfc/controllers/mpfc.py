@@ -1,0 +1,342 @@
+"""Model predictive path-following control: state-space MPFC (5.6) and output MPFC (5.19).
+
+The path parameter θ is the first state of a timing law z' = l(z, v); the OCP
+optimises the real input u and the virtual input v together on the augmented system
+(5.17) x_a = (x, z), u_a = (u, v):
+
+    min  int_0^Tp F(e, [e'], θ, u - ũ, v) dt + E(θ(Tp))                      (5.5)/(5.19a)
+    s.t. x' = f(x, u), z' = l(z, v), x in X, u in U, z in Z, v in V          (5.6b-h)
+         e = h(x) - p(θ)  (h = identity for a state-space path)
+         (x, z)(Tp) in E  (zero path, ellipsoid + polytope, or none)
+
+F is quadratic (5.11), Remark 5.2: ||(e, e', θ)||^2_Q + ||(u - ũ, v)||^2_R with the
+input offset ũ (the steady input at the path's end). The residuals' curvature along
+θ (p'', p''' θ') enters the SQP Hessian: the problem is flat in the direction of
+progress and plain Gauss–Newton crawls along it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost, _check_psd
+from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
+from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
+from drake_mpfc.paths import Path
+from drake_mpfc.plants.base import Box, PlantModel
+from drake_mpfc.timing import IntegratorChainTimingLaw, TimingLaw
+
+from .base import Decision, SampledDataController
+from .status import SolverStatus
+
+
+@dataclass
+class ZeroPathTerminal:
+    """E = P: e(Tp) = 0 (and e'(Tp) = 0 when e' is in the cost), Corollary 5.1."""
+
+
+@dataclass
+class EllipsoidTerminal:
+    """(e, e')^T P (e, e') <= c^2 (second-order cone) and A_z z <= b_z, the region (5.25)."""
+
+    P: np.ndarray
+    radius: float
+    A_z: np.ndarray | None = None
+    b_z: np.ndarray | None = None
+
+
+@dataclass
+class MPFCProblem:
+    """Description of an MPFC problem (the thesis's data, no solver state).
+
+    Attributes:
+        plant: the plant model (f, Jacobians, h, bounds).
+        path: the path p on [θ0, θ1] (in the output space, or the state space).
+        timing: the timing law; θ = z1.
+        Q: weights on (e, [e'], θ): size ny+1 (state-space / no e') or 2 ny+1.
+        R: weights on (u - ũ, v), size nu+1.
+        u_offset: ũ (default zeros).
+        horizon, intervals, substeps: T_p, the OCP grid, RK4 steps per interval.
+        error_derivative: put e' = dh/dx f - p'(θ) θ' in the cost (output MPFC, Remark 5.2).
+        v_bounds, z_bounds: V and Z (Z defaults to θ in the path's domain, θ' >= 0 for chains).
+        terminal: None, ZeroPathTerminal() or EllipsoidTerminal(...).
+        end_penalty: callable E(θ) -> (value, dE/dθ, d2E/dθ2) or None.
+        periodic_states: indices of plant states that are angles (q ≡ q + 2π).
+        state_scale, input_scale: scaling of (x, z) and (u, v) for the solver.
+    """
+
+    plant: PlantModel
+    path: Path
+    timing: TimingLaw
+    Q: np.ndarray
+    R: np.ndarray
+    horizon: float
+    intervals: int = 20
+    substeps: int = 1
+    u_offset: np.ndarray | None = None
+    error_derivative: bool = False
+    v_bounds: tuple[float, float] = (-np.inf, np.inf)
+    z_bounds: Box | None = None
+    terminal: object | None = None
+    end_penalty: object | None = None
+    periodic_states: tuple[int, ...] = ()
+    soft_penalty: float = 1e4
+    state_scale: np.ndarray | None = None
+    input_scale: np.ndarray | None = None
+    output_constant_jacobian: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        pl = self.plant
+        if self.path.dim != pl.ny:
+            raise ValueError(f"path dimension {self.path.dim} != plant output dimension {pl.ny}")
+        if self.error_derivative and not isinstance(self.timing, IntegratorChainTimingLaw):
+            raise ValueError("e' in the cost needs θ' as a state: an integrator-chain timing law")
+        ne = pl.ny * (2 if self.error_derivative else 1)
+        self.Q = _check_psd(self.Q, "Q", ne + 1)
+        self.R = _check_psd(self.R, "R", pl.nu + 1)
+        if np.linalg.eigvalsh(self.Q[:ne, :ne]).min() <= 0:
+            raise ValueError("Q must be positive definite on the path error")
+        if np.linalg.eigvalsh(self.R[: pl.nu, : pl.nu]).min() <= 0:
+            raise ValueError("R must be positive definite on the input")
+        self.u_offset = (np.zeros(pl.nu) if self.u_offset is None
+                         else pl.check_input(self.u_offset, "u_offset"))
+        lo, hi = map(float, self.v_bounds)
+        if not lo <= hi:
+            raise ValueError(f"v_bounds inverted: {self.v_bounds}")
+        self.v_bounds = (lo, hi)
+        if self.z_bounds is None:
+            self.z_bounds = self.timing.state_bounds(*self.path.domain)
+        if self.z_bounds.size != self.timing.nz:
+            raise ValueError(f"z_bounds must have {self.timing.nz} entries")
+        # e' = C f(x, u) - p'(θ) θ' needs y = C x (true for the robot and the ship).
+        xs = np.random.default_rng(0).normal(size=(3, pl.nx))
+        C = pl.output_jacobian(xs)
+        if not np.allclose(C, C[0]):
+            raise ValueError("MPFC needs a linear output map y = C x")
+        self.output_constant_jacobian = C[0]
+        for i in self.periodic_states:
+            if not 0 <= i < pl.nx:
+                raise ValueError(f"periodic state index {i} out of range")
+        if not (isinstance(self.terminal, (ZeroPathTerminal, EllipsoidTerminal))
+                or self.terminal is None):
+            raise TypeError("terminal must be None, ZeroPathTerminal or EllipsoidTerminal")
+
+    @property
+    def nx(self):
+        return self.plant.nx
+
+    @property
+    def nz(self):
+        return self.timing.nz
+
+
+class PathErrorResidual:
+    """The residual r = (e, [e'], θ, u - ũ, v) of (5.11)/Remark 5.2 with its θ-curvature."""
+
+    def __init__(self, problem: MPFCProblem):
+        self.pb = problem
+        self.C = problem.output_constant_jacobian
+        self.ny = self.C.shape[0]
+        self.size = self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu + 1
+
+    def errors(self, xa, ua=None, order=1):
+        """e, (e'), their Jacobians w.r.t. (x, z, u, v), and the path derivatives."""
+        pb, nx, ny = self.pb, self.pb.nx, self.ny
+        x, z = xa[:, :nx], xa[:, nx:]
+        th = z[:, 0]
+        P = pb.path.derivatives(th, order + (2 if pb.error_derivative else 1))
+        e = x @ self.C.T - P[0]
+        if not pb.error_derivative:
+            return e, None, P
+        u = ua[:, : pb.plant.nu]
+        fx = pb.plant.f(x, u)
+        e_dot = fx @ self.C.T - P[1] * z[:, 1:2]
+        return e, e_dot, P
+
+    def __call__(self, xa, ua, params):
+        pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
+        nu = pb.plant.nu
+        n = xa.shape[0]
+        e, e_dot, P = self.errors(xa, ua, order=0)
+        parts = [e] + ([e_dot] if e_dot is not None else [])
+        r = np.concatenate(parts + [xa[:, nx:nx + 1], ua[:, :nu] - pb.u_offset, ua[:, nu:]], 1)
+        rx = np.zeros((n, self.size, nx + nz))
+        ru = np.zeros((n, self.size, nu + 1))
+        rx[:, :ny, :nx] = self.C
+        rx[:, :ny, nx] = -P[1]
+        row = ny
+        if e_dot is not None:
+            A, B = pb.plant.jacobians(xa[:, :nx], ua[:, :nu])
+            rx[:, ny:2 * ny, :nx] = self.C @ A
+            rx[:, ny:2 * ny, nx] = -P[2] * xa[:, nx + 1:nx + 2]
+            rx[:, ny:2 * ny, nx + 1] = -P[1]
+            ru[:, ny:2 * ny, :nu] = self.C @ B
+            row = 2 * ny
+        rx[:, row, nx] = 1.0
+        ru[:, row + 1:, :] = np.eye(nu + 1)
+        return r, rx, ru
+
+    def curvature(self, xa, ua, params, lam):
+        """sum_i lam_i Hess(r_i) in (θ, θ'): -p'' for e, -p''' θ' and -p'' for e'."""
+        pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
+        n = xa.shape[0]
+        P = pb.path.derivatives(xa[:, nx], 3 if pb.error_derivative else 2)
+        Hxx = np.zeros((n, nx + nz, nx + nz))
+        Hxx[:, nx, nx] = -np.sum(lam[:, :ny] * P[2], axis=1)
+        if pb.error_derivative:
+            le = lam[:, ny:2 * ny]
+            Hxx[:, nx, nx] -= np.sum(le * P[3], axis=1) * xa[:, nx + 1]
+            cross = -np.sum(le * P[2], axis=1)
+            Hxx[:, nx, nx + 1] = Hxx[:, nx + 1, nx] = cross
+        nu = pb.plant.nu + 1
+        return Hxx, np.zeros((n, nx + nz, nu)), np.zeros((n, nu, nu))
+
+
+def build_mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
+    """The discretised OCP (5.6)/(5.19) of an MPFC problem."""
+    residual = PathErrorResidual(pb)
+    W = np.zeros((residual.size, residual.size))
+    nq = pb.Q.shape[0]
+    W[:nq, :nq], W[nq:, nq:] = pb.Q, pb.R
+    cost = ResidualCost(residual, residual.size, W, curvature=residual.curvature)
+    nx, nz = pb.nx, pb.nz
+    sets = []
+    if isinstance(pb.terminal, ZeroPathTerminal):
+        def zero_path(xa):
+            e, e_dot, P = residual.errors(xa[None, :], np.zeros((1, pb.plant.nu + 1)), order=0)
+            G = np.zeros((residual.ny, nx + nz))
+            G[:, :nx] = residual.C
+            G[:, nx] = -P[1, 0]
+            return e[0], G
+        sets.append(TerminalEquality(zero_path, residual.ny))
+    elif isinstance(pb.terminal, EllipsoidTerminal):
+        def xi(xa):
+            r, rx, _ = residual(xa[None, :], np.r_[pb.u_offset, 0.0][None, :], None)
+            m = 2 * residual.ny if pb.error_derivative else residual.ny
+            return r[0, :m], rx[0, :m]
+        sets.append(TerminalEllipsoid(xi, pb.terminal.P, pb.terminal.radius))
+        if pb.terminal.A_z is not None:
+            A = np.zeros((len(pb.terminal.b_z), nx + nz))
+            A[:, nx:] = pb.terminal.A_z
+            sets.append(TerminalPolytope(A, pb.terminal.b_z))
+    terminal_cost = None
+    if pb.end_penalty is not None:
+        def end_penalty(xa):
+            value, d1, d2 = pb.end_penalty(xa[nx])
+            g = np.zeros(nx + nz)
+            H = np.zeros((nx + nz, nx + nz))
+            g[nx], H[nx, nx] = d1, d2
+            return float(value), g, H
+        terminal_cost = TerminalCost(end_penalty)
+    pl = pb.plant
+    state_bounds = Box(np.r_[pl.state_bounds.lower, pb.z_bounds.lower],
+                       np.r_[pl.state_bounds.upper, pb.z_bounds.upper])
+    input_bounds = Box(np.r_[pl.input_bounds.lower, pb.v_bounds[0]],
+                       np.r_[pl.input_bounds.upper, pb.v_bounds[1]])
+    ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), horizon=pb.horizon,
+              intervals=pb.intervals, substeps=pb.substeps, stage_cost=cost,
+              input_bounds=input_bounds, state_bounds=state_bounds,
+              soft_penalty=pb.soft_penalty, terminal_cost=terminal_cost, terminal_sets=sets,
+              state_scale=pb.state_scale, input_scale=pb.input_scale)
+    return ocp, residual
+
+
+class MPFC(SampledDataController):
+    """Sampled-data MPFC (5.6)/(5.19) of an `MPFCProblem`.
+
+    @system
+    name: MPFC
+    input_ports:
+    - estimated_state
+    - path_state
+    output_ports:
+    - control
+    - virtual_input
+    - path_parameter
+    - reference
+    - predicted_trajectory
+    - solver_status
+    @endsystem
+
+    ``path_state`` is the timing law's z from the diagram (the predicted value of
+    (5.6f)). Angles listed in ``periodic_states`` are moved, at the first sample, to
+    the 2π-branch nearest the path; the same shift is applied to every later
+    measurement (a measured configuration is otherwise taken as it is).
+
+    ``options.max_iterations = 1`` gives a real-time iteration; the first sample then
+    still runs ``first_iterations`` SQP iterations.
+    """
+
+    def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
+                 first_iterations: int = 200):
+        pl = problem.plant
+        super().__init__(period, pl.nx, pl.nu, nz=problem.nz, nv=1)
+        if period > problem.horizon:
+            raise ValueError(f"period δ = {period} exceeds the horizon T_p = {problem.horizon}")
+        self.problem = problem
+        self.ocp, self.residual = build_mpfc_ocp(problem)
+        self.solver = SQPSolver(self.ocp, options)
+        self.first_iterations = int(first_iterations)
+        self._theta = self.DeclareVectorOutputPort(
+            "path_parameter", 1, lambda c, o: o.SetFromVector(self._z_now(c)[:1]),
+            {self.all_state_ticket()})
+        self._reference = self.DeclareVectorOutputPort(
+            "reference", pl.ny,
+            lambda c, o: o.SetFromVector(problem.path(self._clip(self._z_now(c)[0]))),
+            {self.all_state_ticket()})
+
+    def get_path_parameter_output_port(self):
+        return self._theta
+
+    def get_reference_output_port(self):
+        return self._reference
+
+    def _clip(self, theta):
+        return float(np.clip(theta, *self.problem.path.domain))
+
+    def _z_now(self, context):
+        d = self.decision(context)
+        return d.x_pred[0, self.nx:] if d is not None else np.r_[self.problem.path.domain[0],
+                                                                np.zeros(self.nz - 1)]
+
+    # ------------------------------------------------------------------ the solve
+    def branch_offset(self, x, z) -> np.ndarray:
+        """2π multiples moving the periodic states to the branch nearest p(θ)."""
+        pb = self.problem
+        offset = np.zeros(pb.nx)
+        if pb.periodic_states:
+            y_ref = pb.path(self._clip(z[0]))
+            target = np.linalg.lstsq(pb.output_constant_jacobian, y_ref, rcond=None)[0]
+            for i in pb.periodic_states:
+                offset[i] = 2 * np.pi * np.round((target[i] - x[i]) / (2 * np.pi))
+        return offset
+
+    def _initial_memory(self, x, z):
+        return {"offset": self.branch_offset(x, z)}
+
+    def _solve(self, t, x, z, previous):
+        memory = previous.memory if previous is not None else self._initial_memory(x, z)
+        xa0 = np.r_[x + memory["offset"], z]
+        N, nu = self.ocp.intervals, self.nu
+        if previous is not None and previous.solution is not None:
+            xg, ug = previous.shifted(t)
+            xg[0] = xa0
+            iterations = None
+        else:
+            xg = np.tile(xa0, (N + 1, 1))
+            ug = np.tile(np.r_[self.problem.u_offset, 0.0], (N, 1))
+            iterations = max(self.first_iterations, self.solver.options.max_iterations)
+        sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations)
+        ok = sol.success or (sol.status == "max_iterations"
+                             and sol.constraint_violation <= 1e-3)
+        status = SolverStatus(ok, False, sol.iterations, sol.kkt_residual, sol.solve_time,
+                              sol.status)
+        return Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,
+                        u_pred=sol.u, step=self.ocp.step, status=status, solution=sol,
+                        memory=memory)
+
+    def _fallback_input(self, t, x, z):
+        """Stop moving along the path and hold the path end's steady input."""
+        return np.r_[self.problem.u_offset, np.clip(0.0, *self.problem.v_bounds)]

@@ -2,7 +2,7 @@
 
     python -m drake_mpfc list
     python -m drake_mpfc run NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
-                                  [--no-progress] [--no-figures]
+                                  [--no-progress]
     python -m drake_mpfc figures NAME [--out DIR]
 
 ``run`` writes ``metrics.json``, ``config.json``, ``logs.npz`` and the scenario's
@@ -55,7 +55,6 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output folder (default: out/NAME)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
-    run.add_argument("--no-figures", action="store_true", help="skip the figures")
     run.set_defaults(handler=_cmd_run)
 
     figures = commands.add_parser("figures", help="draw the figures of a stored run")
@@ -141,8 +140,7 @@ def _cmd_run(args) -> int:
         print(f"  {label} = {_format_value(value)}")
     if len(lines) > _SUMMARY_LINES:
         print(f"  ... {len(lines) - _SUMMARY_LINES} more in {metrics_path}")
-    if not args.no_figures:
-        _print_figures(_figures(module, out))
+    _print_figures(result.figures)
     return 0
 
 

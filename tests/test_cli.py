@@ -38,9 +38,13 @@ def make_fake_scenario(calls: list) -> types.ModuleType:
         calls.append({"config": config, "out_dir": out_dir, "duration": duration,
                       "progress": progress})
         t = np.linspace(0.0, 1.0, config.steps)
+        written = []
+        if out_dir is not None:
+            written.append(out_dir / "fake.txt")
+            written[0].write_text(f"{config.gain}")
         return Result(metrics={"gain": config.gain, "final": np.float64(config.gain * 2),
                                "missing": float("nan"), "solver": {"samples": config.steps}},
-                      logs={"t": t, "x": config.gain * t})
+                      logs={"t": t, "x": config.gain * t}, figures=written)
 
     def figures(out_dir):
         logs = read_logs(out_dir)
@@ -100,15 +104,14 @@ def test_run_writes_metrics_config_logs_and_figures(fake, tmp_path, capsys):
 
 def test_run_defaults_to_out_name(fake, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert cli.main(["run", "fake", "--no-figures"]) == 0
+    assert cli.main(["run", "fake"]) == 0
     assert (tmp_path / "out" / "fake" / "metrics.json").exists()
-    assert not (tmp_path / "out" / "fake" / "fake.txt").exists()
     assert fake[0]["progress"] is True and fake[0]["duration"] is None
 
 
 def test_figures_command_redraws_a_stored_run(fake, tmp_path, capsys):
     out_dir = tmp_path / "run"
-    assert cli.main(["run", "fake", "--out", str(out_dir), "--no-figures"]) == 0
+    assert cli.main(["run", "fake", "--out", str(out_dir)]) == 0
     assert cli.main(["figures", "fake", "--out", str(out_dir)]) == 0
     assert (out_dir / "fake.txt").exists()
     assert cli.main(["figures", "fake", "--out", str(tmp_path / "none")]) == 2

@@ -69,6 +69,15 @@ class Decision:
         return self.u_pred[k]
 
 
+def usable(sol: OCPSolution, constraint_tolerance: float = 1e-6) -> bool:
+    """A solution whose prediction may be applied: converged, or stopped early
+    (iteration limit, no merit decrease left) at a point that satisfies the
+    constraints. The SQP's own status stays in the message; only a failed QP or a
+    violated prediction is a failure."""
+    return sol.success or (sol.status in ("max_iterations", "line_search_failed")
+                           and sol.constraint_violation <= constraint_tolerance)
+
+
 class SampledDataController(LeafSystem):
     """Base of the predictive controllers.
 

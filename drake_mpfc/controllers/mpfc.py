@@ -28,7 +28,7 @@ from drake_mpfc.paths import Path
 from drake_mpfc.plants.base import Box, PlantModel
 from drake_mpfc.timing import IntegratorChainTimingLaw, TimingLaw
 
-from .base import Decision, SampledDataController
+from .base import Decision, SampledDataController, usable
 from .status import SolverStatus
 
 
@@ -320,7 +320,7 @@ class MPFC(SampledDataController):
         memory = previous.memory if previous is not None else self._initial_memory(x, z)
         xa0 = np.r_[x + memory["offset"], z]
         N, nu = self.ocp.intervals, self.nu
-        if previous is not None and previous.solution is not None:
+        if previous is not None:
             xg, ug = previous.shifted(t)
             xg[0] = xa0
             iterations = None
@@ -329,8 +329,7 @@ class MPFC(SampledDataController):
             ug = np.tile(np.r_[self.problem.u_offset, 0.0], (N, 1))
             iterations = max(self.first_iterations, self.solver.options.max_iterations)
         sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations)
-        ok = sol.success or (sol.status == "max_iterations"
-                             and sol.constraint_violation <= 1e-3)
+        ok = usable(sol)
         status = SolverStatus(ok, False, sol.iterations, sol.kkt_residual, sol.solve_time,
                               sol.status)
         return Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,

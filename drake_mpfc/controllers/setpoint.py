@@ -14,7 +14,7 @@ from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost, _check_psd
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 
-from .base import Decision, SampledDataController
+from .base import Decision, SampledDataController, usable
 from .status import SolverStatus
 
 
@@ -82,7 +82,7 @@ class SetPointNMPC(SampledDataController):
         self.solver = SQPSolver(self.ocp, options)
 
     def _solve(self, t, x, z, previous):
-        if previous is not None and previous.solution is not None:
+        if previous is not None:
             xg, ug = previous.shifted(t)
             xg[0] = x
         else:

@@ -321,6 +321,8 @@ class Result:
     metrics: dict
     logs: dict[str, np.ndarray] = field(default_factory=dict)
     diagram: object | None = None
+    figures: list = field(default_factory=list)
+    """Paths of the figures the run wrote (when it was given an output folder)."""
 
 
 def simulate(diagram, sim=None, duration: float | None = None, progress: bool = True, *,

@@ -1,0 +1,538 @@
+"""End penalties: E_k(θ) of (5.12) with superposition (Lemma 5.1), E(t) of (3.45), (3.50).
+
+State-space MPFC (Section 5.1.3). With the zero-path terminal set E = P and inputs
+(u_P, v_P) that keep the system exactly on the path, the cost-decrease condition (5.8)
+reduces to one in θ alone,
+
+    dE/dθ · g(θ, v_P(θ)) + F(p(θ), θ, u_P(θ), v_P(θ)) <= 0   on [θ0, 0],        (5.12a)
+
+which for E_k(θ) = η (-1)^k θ^k / k (5.12b) is a lower bound on η. `PowerEndPenalty` and
+`SumOfEndPenalties` are the penalties; `path_following_profile` evaluates the exact path
+following along P and `PathFollowingProfile.eta_range` returns the admissible η. The car
+of Section 5.1.4 (exact inputs of Example 4.3, weights, Figs. 5.3 and 5.4) is at the end.
+
+Tracking NMPC (Section 3.5.4): `LevelSetEndPenalty` is the purely time-dependent E(t) of
+(3.45) and `quadratic_tracking_end_penalty` the state-dependent η e^T (P + I) e of (3.50),
+both pure functions of the level-set data P(t), K(t), π~(t).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from numbers import Integral
+
+import numpy as np
+
+from drake_mpfc.ocp.problem import TerminalCost
+from drake_mpfc.paths import Path, car_path
+from drake_mpfc.timing import FirstOrderTimingLaw, LinearTimingLaw, TimingLaw
+
+__all__ = [
+    "EndPenalty", "PowerEndPenalty", "SumOfEndPenalties", "EtaRange", "admissible_eta",
+    "path_following_stage_cost", "PathFollowingProfile", "path_following_profile",
+    "end_penalty_eta_range", "PathFollowingTrajectory", "path_following_trajectory",
+    "car_path_following_inputs", "car_input_offset", "CAR_Q_HAT", "CAR_R", "car_stage_cost",
+    "car_example_profile", "car_fig_5_3_data", "car_fig_5_4_data",
+    "LevelSetEndPenalty", "quadratic_tracking_end_penalty",
+]
+
+
+def _theta_array(theta) -> np.ndarray:
+    th = np.asarray(theta, dtype=float)
+    if not np.all(np.isfinite(th)):
+        raise ValueError(f"theta must be finite, got {theta!r}")
+    return th
+
+
+class EndPenalty:
+    """An end penalty E(θ) of the path parameter; subclasses give value, gradient, hessian."""
+
+    def value(self, theta) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def gradient(self, theta) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def hessian(self, theta) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __call__(self, theta) -> np.ndarray:
+        return self.value(theta)
+
+    def as_terminal_cost(self, theta_index: int, nx_aug: int) -> TerminalCost:
+        """E(x_aug[theta_index]) as a `TerminalCost` on the augmented state (x, θ) of (5.6)."""
+        if isinstance(nx_aug, bool) or not isinstance(nx_aug, Integral) or nx_aug < 1:
+            raise ValueError(f"nx_aug must be a positive integer, got {nx_aug!r}")
+        if isinstance(theta_index, bool) or not isinstance(theta_index, Integral) \
+                or not -nx_aug <= theta_index < nx_aug:
+            raise ValueError(f"theta_index must index a state of size {nx_aug}, "
+                             f"got {theta_index!r}")
+        i, n = int(theta_index) % int(nx_aug), int(nx_aug)
+
+        def fun(x):
+            x = np.asarray(x, dtype=float)
+            if x.shape[-1:] != (n,):
+                raise ValueError(f"terminal state must have {n} entries, got shape {x.shape}")
+            th = x[..., i]
+            grad = np.zeros(x.shape)
+            grad[..., i] = self.gradient(th)
+            hess = np.zeros(x.shape + (n,))
+            hess[..., i, i] = self.hessian(th)
+            return self.value(th), grad, hess
+
+        return TerminalCost(fun)
+
+
+class PowerEndPenalty(EndPenalty):
+    """E_k(θ) = η (-1)^k θ^k / k (5.12b), η > 0, k >= 1; E_k >= 0 and decreasing on θ <= 0.
+
+    Vectorised over θ; defined for every real θ (an SQP iterate may step past θ = 0).
+    """
+
+    def __init__(self, eta: float, k: int):
+        if isinstance(k, bool) or not isinstance(k, Integral) or k < 1:
+            raise ValueError(f"k must be an integer >= 1 (5.12b), got {k!r}")
+        eta = float(eta)
+        if not (np.isfinite(eta) and eta > 0):
+            raise ValueError(f"eta must be positive and finite (5.12a), got {eta!r}")
+        self.eta, self.k = eta, int(k)
+        self._sign = -1.0 if self.k % 2 else 1.0
+
+    def __repr__(self) -> str:
+        return f"PowerEndPenalty(eta={self.eta!r}, k={self.k})"
+
+    def value(self, theta):
+        return self.eta * self._sign * _theta_array(theta) ** self.k / self.k
+
+    def gradient(self, theta):
+        """dE_k/dθ = η (-1)^k θ^(k-1)."""
+        return self.eta * self._sign * _theta_array(theta) ** (self.k - 1)
+
+    def hessian(self, theta):
+        """d²E_k/dθ² = η (-1)^k (k-1) θ^(k-2) (zero for k = 1)."""
+        th = _theta_array(theta)
+        if self.k == 1:
+            return np.zeros_like(th)
+        return self.eta * self._sign * (self.k - 1) * th ** (self.k - 2)
+
+
+class SumOfEndPenalties(EndPenalty):
+    """Superposition Σ α_i E_i(θ) of end penalties (Lemma 5.1), α_i >= 0 (default 1).
+
+    Lemma 5.1: if every E_i satisfies (5.12a) and Σ α_i >= 1, so does the sum.
+    """
+
+    def __init__(self, penalties, weights=None):
+        self.penalties = tuple(penalties)
+        if not self.penalties or not all(isinstance(p, EndPenalty) for p in self.penalties):
+            raise ValueError("penalties must be a non-empty sequence of EndPenalty objects")
+        w = np.ones(len(self.penalties)) if weights is None else np.asarray(weights, float)
+        if w.shape != (len(self.penalties),) or not np.all(np.isfinite(w)) or np.any(w < 0) \
+                or not np.any(w > 0):
+            raise ValueError(f"weights must be {len(self.penalties)} finite numbers >= 0, "
+                             f"not all 0, got {weights!r}")
+        self.weights = w
+
+    @property
+    def satisfies_lemma_5_1(self) -> bool:
+        """Σ α_i >= 1, the weight condition of Lemma 5.1."""
+        return bool(self.weights.sum() >= 1.0)
+
+    def _sum(self, name, theta):
+        return sum(a * getattr(p, name)(theta) for a, p in zip(self.weights, self.penalties))
+
+    def value(self, theta):
+        return self._sum("value", theta)
+
+    def gradient(self, theta):
+        return self._sum("gradient", theta)
+
+    def hessian(self, theta):
+        return self._sum("hessian", theta)
+
+
+@dataclass(frozen=True)
+class EtaRange:
+    """The η with η·r(θ) + F(θ) <= 0 on a grid: [lower, upper] (empty if lower > upper).
+
+    ``theta_lower`` is where the lower bound binds (None if no point bounds η below).
+    """
+
+    lower: float
+    upper: float
+    theta_lower: float | None = None
+
+    @property
+    def feasible(self) -> bool:
+        return self.lower <= self.upper and self.upper > 0
+
+    def contains(self, eta: float) -> bool:
+        return bool(self.feasible and eta > 0 and self.lower <= eta <= self.upper)
+
+
+def admissible_eta(stage_cost, unit_rate, theta=None, atol: float | None = None) -> EtaRange:
+    """η for which (5.12a) holds pointwise: η·r_i + F_i <= 0 for all samples i.
+
+    ``stage_cost`` F_i >= 0 is F along the path; ``unit_rate`` r_i is dE/dθ · g for η = 1.
+    Points with r_i = 0 (e.g. θ = 0 with g(0, 0) = 0) need F_i <= atol (default
+    1e-12 max(1, max F)). The condition is affine in η, so the set is an interval.
+    """
+    F = np.asarray(stage_cost, dtype=float).reshape(-1)
+    r = np.asarray(unit_rate, dtype=float).reshape(-1)
+    if F.shape != r.shape or F.size == 0 or not (np.all(np.isfinite(F))
+                                                  and np.all(np.isfinite(r))):
+        raise ValueError(f"stage_cost and unit_rate must be finite and of one size, "
+                         f"got {F.shape} and {r.shape}")
+    atol = 1e-12 * max(1.0, float(F.max())) if atol is None else float(atol)
+    if F.min() < -atol:
+        raise ValueError(f"stage cost must be >= 0, got min {F.min():.3g}")
+    th = None if theta is None else np.asarray(theta, dtype=float).reshape(-1)
+    lower, upper, theta_lower = 0.0, np.inf, None
+    neg, pos, zero = r < 0, r > 0, r == 0
+    if neg.any():
+        ratio = F[neg] / -r[neg]
+        j = int(np.argmax(ratio))
+        lower = float(ratio[j])
+        theta_lower = None if th is None else float(th[neg][j])
+    if pos.any():
+        upper = float(np.min(-F[pos] / r[pos]))
+    if zero.any() and F[zero].max() > atol:
+        upper = -np.inf
+    return EtaRange(lower, upper, theta_lower)
+
+
+def _weight_matrix(W, n: int, name: str, definite: bool) -> np.ndarray:
+    W = np.asarray(W, dtype=float)
+    W = np.diag(W) if W.ndim == 1 else W
+    if W.shape != (n, n) or not np.all(np.isfinite(W)) or not np.allclose(W, W.T):
+        raise ValueError(f"{name} must be a finite symmetric {n}x{n} matrix (or {n} "
+                         f"diagonal entries), got shape {W.shape}")
+    lam = np.linalg.eigvalsh(W)
+    if (definite and lam.min() <= 0) or lam.min() < -1e-12 * max(1.0, lam.max()):
+        kind = "positive definite" if definite else "positive semidefinite"
+        raise ValueError(f"{name} must be {kind}, smallest eigenvalue {lam.min():.3g}")
+    return W
+
+
+def path_following_stage_cost(path: Path, Q_hat, R, u_offset):
+    """F(x, θ, u, v) = ||(x - p(θ), θ)||²_Q^ + ||(u - ũ, v)||²_R of (5.11), u shifted by ũ.
+
+    Q^ > 0 is (n+1)x(n+1) for the path dimension n, R >= 0 is (nu+1)x(nu+1) with
+    nu = len(ũ) (Section 5.1.4 penalises u - ũ). Returns F, vectorised over leading axes
+    of x (..., n), θ (...), u (..., nu), v (...).
+    """
+    n = path.dim
+    u_offset = np.asarray(u_offset, dtype=float).reshape(-1)
+    Qh = _weight_matrix(Q_hat, n + 1, "Q_hat", definite=True)
+    Rm = _weight_matrix(R, u_offset.size + 1, "R", definite=False)
+
+    def F(x, theta, u, v):
+        th = np.asarray(theta, dtype=float)
+        y = np.concatenate([np.asarray(x, float) - path(th), th[..., None]], axis=-1)
+        w = np.concatenate([np.asarray(u, float) - u_offset,
+                            np.asarray(v, float)[..., None]], axis=-1)
+        return np.einsum("...i,ij,...j->...", y, Qh, y) + np.einsum("...i,ij,...j->...", w, Rm, w)
+
+    return F
+
+
+def _first_order_g(timing_law: TimingLaw, theta, v):
+    """θ' = g(θ, v) of a one-state timing law (5.1)."""
+    if not isinstance(timing_law, TimingLaw) or timing_law.nz != 1:
+        raise ValueError(f"state-space MPFC needs a one-state timing law θ' = g(θ, v), "
+                         f"got {timing_law!r}")
+    return timing_law.f(theta[..., None], v[..., None])[..., 0]
+
+
+@dataclass(frozen=True)
+class PathFollowingProfile:
+    """Exact path following along P on a θ grid: v, θ' = g(θ, v), x = p(θ), u_P, F."""
+
+    theta: np.ndarray
+    v: np.ndarray
+    theta_dot: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    stage_cost: np.ndarray
+
+    def penalty_rate(self, penalty: EndPenalty) -> np.ndarray:
+        """dE/dθ · g(θ, v) along the path (Fig. 5.4)."""
+        return penalty.gradient(self.theta) * self.theta_dot
+
+    def decrease(self, penalty: EndPenalty) -> np.ndarray:
+        """Left-hand side of (5.8) on E = P: dE/dθ · g + F (must be <= 0)."""
+        return self.penalty_rate(penalty) + self.stage_cost
+
+    def satisfies(self, penalty: EndPenalty, atol: float | None = None) -> bool:
+        atol = 1e-12 * max(1.0, float(self.stage_cost.max())) if atol is None else atol
+        return bool(np.all(self.decrease(penalty) <= atol))
+
+    def eta_range(self, k: int) -> EtaRange:
+        """The η for which E_k = η (-1)^k θ^k / k satisfies (5.12a) on the grid."""
+        unit = PowerEndPenalty(1.0, k)
+        return admissible_eta(self.stage_cost, self.penalty_rate(unit), self.theta)
+
+
+def path_following_profile(path: Path, timing_law: TimingLaw, stage_cost, v=0.0,
+                           theta_grid=None, path_inputs=None) -> PathFollowingProfile:
+    """Evaluate u_P, v_P and F along P (Corollary 5.1 i)-ii)).
+
+    ``v`` is a number, an array on the grid or a function v(θ); ``theta_grid`` defaults
+    to 3001 points on the path's domain; ``path_inputs(path, θ, θ')`` gives u_P (default:
+    the car, `car_path_following_inputs`); ``stage_cost(x, θ, u, v)`` is F of (5.11).
+    Raises ValueError where θ' = g(θ, v) <= 0 before the path's end (Corollary 5.1 i)).
+    """
+    path_inputs = car_path_following_inputs if path_inputs is None else path_inputs
+    th = np.linspace(*path.domain, 3001) if theta_grid is None else _theta_array(theta_grid)
+    if th.ndim != 1 or th.size < 2 or np.any(np.diff(th) <= 0):
+        raise ValueError("theta_grid must be a strictly increasing 1-D array of >= 2 points")
+    x = path(th)  # refuses θ outside the path's domain
+    vv = np.asarray(v(th) if callable(v) else v, dtype=float)
+    vv = np.broadcast_to(vv, th.shape).astype(float)
+    if not np.all(np.isfinite(vv)):
+        raise ValueError("v must be finite along the path")
+    g = _first_order_g(timing_law, th, vv)
+    bad = (th < path.domain[1]) & (g <= 0)
+    if bad.any():
+        raise ValueError(f"θ' = g(θ, v) = {g[bad][0]:.3g} <= 0 at θ = {th[bad][0]:.6g}: no "
+                         f"forward motion along the path (Corollary 5.1 i), Assumption 5.2)")
+    u = np.asarray(path_inputs(path, th, g), dtype=float)
+    F = np.asarray(stage_cost(x, th, u, vv), dtype=float)
+    return PathFollowingProfile(th, vv, g, x, u, F)
+
+
+def end_penalty_eta_range(k: int, path: Path, timing_law: TimingLaw, stage_cost, v=0.0,
+                          theta_grid=None, path_inputs=None) -> EtaRange:
+    """The η for which E_k satisfies (5.12a) along P (see `path_following_profile`)."""
+    PowerEndPenalty(1.0, k)  # validates k before any work
+    return path_following_profile(path, timing_law, stage_cost, v, theta_grid,
+                                  path_inputs).eta_range(k)
+
+
+@dataclass(frozen=True)
+class PathFollowingTrajectory:
+    """Exact path following in time: t, θ(t), θ'(t), x = p(θ(t)), u_P(t) (Fig. 5.3)."""
+
+    t: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+
+
+def path_following_trajectory(path: Path, timing_law: LinearTimingLaw, times, v=0.0,
+                              theta0=None, path_inputs=None) -> PathFollowingTrajectory:
+    """θ(t) of θ' = aθ + b v (constant v) from θ0 (default the path's start), and u_P(t)."""
+    path_inputs = car_path_following_inputs if path_inputs is None else path_inputs
+    if not isinstance(timing_law, LinearTimingLaw) or timing_law.nz != 1:
+        raise ValueError(f"need a one-state linear timing law, got {timing_law!r}")
+    t = _theta_array(times).reshape(-1)
+    if np.any(t < 0) or np.any(np.diff(t) < 0):
+        raise ValueError("times must be non-negative and non-decreasing")
+    v = float(v)
+    theta0 = path.domain[0] if theta0 is None else float(theta0)
+    a, b = float(timing_law.A[0, 0]), float(timing_law.B[0, 0])
+    if a == 0.0:
+        th = theta0 + b * v * t
+    else:
+        th_eq = -b * v / a
+        th = th_eq + (theta0 - th_eq) * np.exp(a * t)
+    g = a * th + b * v
+    x = path(th)
+    return PathFollowingTrajectory(t, th, g, x, np.asarray(path_inputs(path, th, g)))
+
+
+# -- The car of Example 4.3 / Section 5.1.4 ---------------------------------------------------
+
+def car_path_following_inputs(path: Path, theta, theta_dot) -> np.ndarray:
+    """Exact path-following inputs of the car (4.61) along the planar part (p1, p2) of P.
+
+    u1 = θ' |(p1', p2')|, u2 = arctan κ, κ = (p1' p2'' - p2' p1'') / |(p1', p2')|^3, heading
+    x3 = atan2(p2', p1'). For p = (θ, ρ(θ), ...) this is Example 4.3:
+    u1 = θ' sqrt(1 + ρ'^2), u2 = arctan((1 + ρ'^2)^(-3/2) ρ''). Returns (..., 2) = (u1, u2).
+    """
+    if path.dim < 2:
+        raise ValueError(f"the car needs a planar path, got dimension {path.dim}")
+    d = path.derivatives(theta, 2)  # refuses θ outside the domain
+    d1, d2 = d[1][..., :2], d[2][..., :2]
+    speed = np.hypot(d1[..., 0], d1[..., 1])
+    kappa = (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / speed**3
+    theta_dot = np.asarray(theta_dot, dtype=float)
+    if not np.all(np.isfinite(theta_dot)):
+        raise ValueError("theta_dot must be finite")
+    u1 = theta_dot * speed
+    return np.stack(np.broadcast_arrays(u1, np.arctan(kappa)), axis=-1)
+
+
+def car_input_offset(path: Path | None = None) -> np.ndarray:
+    """ũ = (0, u2_P(0)) of Section 5.1.4: the steering that holds the end of P, ≈ (0, -0.0288)."""
+    path = car_path() if path is None else path
+    return np.array([0.0, car_path_following_inputs(path, path.domain[1], 0.0)[1]])
+
+
+CAR_Q_HAT = 8.0 * np.diag([1e4, 1e5, 1e4, 1.0 / 16.0])
+"""Q^ of Section 5.1.4 on (x - p(θ), θ): q^ = 8/16 = 0.5 on θ."""
+CAR_R = np.diag([10.0, 10.0, 1.0])
+"""R of Section 5.1.4 on (u - ũ, v)."""
+CAR_Q_HAT.setflags(write=False)
+CAR_R.setflags(write=False)
+
+
+def car_stage_cost(path: Path | None = None, Q_hat=CAR_Q_HAT, R=CAR_R):
+    """F of (5.11) for the car with ũ from `car_input_offset` (Section 5.1.4)."""
+    path = car_path() if path is None else path
+    return path_following_stage_cost(path, Q_hat, R, car_input_offset(path))
+
+
+def car_example_profile(v=0.0, theta_grid=None, Q_hat=CAR_Q_HAT, R=CAR_R,
+                        lam: float = 1e-3) -> PathFollowingProfile:
+    """Exact path following of the car along (5.14) with θ' = -λθ + v.
+
+    λ = +1e-3, not the -1e-3 printed in 5.1.4 (EXAMPLES.md errata: Assumption 5.2 and
+    Fig. 5.3 need θ' = -λθ > 0 for v = 0).
+    """
+    path = car_path()
+    return path_following_profile(path, FirstOrderTimingLaw(lam), car_stage_cost(path, Q_hat, R),
+                                  v, theta_grid)
+
+
+def car_fig_5_3_data(times, v=0.0, lam: float = 1e-3) -> PathFollowingTrajectory:
+    """Fig. 5.3: u1_P(t), u2_P(t) along (5.14) for v = 0, θ(t) = θ0 e^(-λt), θ0 = -30."""
+    return path_following_trajectory(car_path(), FirstOrderTimingLaw(lam), times, v)
+
+
+def car_fig_5_4_data(penalties=None, theta_grid=None, Q_hat=CAR_Q_HAT, R=CAR_R,
+                     lam: float = 1e-3):
+    """Fig. 5.4: (θ, F along P, dE/dθ·g(θ, 0) for each penalty, shape (len, M)).
+
+    Default penalties: the thesis's E1 = -1900 θ (η = 1900, k = 1) and
+    E2 = (450/2) θ² (η = 450, k = 2).
+    """
+    if penalties is None:
+        penalties = (PowerEndPenalty(1900.0, 1), PowerEndPenalty(450.0, 2))
+    prof = car_example_profile(0.0, theta_grid, Q_hat, R, lam)
+    return prof.theta, prof.stage_cost, np.array([prof.penalty_rate(p) for p in penalties])
+
+
+# -- Tracking NMPC, Section 3.5.4 -------------------------------------------------------------
+
+def _spd_stack(P, n: int | None, name: str) -> np.ndarray:
+    P = np.asarray(P, dtype=float)
+    if P.ndim < 2 or P.shape[-1] != P.shape[-2] or (n is not None and P.shape[-1] != n):
+        raise ValueError(f"{name} must be square matrices, got shape {P.shape}")
+    if not np.all(np.isfinite(P)) or not np.allclose(P, np.swapaxes(P, -1, -2),
+                                                     atol=1e-10 * (1 + np.abs(P).max())):
+        raise ValueError(f"{name} must be finite and symmetric")
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+class LevelSetEndPenalty:
+    """The time-dependent end penalty E(t) of (3.45) on a grid 0 = t_0 < ... < t_M = T.
+
+        E(t) = ∫_t^T α β dτ + α(T) β / (2γ)         t in [0, T)            (3.45a)
+               α(T) β / (2γ) e^(-2γ(t-T))            t >= T
+        α(t) = π~²(t) ||S^-1(t)||² ||Q_F + K^T R_F K|| + α^,  S = (P + I)^(1/2)  (3.45b)
+        β = sup ||P|| + 1,   γ = λ_min(S^-1(T) Q~ S^-1(T)) / (2β)               (3.45c-d)
+
+    ``P`` (M+1, n, n), ``K`` (M+1, nu, n), ``pi_tilde`` (M+1,) > 0 from (3.44), weights
+    Q_F, R_F of the stage cost, Q~ of (3.29). α is linear between grid points, so the
+    integral and Ė = -α β (3.47) are exact for it. 2-norms throughout.
+    """
+
+    def __init__(self, times, pi_tilde, P, K, Q_F, R_F, Q_tilde, alpha_hat: float = 0.0):
+        t = np.asarray(times, dtype=float).reshape(-1)
+        if t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise ValueError("times must be finite, strictly increasing, >= 2 points")
+        P = _spd_stack(P, None, "P")
+        n, m = P.shape[-1], t.size
+        K = np.asarray(K, dtype=float)
+        pi = np.asarray(pi_tilde, dtype=float).reshape(-1)
+        if P.shape != (m, n, n) or K.ndim != 3 or K.shape[0] != m or K.shape[2] != n:
+            raise ValueError(f"need P ({m}, {n}, {n}) and K ({m}, nu, {n}), got {P.shape}, "
+                             f"{K.shape}")
+        if pi.shape != (m,) or not np.all(np.isfinite(pi)) or np.any(pi <= 0):
+            raise ValueError(f"pi_tilde must be {m} positive finite numbers")
+        Q_F = _weight_matrix(Q_F, n, "Q_F", definite=True)
+        R_F = _weight_matrix(R_F, K.shape[1], "R_F", definite=True)
+        Q_tilde = _weight_matrix(Q_tilde, n, "Q_tilde", definite=True)
+        alpha_hat = float(alpha_hat)
+        if not (np.isfinite(alpha_hat) and alpha_hat >= 0):
+            raise ValueError(f"alpha_hat must be >= 0 and finite, got {alpha_hat}")
+        lam_S, V = np.linalg.eigh(P + np.eye(n))
+        if lam_S.min() <= 0:
+            raise ValueError("P(t) + I must be positive definite")
+        cost = Q_F + np.swapaxes(K, 1, 2) @ R_F @ K
+        self.alpha = pi**2 / lam_S[:, 0] * np.linalg.eigvalsh(cost)[:, -1] + alpha_hat
+        self.beta = float(np.linalg.norm(P, 2, axis=(1, 2)).max() + 1.0)
+        S_inv_T = (V[-1] / np.sqrt(lam_S[-1])) @ V[-1].T
+        self.gamma = float(np.linalg.eigvalsh(S_inv_T @ Q_tilde @ S_inv_T)[0] / (2 * self.beta))
+        self.times, self.T, self.alpha_hat = t, float(t[-1]), alpha_hat
+        tail = np.diff(t) * 0.5 * (self.alpha[1:] + self.alpha[:-1]) * self.beta
+        self._integral = np.r_[np.cumsum(tail[::-1])[::-1], 0.0]  # ∫_{t_i}^T α β
+        self.end_value = float(self.alpha[-1] * self.beta / (2 * self.gamma))
+
+    def _check_t(self, t):
+        t = np.asarray(t, dtype=float)
+        if not np.all(np.isfinite(t)) or np.any(t < self.times[0]):
+            raise ValueError(f"t must be finite and >= {self.times[0]}, got {t!r}")
+        return t
+
+    def alpha_at(self, t) -> np.ndarray:
+        """α(t), linear between grid points, α(T) for t >= T."""
+        return np.interp(self._check_t(t), self.times, self.alpha)
+
+    def __call__(self, t) -> np.ndarray:
+        t = self._check_t(t)
+        tc = np.minimum(t, self.T)
+        i = np.clip(np.searchsorted(self.times, tc, side="right") - 1, 0, self.times.size - 2)
+        a_t = np.interp(tc, self.times, self.alpha)
+        inside = (self.times[i + 1] - tc) * 0.5 * (a_t + self.alpha[i + 1]) * self.beta
+        before = inside + self._integral[i + 1] + self.end_value
+        after = self.end_value * np.exp(-2 * self.gamma * (t - self.T))
+        return np.where(t < self.T, before, after)
+
+    def derivative(self, t) -> np.ndarray:
+        """Ė(t) of (3.47): -α(t) β before T, -α(T) β e^(-2γ(t-T)) after."""
+        t = self._check_t(t)
+        a = np.interp(t, self.times, self.alpha) * self.beta
+        return np.where(t < self.T, -a, -a * np.exp(-2 * self.gamma * (t - self.T)))
+
+    def as_terminal_cost(self, t: float, nx: int) -> TerminalCost:
+        """E(t) at the end time t = t_k + T_p as a constant `TerminalCost` on a state of size nx.
+
+        It does not depend on the inputs, so it may be dropped from the OCP (Lemma 3.5).
+        """
+        value = float(self(float(t)))
+        return TerminalCost(lambda x: (value, np.zeros(nx), np.zeros((nx, nx))))
+
+
+def quadratic_tracking_end_penalty(P, eta: float, x_ref=None) -> TerminalCost:
+    """Ẽ(t, e) = η e^T (P(t) + I) e (3.50) with e = x - x_r(t) at t = t_k + T_p.
+
+    ``P`` is P(t_k + T_p) from the RDE (3.21) (symmetric, P + I > 0), η >= 0, ``x_ref`` is
+    x_r(t_k + T_p) (default 0: x is the tracking error itself).
+    """
+    P = _spd_stack(P, None, "P")
+    if P.ndim != 2:
+        raise ValueError(f"P must be one n x n matrix, got shape {P.shape}")
+    n = P.shape[0]
+    W = P + np.eye(n)
+    if np.linalg.eigvalsh(W)[0] <= 0:
+        raise ValueError("P + I must be positive definite (3.25)")
+    eta = float(eta)
+    if not (np.isfinite(eta) and eta >= 0):
+        raise ValueError(f"eta must be >= 0 and finite (3.50), got {eta!r}")
+    x_ref = np.zeros(n) if x_ref is None else np.asarray(x_ref, dtype=float).reshape(-1)
+    if x_ref.shape != (n,) or not np.all(np.isfinite(x_ref)):
+        raise ValueError(f"x_ref must be {n} finite numbers")
+    H = 2.0 * eta * W
+
+    def fun(x):
+        x = np.asarray(x, dtype=float)
+        if x.shape[-1:] != (n,):
+            raise ValueError(f"terminal state must have {n} entries, got shape {x.shape}")
+        e = x - x_ref
+        g = e @ H  # H symmetric
+        return 0.5 * np.einsum("...i,...i->...", g, e), g, np.broadcast_to(H, x.shape + (n,)).copy()
+
+    return TerminalCost(fun)

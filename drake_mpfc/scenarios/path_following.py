@@ -1,0 +1,121 @@
+"""Wiring and metrics shared by the path-following scenarios (car, robot, ship).
+
+The closed loop of (5.17): plant and timing law side by side, the MPFC measuring
+both; loggers for the plant state, the path state, u and v, and the decisions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from drake_mpfc.controllers.decision_log import DecisionLogger
+from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.timing import TimingLawSystem
+
+from .base import solver_summary
+
+
+@dataclass
+class LoopHandles:
+    """What `add_path_following_loop` added; loggers are read after a simulation."""
+
+    controller: MPFC
+    timing: TimingLawSystem
+    state_log: object
+    path_state_log: object
+    control_log: object
+    virtual_input_log: object
+    decisions: DecisionLogger
+
+
+def add_path_following_loop(builder: DiagramBuilder, state_port, control_port,
+                            controller: MPFC, z0, log_period: float) -> LoopHandles:
+    """Add the timing law, the controller and loggers, and close the loop.
+
+    ``state_port`` is the plant's state output, ``control_port`` its control input.
+    """
+    controller = builder.AddNamedSystem("mpfc", controller)
+    timing = builder.AddNamedSystem("timing_law",
+                                    TimingLawSystem(controller.problem.timing, z0))
+    builder.Connect(state_port, controller.get_estimated_state_input_port())
+    builder.Connect(timing.get_z_output_port(), controller.get_path_state_input_port())
+    builder.Connect(controller.get_control_output_port(), control_port)
+    builder.Connect(controller.get_virtual_input_output_port(), timing.get_v_input_port())
+    decisions = builder.AddNamedSystem("decision_log", DecisionLogger(controller.period))
+    builder.Connect(controller.get_predicted_trajectory_output_port(),
+                    decisions.get_decision_input_port())
+    logs = [LogVectorOutput(port, builder, log_period) for port in (
+        state_port, timing.get_z_output_port(), controller.get_control_output_port(),
+        controller.get_virtual_input_output_port())]
+    for log, name in zip(logs, ("state_log", "path_state_log", "control_log", "v_log")):
+        log.set_name(name)
+    return LoopHandles(controller, timing, *logs, decisions)
+
+
+def collect_logs(handles: LoopHandles, context) -> dict[str, np.ndarray]:
+    """Time series of the loop (time along axis 0) and the per-sample decisions."""
+    def read(log):
+        data = log.FindLog(context)
+        return data.sample_times(), data.data().T
+
+    t, x = read(handles.state_log)
+    _, z = read(handles.path_state_log)
+    _, u = read(handles.control_log)
+    _, v = read(handles.virtual_input_log)
+    ds = handles.decisions.decisions
+    return {
+        "t": t, "x": x, "z": z, "u": u, "v": v,
+        "sample_t": np.array([d.t for d in ds]),
+        "sample_u": np.array([d.u for d in ds]),
+        "sample_v": np.array([d.v for d in ds]),
+        "sample_z": np.array([d.x_pred[0, handles.controller.nx:] for d in ds]),
+        "sample_x": np.array([d.x_pred[0, :handles.controller.nx] for d in ds]),
+        "solve_ms": np.array([1e3 * d.status.solve_time for d in ds]),
+        "iterations": np.array([d.status.iterations for d in ds]),
+        "kkt": np.array([d.status.kkt_residual for d in ds]),
+        "objective": np.array([d.solution.objective if d.solution else np.nan for d in ds]),
+        "success": np.array([d.status.success for d in ds]),
+        "converged": np.array([d.status.message == "converged" for d in ds]),
+        "fallback": np.array([d.status.fallback for d in ds]),
+        "branch_offset": (ds[0].memory.get("offset", np.zeros(handles.controller.nx))
+                          if ds else np.zeros(handles.controller.nx)),
+    }
+
+
+def path_following_metrics(name: str, controller: MPFC, logs: dict,
+                           end_tolerance: float = 0.01) -> dict:
+    """The metrics every path-following run reports (see the CLI's metrics.json).
+
+    The path error is measured on the branch of the angles the controller chose.
+    """
+    pb = controller.problem
+    C = pb.output_constant_jacobian
+    th = logs["z"][:, 0]
+    y = (logs["x"] + logs["branch_offset"]) @ C.T
+    e = np.linalg.norm(y - pb.path(np.clip(th, *pb.path.domain)), axis=1)
+    theta_dot = pb.timing.f(logs["z"], logs["v"])[:, 0]
+    reached = np.flatnonzero(th >= pb.path.domain[1] - end_tolerance)
+    u, v = logs["sample_u"], logs["sample_v"][:, 0]
+    input_violation = max(
+        float(np.max(pb.plant.input_bounds.violation(u), initial=0.0)),
+        float(np.max(np.maximum(pb.v_bounds[0] - v, v - pb.v_bounds[1]), initial=0.0)))
+    statuses = [{"success": bool(s), "fallback": bool(f), "solve_time": 1e-3 * ms,
+                 "iterations": int(i)} for s, f, ms, i in zip(
+                     logs["success"], logs["fallback"], logs["solve_ms"], logs["iterations"])]
+    return {
+        "scenario": name,
+        "sim_time": float(logs["t"][-1]),
+        "final_path_error": float(e[-1]),
+        "theta_final": float(th[-1]),
+        "path_end_time": float(logs["t"][reached[0]]) if reached.size else None,
+        "min_theta_dot": float(np.min(theta_dot)),
+        "max_input_violation": input_violation,
+        "max_state_violation": float(np.max(pb.plant.state_bounds.violation(logs["x"]),
+                                            initial=0.0)),
+        "solver": {**solver_summary(statuses),
+                   "unconverged": int(np.sum(~logs["converged"] & logs["success"]))},
+    }

@@ -11,6 +11,7 @@ with ρ'(θ) (the car path (5.14)) is evaluated with one extra order.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from math import factorial
 
 import numpy as np
@@ -53,15 +54,13 @@ class Jet:
 
     def derivatives(self) -> np.ndarray:
         """f, f', ..., f^(K) at θ, shape (K+1, *shape)."""
-        k = np.array([factorial(i) for i in range(self.order + 1)], dtype=float)
-        return self.c * k.reshape((-1,) + (1,) * (self.c.ndim - 1))
+        return self.c * _factorials(len(self.c), self.c.ndim)
 
     def derivative(self) -> Jet:
         """The jet of f' (order K-1)."""
         if self.order < 1:
             raise ValueError("the derivative of an order-0 jet is unknown")
-        k = np.arange(1, self.order + 1, dtype=float).reshape((-1,) + (1,) * len(self.shape))
-        return Jet(k * self.c[1:])
+        return Jet(self.c[1:] * _k(len(self.c), self.c.ndim)[1:])
 
     def __getitem__(self, key) -> Jet:
         key = key if isinstance(key, tuple) else (key,)
@@ -122,90 +121,155 @@ def derivative(x) -> Jet | float:
     return x.derivative() if isinstance(x, Jet) else 0.0 * np.asarray(x, dtype=float)
 
 
-def _pair(a, b) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficient arrays of a and b at their common order, trailing shapes made broadcastable."""
-    orders = [x.order for x in (a, b) if isinstance(x, Jet)]
-    order = min(orders)
-    out = []
-    for x in (a, b):
-        if isinstance(x, Jet):
-            out.append(x.c[: order + 1])
-        else:
-            v = np.asarray(x, dtype=float)
-            if v.dtype == object:
-                raise TypeError("a jet cannot be combined with an object array")
-            c = np.zeros((order + 1, *v.shape))
-            c[0] = v
-            out.append(c)
-    nd = max(c.ndim for c in out)
-    return tuple(c.reshape(c.shape[:1] + (1,) * (nd - c.ndim) + c.shape[1:]) for c in out)
+# Small arrays: the cost is the number of numpy calls, so every recurrence below makes O(1)
+# calls per order (one `vecdot` over the past coefficients) and none per point θ.
 
 
-def _add(a, b):
-    x, y = _pair(a, b)
-    return Jet(x + y)
+@lru_cache
+def _k(n: int, ndim: int) -> np.ndarray:
+    """0, 1, ..., n-1 as a column broadcasting against coefficients with ndim axes."""
+    k = np.arange(float(n)).reshape((n,) + (1,) * (ndim - 1))
+    k.flags.writeable = False
+    return k
 
 
-def _sub(a, b):
-    x, y = _pair(a, b)
-    return Jet(x - y)
-
-
-def _cmul(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Cauchy product (x y)_k = ∑_{j≤k} x_j y_{k-j}."""
-    x, y = np.broadcast_arrays(x, y)
-    return np.stack([sum(x[j] * y[k - j] for j in range(k + 1)) for k in range(len(x))])
-
-
-def _cdiv(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """(x / y)_k = (x_k - ∑_{1≤j≤k} y_j q_{k-j}) / y_0."""
-    x, y = np.broadcast_arrays(x, y)
-    q = np.empty_like(x)
-    for k in range(len(x)):
-        q[k] = (x[k] - sum(y[j] * q[k - j] for j in range(1, k + 1))) / y[0]
-    return q
-
-
-def _mul(a, b):
-    return Jet(_cmul(*_pair(a, b)))
-
-
-def _div(a, b):
-    return Jet(_cdiv(*_pair(a, b)))
-
-
-def _integrate(a: np.ndarray, h: np.ndarray, f0: np.ndarray) -> np.ndarray:
-    """Coefficients of f with f(0) = f0 and f' = h a' (k f_k = ∑_{1≤j≤k} j a_j h_{k-j})."""
-    f = np.empty_like(a)
-    f[0] = f0
-    for k in range(1, len(a)):
-        f[k] = sum(j * a[j] * h[k - j] for j in range(1, k + 1)) / k
+@lru_cache
+def _factorials(n: int, ndim: int) -> np.ndarray:
+    f = np.array([factorial(i) for i in range(n)], dtype=float).reshape(_k(n, ndim).shape)
+    f.flags.writeable = False
     return f
 
 
-def _exp(a):
-    a = a.c
-    e = np.empty_like(a)
-    e[0] = np.exp(a[0])
+@lru_cache
+def _cauchy_pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j) with i + j = k for k = 0..n-1 in order, and where each k starts."""
+    i = np.concatenate([np.arange(k + 1) for k in range(n)])
+    j = np.concatenate([np.arange(k, -1, -1) for k in range(n)])
+    return i, j, np.cumsum([0] + list(range(1, n)))
+
+
+def _vecdot(x: np.ndarray, y: np.ndarray, out=None) -> np.ndarray:
+    """∑_j x_j y_j over the order axis (x real, or conjugated: numpy's vecdot conjugates x)."""
+    return np.vecdot(x, y, axis=0, out=out)
+
+
+def _const(v):
+    """A non-jet operand as a float or a float array (object arrays raise TypeError)."""
+    return v if isinstance(v, float) else np.asarray(v, dtype=float)
+
+
+def _lift(c: np.ndarray, v) -> np.ndarray:
+    """Coefficients c (K+1, *shape) with axes added so that c[k] broadcasts against v."""
+    extra = np.ndim(v) + 1 - c.ndim
+    return c.reshape(c.shape[:1] + (1,) * extra + c.shape[1:]) if extra > 0 else c
+
+
+def _common(a: Jet, b: Jet) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients of two jets at their common order, trailing shapes made broadcastable."""
+    n = min(len(a.c), len(b.c))
+    x, y = a.c[:n], b.c[:n]
+    return (_lift(x, y[0]), _lift(y, x[0])) if x.ndim != y.ndim else (x, y)
+
+
+def _add(a, b):
+    if isinstance(a, Jet) and isinstance(b, Jet):
+        x, y = _common(a, b)
+        return Jet(x + y)
+    if not isinstance(a, Jet):
+        a, b = b, a
+    v = _const(b)
+    x = _lift(a.c, v)
+    if np.ndim(v) == 0:
+        c = x.copy()
+    else:
+        c = np.empty((len(x), *np.broadcast_shapes(x.shape[1:], v.shape)))
+        c[...] = x
+    c[0] += v  # a constant only moves the value
+    return Jet(c)
+
+
+def _sub(a, b):
+    return _add(a, -b if isinstance(b, Jet) else -_const(b))
+
+
+def _mul(a, b):
+    if isinstance(a, Jet) and isinstance(b, Jet):
+        return Jet(_cmul(*_common(a, b)))
+    if not isinstance(a, Jet):
+        a, b = b, a
+    v = _const(b)
+    return Jet(_lift(a.c, v) * v)
+
+
+def _div(a, b):
+    if isinstance(b, Jet):
+        if isinstance(a, Jet):
+            return Jet(_cdiv(*_common(a, b)))
+        v = _const(a)
+        return Jet(_lift(_cdiv(None, b.c), v) * v)
+    v = _const(b)
+    return Jet(_lift(a.c, v) / v)
+
+
+def _cmul(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Cauchy product (x y)_k = ∑_{j≤k} x_j y_{k-j}: the needed products at once, summed per k."""
+    i, j, starts = _cauchy_pairs(len(x))
+    return np.add.reduceat(x[i] * y[j], starts, axis=0)
+
+
+def _cdiv(x: np.ndarray | None, y: np.ndarray) -> np.ndarray:
+    """(x / y)_k = (x_k - ∑_{1≤j≤k} y_j q_{k-j}) / y_0; x = None stands for 1."""
+    ys = y / y[0]
+    if x is None:
+        q = np.zeros(y.shape)
+        q[0] = 1.0 / y[0]
+    else:
+        q = x / y[0]
+    for k in range(1, len(q)):
+        q[k] -= _vecdot(ys[1 : k + 1], q[k - 1 :: -1])
+    return q
+
+
+def _exponential(a: np.ndarray, f0, factor=1.0) -> np.ndarray:
+    """f with f(0) = f0 and f' = factor a' f, i.e. k f_k = factor ∑_{1≤j≤k} j a_j f_{k-j}."""
+    ja = a * _k(len(a), a.ndim)
+    f = np.empty(a.shape, dtype=np.result_type(f0, factor))
+    f[0] = f0
     for k in range(1, len(a)):
-        e[k] = sum(j * a[j] * e[k - j] for j in range(1, k + 1)) / k
-    return Jet(e)
+        np.multiply(_vecdot(ja[1 : k + 1], f[k - 1 :: -1]), factor / k, out=f[k, ...])
+    return f
+
+
+def _logarithm(a: np.ndarray, w) -> np.ndarray:
+    """m_k = k l_k (k ≥ 1; m_0 unset) of l = log b, b_k = s a_k for k ≥ 1, w = s / b_0.
+
+    From b l' = b': m_k = w (k a_k - ∑_{1≤j<k} a_{k-j} m_j); s = 1 gives log a, s = i
+    gives log(1 + i a) = log sqrt(1 + a²) + i arctan a.
+    """
+    wa = a * w
+    m = wa * _k(len(a), a.ndim)
+    wa = np.conj(wa)  # vecdot conjugates its first argument
+    for k in range(2, len(a)):
+        m[k] -= _vecdot(wa[k - 1 : 0 : -1], m[1:k])
+    return m
+
+
+def _exp(a):
+    return Jet(_exponential(a.c, np.exp(a.c[0])))
 
 
 def _log(a):
     a = a.c
-    one = np.zeros_like(a)
-    one[0] = 1.0
-    return Jet(_integrate(a, _cdiv(one, a), np.log(a[0])))
+    m = _logarithm(a, 1.0 / a[0])
+    m[1:] /= _k(len(a), a.ndim)[1:]
+    m[0] = np.log(a[0])
+    return Jet(m)
 
 
 def _sincos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    s, c = np.empty_like(a), np.empty_like(a)
-    s[0], c[0] = np.sin(a[0]), np.cos(a[0])
-    for k in range(1, len(a)):
-        s[k] = sum(j * a[j] * c[k - j] for j in range(1, k + 1)) / k
-        c[k] = -sum(j * a[j] * s[k - j] for j in range(1, k + 1)) / k
-    return s, c
+    """sin a and cos a as the imaginary and real parts of e^{i a}: z' = i a' z."""
+    z = _exponential(a, np.cos(a[0]) + 1j * np.sin(a[0]), 1j)
+    return z.imag.copy(), z.real.copy()
 
 
 def _sin(a):
@@ -217,23 +281,24 @@ def _cos(a):
 
 
 def _tan(a):
-    s, c = _sincos(a.c)
-    return Jet(_cdiv(s, c))
+    return Jet(_cdiv(*_sincos(a.c)))
 
 
 def _arctan(a):
     a = a.c
-    one = np.zeros_like(a)
-    one[0] = 1.0
-    return Jet(_integrate(a, _cdiv(one, one + _cmul(a, a)), np.arctan(a[0])))
+    m = _logarithm(a, 1j / (1.0 + 1j * a[0])).imag  # arctan a = Im log(1 + i a)
+    m[1:] /= _k(len(a), a.ndim)[1:]
+    m[0] = np.arctan(a[0])
+    return Jet(m)
 
 
 def _sqrt(a):
     a = a.c
-    s = np.empty_like(a)
+    s = np.empty(a.shape)
     s[0] = np.sqrt(a[0])
-    for k in range(1, len(a)):
-        s[k] = (a[k] - sum(s[j] * s[k - j] for j in range(1, k))) / (2.0 * s[0])
+    h = 0.5 / s[0]
+    for k in range(1, len(a)):  # 2 s_0 s_k = a_k - ∑_{1≤j<k} s_j s_{k-j}
+        s[k] = (a[k] - _vecdot(s[1:k], s[k - 1 : 0 : -1])) * h
     return Jet(s)
 
 
@@ -247,21 +312,24 @@ def _abs(a):
 
 def _power(a, b):
     if isinstance(b, Jet):  # a^b = exp(b log a)
-        return _exp(_mul(b, _log(a) if isinstance(a, Jet) else np.log(np.asarray(a, float))))
-    r = np.asarray(b, dtype=float)
-    if r.ndim == 0 and float(r).is_integer() and 0 <= r <= 64:  # exact, also where a = 0
+        return _exp(_mul(b, _log(a) if isinstance(a, Jet) else np.log(_const(a))))
+    r = _const(b)
+    if np.ndim(r) == 0 and float(r).is_integer() and 0 <= r <= 64:  # exact, also where a = 0
         n, result, base = int(r), 1.0, a
         while n:
             if n & 1:
                 result = _mul(base, result)
-            base, n = _mul(base, base), n >> 1
+            n >>= 1
+            if n:
+                base = _mul(base, base)
         return result if isinstance(result, Jet) else _add(0.0 * a, 1.0)
-    x, r = _pair(a, r)
-    r = r[0]
-    p = np.empty(np.broadcast_shapes(x.shape, r.shape))
+    x = _lift(a.c, r)
+    j = _k(len(x), x.ndim)
+    p = np.empty((len(x), *np.broadcast_shapes(x.shape[1:], np.shape(r))))
     p[0] = x[0] ** r
     for k in range(1, len(x)):  # x_0 k p_k = ∑_{1≤j≤k} (r j - (k - j)) x_j p_{k-j}
-        p[k] = sum((r * j - (k - j)) * x[j] * p[k - j] for j in range(1, k + 1)) / (k * x[0])
+        w = (r * j[1 : k + 1] - j[k - 1 :: -1]) * x[1 : k + 1]
+        p[k] = _vecdot(w, p[k - 1 :: -1]) / (k * x[0])
     return Jet(p)
 
 

@@ -14,7 +14,7 @@ from numbers import Integral
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from drake_mpfc.jets import SUPPORTED_UFUNCS, Jet, derivative
+from drake_mpfc.jets import SUPPORTED_UFUNCS, Jet, _factorials, derivative
 
 __all__ = [
     "Path",
@@ -26,6 +26,10 @@ __all__ = [
     "vdv_path_p1",
     "vdv_path_p2",
 ]
+
+
+_MEMO_SIZE = 8  # results remembered per path
+_MEMO_POINTS = 256  # ... for θ arrays of at most this many points
 
 
 class Path:
@@ -47,11 +51,12 @@ class Path:
     def _derivatives(self, theta: np.ndarray, order: int) -> np.ndarray:
         raise NotImplementedError
 
-    def _check_theta(self, theta) -> np.ndarray:
-        th = np.asarray(theta, dtype=float)
+    def _check_theta(self, th: np.ndarray) -> np.ndarray:
+        theta0, theta1 = self.domain
+        if th.size and theta0 <= th.min() and th.max() <= theta1:  # the common case, cheaply
+            return th
         if np.isnan(th).any():
             raise ValueError(f"theta is NaN (path {self.name!r}, domain {self.domain})")
-        theta0, theta1 = self.domain
         tol = 1e-9 * (1.0 + np.abs(th))
         bad = (th < theta0 - tol) | (th > theta1 + tol) | np.isinf(th)
         if bad.any():
@@ -62,10 +67,25 @@ class Path:
         return np.clip(th, theta0, theta1)
 
     def derivatives(self, theta, order: int) -> np.ndarray:
-        """p, p', ..., p^(order) at θ: shape (order+1, *np.shape(theta), n); exact, not FD."""
+        """p, p', ..., p^(order) at θ: shape (order+1, *np.shape(theta), n); exact, not FD.
+
+        The last few results for small θ arrays are remembered (an SQP iteration asks several
+        times for the same nodes); each call returns a fresh array.
+        """
         if isinstance(order, bool) or not isinstance(order, Integral) or order < 0:
             raise ValueError(f"order must be an integer >= 0, got {order!r}")
-        return self._derivatives(self._check_theta(theta), int(order))
+        th = np.asarray(theta, dtype=float)
+        if th.size > _MEMO_POINTS:
+            return self._derivatives(self._check_theta(th), int(order))
+        key = (th.shape, th.tobytes())
+        memo = self.__dict__.setdefault("_memo", {})
+        d = memo.pop(key, None)
+        if d is None or len(d) <= order:
+            d = self._derivatives(self._check_theta(th), int(order))
+        memo[key] = d  # most recent last
+        if len(memo) > _MEMO_SIZE:
+            del memo[next(iter(memo))]
+        return d[: order + 1].copy()
 
     def __call__(self, theta) -> np.ndarray:
         """p(θ), shape (*np.shape(theta), n)."""
@@ -199,14 +219,14 @@ class FunctionPath(Path):
         return list(comps)
 
     def _derivatives(self, theta, order):
-        shape = theta.shape
-        out = np.zeros((order + 1, *shape, self.dim))
+        out = np.empty((order + 1, *theta.shape, self.dim))
         for i, c in enumerate(self._evaluate(theta, order + self._lost)):
             if isinstance(c, Jet):
-                d = c.derivatives()[: order + 1]
-                out[..., i] = np.broadcast_to(d, (order + 1, *shape))
+                out[..., i] = c.c[: order + 1]  # normalised Taylor coefficients p^(k) / k!
             else:
-                out[0, ..., i] = np.broadcast_to(np.asarray(c, dtype=float), shape)
+                out[0, ..., i] = c
+                out[1:, ..., i] = 0.0
+        out *= _factorials(order + 1, out.ndim)
         return out
 
 

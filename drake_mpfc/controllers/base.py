@@ -103,6 +103,8 @@ class SampledDataController(LeafSystem):
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"sampling period δ must be positive, got {period}")
         self.period, self.nx, self.nu, self.nz, self.nv = float(period), nx, nu, nz, nv
+        self.prediction_grid = (1, self.period)
+        """(N, h) of the predictions; subclasses set their OCP's grid."""
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", nx)
         self._path_state = self.DeclareVectorInputPort("path_state", nz) if nz else None
         self._decision_index = self.DeclareAbstractState(AbstractValue.Make(_NO_DECISION))
@@ -159,7 +161,9 @@ class SampledDataController(LeafSystem):
         start = time.perf_counter()
         try:
             decision = self._solve(float(t), x, z, previous)
-            failure = None if decision.status.success else decision.status.message
+            # A subclass may return its own fallback (status.fallback set); keep it.
+            ok = decision.status.success or decision.status.fallback
+            failure = None if ok else decision.status.message
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as err:
             decision, failure = None, f"{type(err).__name__}: {err}"
         if failure is None:
@@ -178,10 +182,10 @@ class SampledDataController(LeafSystem):
                            x_pred=x_pred, u_pred=u_pred, status=status, solution=None)
         w = np.asarray(self._fallback_input(t, x, z), dtype=float)
         status = SolverStatus(False, True, iterations, kkt, elapsed, f"{message}; terminal law")
-        N = 1
+        N, step = self.prediction_grid
         return Decision(t=t, u=w[: self.nu], v=w[self.nu:],
-                        x_pred=np.tile(np.r_[x, z], (N + 1, 1)), u_pred=w[None, :],
-                        step=self.period, status=status, memory=self._initial_memory(x, z))
+                        x_pred=np.tile(np.r_[x, z], (N + 1, 1)), u_pred=np.tile(w, (N, 1)),
+                        step=step, status=status, memory=self._initial_memory(x, z))
 
     @staticmethod
     def _check(w, n, name):

@@ -23,10 +23,11 @@ import numpy as np
 
 from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost, _check_psd
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
+from drake_mpfc.ocp.shooting import simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 from drake_mpfc.paths import Path
 from drake_mpfc.plants.base import Box, PlantModel
-from drake_mpfc.timing import IntegratorChainTimingLaw, TimingLaw
+from drake_mpfc.timing import FirstOrderTimingLaw, IntegratorChainTimingLaw, TimingLaw
 
 from .base import Decision, SampledDataController, usable
 from .status import SolverStatus
@@ -116,12 +117,28 @@ class MPFCProblem:
         if not np.allclose(C, C[0]):
             raise ValueError("MPFC needs a linear output map y = C x")
         self.output_constant_jacobian = C[0]
+        if isinstance(self.timing, FirstOrderTimingLaw):
+            self._check_state_space_assumptions()
         for i in self.periodic_states:
             if not 0 <= i < pl.nx:
                 raise ValueError(f"periodic state index {i} out of range")
         if not (isinstance(self.terminal, (ZeroPathTerminal, EllipsoidTerminal))
                 or self.terminal is None):
             raise TypeError("terminal must be None, ZeroPathTerminal or EllipsoidTerminal")
+
+    def _check_state_space_assumptions(self, samples: int = 2001):
+        """Assumptions 5.1-5.3 of the state-space MPFC (5.6), checked on a grid."""
+        theta0, theta1 = self.path.domain
+        self.timing.check_forward_motion(theta0, self.v_bounds[0], theta1)  # Assumption 5.2
+        if np.linalg.eigvalsh(self.Q).min() <= 0:
+            raise ValueError("Assumption 5.3: Q^ must be positive definite on (x - p(θ), θ)")
+        if np.allclose(self.output_constant_jacobian, np.eye(self.plant.nx)):
+            th = np.linspace(theta0, theta1, samples)
+            out = self.plant.state_bounds.violation(self.path(th))
+            if np.any(out > 0):
+                k = int(np.argmax(out))
+                raise ValueError(f"Assumption 5.1: the path leaves the state constraints at "
+                                 f"θ = {th[k]:.4g} (by {out[k]:.3g})")
 
     @property
     def nx(self):
@@ -278,6 +295,7 @@ class MPFC(SampledDataController):
         self.problem = problem
         self.ocp, self.residual = build_mpfc_ocp(problem)
         self.solver = SQPSolver(self.ocp, options)
+        self.prediction_grid = (self.ocp.intervals, self.ocp.step)
         self.first_iterations = int(first_iterations)
         self._theta = self.DeclareVectorOutputPort(
             "path_parameter", 1, lambda c, o: o.SetFromVector(self._z_now(c)[:1]),
@@ -325,16 +343,32 @@ class MPFC(SampledDataController):
             xg[0] = xa0
             iterations = None
         else:
-            xg = np.tile(xa0, (N + 1, 1))
-            ug = np.tile(np.r_[self.problem.u_offset, 0.0], (N, 1))
+            xg, ug = self._cold_start(xa0)
             iterations = max(self.first_iterations, self.solver.options.max_iterations)
         sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations)
         ok = usable(sol)
-        status = SolverStatus(ok, False, sol.iterations, sol.kkt_residual, sol.solve_time,
-                              sol.status)
+        # Locally infeasible (e.g. far from the path, the terminal set out of reach in
+        # T_p): apply the least-violation (elastic) solution, flagged as a fallback.
+        relaxed = sol.status == "infeasible"
+        message = "infeasible; terminal set relaxed" if relaxed else sol.status
+        status = SolverStatus(ok, relaxed, sol.iterations, sol.kkt_residual, sol.solve_time,
+                              message)
         return Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,
                         u_pred=sol.u, step=self.ocp.step, status=status, solution=sol,
                         memory=memory)
+
+    def _cold_start(self, xa0):
+        """First guess: the rollout under (ũ, 0) pulled 10% into the input box.
+
+        On a bound the linearisation can be degenerate (the car with u1 = 0 cannot
+        steer), which the first SQP iterations would not leave.
+        """
+        box = self.ocp.input_bounds
+        w = np.r_[self.problem.u_offset, 0.0]
+        width = np.where(np.isfinite(box.upper - box.lower), box.upper - box.lower, 0.0)
+        w = np.clip(w, box.lower + 0.1 * width, box.upper - 0.1 * width)
+        u = np.tile(w, (self.ocp.intervals, 1))
+        return simulate(self.ocp.dynamics, xa0, u, self.ocp.step, self.ocp.substeps), u
 
     def _fallback_input(self, t, x, z):
         """Stop moving along the path and hold the path end's steady input."""

@@ -80,6 +80,7 @@ class SetPointNMPC(SampledDataController):
                        terminal_cost=tcost, terminal_sets=sets,
                        state_scale=state_scale, input_scale=input_scale)
         self.solver = SQPSolver(self.ocp, options)
+        self.prediction_grid = (self.ocp.intervals, self.ocp.step)
 
     def _solve(self, t, x, z, previous):
         if previous is not None:

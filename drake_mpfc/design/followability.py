@@ -100,10 +100,11 @@ class NumpyFunction:
         self._slot_of_var = {v.get_id(): i for i, v in enumerate(self.variables)}
         self._constants: dict[float, int] = {}
         self._memo: dict[tuple, int] = {}
+        self._seen: dict[int, list] = {}
         self._program: list[tuple[int, object, tuple[int, ...]]] = []
         self._nslots = self.n
         self._outputs = [self._compile(_expr(e)) for e in exprs.reshape(-1)]
-        del self._memo
+        del self._memo, self._seen
 
     def _new_slot(self) -> int:
         self._nslots += 1
@@ -115,6 +116,17 @@ class NumpyFunction:
         return self._constants[c]
 
     def _compile(self, e: Expression) -> int:
+        # Expressions are DAGs: remember compiled nodes (structural hash, then EqualTo) so a
+        # shared subexpression is walked once, not once per path to it.
+        seen = self._seen.setdefault(hash(e), [])
+        for other, slot in seen:
+            if e.EqualTo(other):
+                return slot
+        slot = self._compile_node(e)
+        seen.append((e, slot))
+        return slot
+
+    def _compile_node(self, e: Expression) -> int:
         kind = e.get_kind()
         _, args = e.Unapply()
         if kind == ExpressionKind.Constant:
@@ -132,7 +144,10 @@ class NumpyFunction:
         key = (kind, slots)
         if key not in self._memo:
             self._memo[key] = self._new_slot()
-            self._program.append((self._memo[key], _OPS[kind], slots))
+            op = _OPS[kind]
+            if len(slots) == 2 and op in (_sum, _prod):  # the common binary case, no reduce
+                op = np.add if op is _sum else np.multiply
+            self._program.append((self._memo[key], op, slots))
         return self._memo[key]
 
     def __call__(self, values) -> np.ndarray:
@@ -148,13 +163,25 @@ class NumpyFunction:
         for out, op, args in self._program:
             slots[out] = op(*(slots[a] for a in args))
         lead = w.shape[:-1]
-        if not self._outputs:
-            return np.zeros(lead + self.shape)
-        out = np.stack([np.broadcast_to(slots[i], lead) for i in self._outputs], axis=-1)
+        out = np.empty(lead + (len(self._outputs),))
+        for j, i in enumerate(self._outputs):
+            out[..., j] = slots[i]
         return out.reshape(lead + self.shape)
 
 
 # ----------------------------------------------------------------- helpers
+
+def _symbolic(fn):
+    """Run fn with numpy's floating-point warnings off: numpy ufuncs on pydrake expressions
+    report spurious "invalid value" flags raised inside Drake's C++ code."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
 
 def _variables(vs, name: str) -> np.ndarray:
     vs = list(np.asarray(vs, dtype=object).reshape(-1))
@@ -257,6 +284,7 @@ class SymbolicSystem:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, nx={self.nx}, nu={self.nu}, ny={self.ny})"
 
+    @_symbolic
     def lie_derivative(self, phi) -> Expression:
         """L_f φ = (∂φ/∂x) f(x, u) of a function φ(x) (Def. 4.2)."""
         grad = _expr(phi).Jacobian(self.x)
@@ -283,6 +311,7 @@ def _plant_variables(model):
     return ([Variable(n) for n in model.state_names], [Variable(n) for n in model.input_names])
 
 
+@_symbolic
 def ship_system(model: ShipModel | None = None) -> SymbolicSystem:
     """The ship (4.6) with output y = (x1, x2), from the parameters of a `ShipModel`."""
     model = ShipModel() if model is None else model
@@ -294,6 +323,7 @@ def ship_system(model: ShipModel | None = None) -> SymbolicSystem:
     return SymbolicSystem(f, x[:2], x, u, name="ship (4.6)")
 
 
+@_symbolic
 def two_link_arm_system(model: TwoLinkArmModel | None = None) -> SymbolicSystem:
     """The robot (4.31)/(5.21) with y = q (corrected Coriolis matrix, see plants.two_link_arm)."""
     model = TwoLinkArmModel() if model is None else model
@@ -311,6 +341,7 @@ def two_link_arm_system(model: TwoLinkArmModel | None = None) -> SymbolicSystem:
     return SymbolicSystem(f, x[:2], x, u, name="two-link arm (4.31)")
 
 
+@_symbolic
 def car_system(model: CarModel | None = None) -> SymbolicSystem:
     """The kinematic car (5.13) with the flat output y = (x1, x2) of Example 4.3.
 
@@ -323,6 +354,7 @@ def car_system(model: CarModel | None = None) -> SymbolicSystem:
     return SymbolicSystem(f, x[:2], x, u, name="car (5.13)")
 
 
+@_symbolic
 def double_integrator_system() -> SymbolicSystem:
     """The double integrator (3.9) of Example 3.1, y = x1."""
     x, u = [Variable("x1"), Variable("x2")], [Variable("u")]
@@ -348,6 +380,7 @@ class SymbolicPath:
         self._num: dict[int, NumpyFunction] = {}
 
     @classmethod
+    @_symbolic
     def from_function_path(cls, path: FunctionPath) -> SymbolicPath:
         """The formula of a `FunctionPath` called with a symbolic θ (its domain is dropped)."""
         theta = Variable("theta")
@@ -399,6 +432,7 @@ class AugmentedSystem(SymbolicSystem):
     ``theta_output`` (Lemma 4.1) or not (Remark 4.5).
     """
 
+    @_symbolic
     def __init__(self, plant: SymbolicSystem, path: SymbolicPath, chain_length: int,
                  theta_output: bool):
         if not isinstance(plant, SymbolicSystem) or not isinstance(path, SymbolicPath):
@@ -482,6 +516,7 @@ class RelativeDegree:
     Numeric methods take ``state`` (..., nx) and, if A depends on u, ``input`` (..., nu).
     """
 
+    @_symbolic
     def __init__(self, system: SymbolicSystem, max_order: int | None = None):
         self.system = system
         max_order = system.nx if max_order is None else int(max_order)
@@ -491,6 +526,7 @@ class RelativeDegree:
             for i in range(1, max_order + 1):
                 chain.append(system.lie_derivative(chain[-1]))
                 row = [chain[-1].Differentiate(uj) for uj in system.u]
+                row = [Expression(0.0) if _is_zero(d) else d for d in row]
                 if not all(_is_zero(d) for d in row):
                     r.append(i)
                     rows.append(row)
@@ -689,6 +725,7 @@ class ExactPathFollowingInputs:
     solved by Newton's method from ``u = 0`` (one step when they are affine in the inputs).
     """
 
+    @_symbolic
     def __init__(self, system: AugmentedSystem, gains=None, rd: RelativeDegree | None = None):
         if not isinstance(system, AugmentedSystem):
             raise TypeError("ExactPathFollowingInputs needs an AugmentedSystem (4.14)")
@@ -718,6 +755,7 @@ class ExactPathFollowingInputs:
         self._jac = NumpyFunction(jac, order)
 
     def __call__(self, x, z, v=None, iterations: int = 20, tol: float = 1e-12):
+        """(u, v) at states x (..., nx), z (..., nz); v (scalar or (..., 1)) only if free."""
         system = self.system
         chi = system.state(x, z)
         lead = chi.shape[:-1]
@@ -725,8 +763,8 @@ class ExactPathFollowingInputs:
         if system.theta_output:
             if v is None:
                 raise ValueError("v is free with θ as an output (Theorem 4.1): give v")
-            v = np.broadcast_to(np.asarray(v, dtype=float).reshape(np.shape(v) or (1,)),
-                                lead + (1,))
+            v = np.asarray(v, dtype=float)
+            v = np.broadcast_to(v.reshape(1) if v.ndim == 0 else v, lead + (1,))
         elif v is not None:
             raise ValueError("v is determined by (4.29) here (Remark 4.5); do not give it")
         nu_all = np.zeros(lead + (nu + 1,))
@@ -896,15 +934,20 @@ class ShipPathFollowing:
             k = k + np.einsum("ij,...j->...i", np.asarray(gain, dtype=float).reshape(2, 4), xi)
         p1, p2 = d[1][..., 0], d[1][..., 1]
         dl = p1 * c + p2 * s
-        if np.any(dl == 0):
-            bad = np.flatnonzero(np.asarray(dl == 0).reshape(-1))[0]
-            raise SingularDecouplingError(
-                "decoupling matrix (4.39) singular at " + _point_text(
-                    ["theta", "x3"], np.broadcast_to(eta, dl.shape + (2,)).reshape(-1, 2)[bad]))
+        self._check_regular(dl, np.hypot(p1, p2), eta)
         # A^-1 = 1/(γ δ) [[-p2', p1'], [-γ cos x3, -γ sin x3]], det A = γ δ.
         u = (-p2 * k[..., 0] + p1 * k[..., 1]) / (self.gamma * dl)
         v = (-c * k[..., 0] - s * k[..., 1]) / dl
         return u, v
+
+    @staticmethod
+    def _check_regular(dl, speed, eta):
+        singular = np.asarray(np.abs(dl) <= 1e-12 * speed).reshape(-1)
+        if singular.any():
+            point = np.broadcast_to(eta, np.shape(dl) + (2,)).reshape(-1, 2)[np.argmax(singular)]
+            raise SingularDecouplingError(
+                f"decoupling matrix (4.39) singular, δ = 0 (4.40), at "
+                f"{_point_text(['theta', 'x3'], point)}")
 
     def exact_inputs(self, eta):
         """The exact path-following inputs (u_P, v_P) (4.47) on the zero-path-error manifold."""
@@ -923,7 +966,8 @@ class ShipPathFollowing:
 
     def limit_cycle(self, direction: int = 1, theta0: float = 0.0, num: int = 401,
                     periods: int = 3, rtol: float = 1e-11) -> np.ndarray:
-        """The periodic solution of the zero dynamics, (num, 2) of (θ, x3) over one period.
+        """The periodic solution of the zero dynamics: (num, 2) of (θ, x3), θ ascending over
+        [θ0, θ0 + P] (forward) or [θ0 - P, θ0] (backward), P the path's period.
 
         direction = +1: forward motion (δ > 0, heading near φ(θ)); -1: backward (δ < 0,
         heading near φ + π). Along (4.45a) x3 depends on θ through ``heading_slope``; that
@@ -969,10 +1013,8 @@ class ShipPathFollowing:
         Returns (t (k,), eta (k, 2)). Raises a `SingularDecouplingError` if δ(η(0)) = 0.
         """
         eta0 = np.asarray(eta0, dtype=float).reshape(2)
-        d0 = float(self.delta(eta0[1], eta0[0]))
-        if d0 == 0.0:
-            raise SingularDecouplingError(
-                f"δ = 0 at {_point_text(['theta', 'x3'], eta0)}: (4.45a) undefined")
+        speed = np.linalg.norm(self._d(eta0[0], 1)[1])
+        self._check_regular(self.delta(eta0[1], eta0[0]), speed, eta0)
         events = []
         if theta_range is not None:
             lo, hi = theta_range

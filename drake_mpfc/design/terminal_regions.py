@@ -8,8 +8,8 @@ with the timing law θ'' = v (5.24b), z = (θ, θ'). The computed torque (F.1)
 linearises it exactly; in the transversal coordinates ξ = (e, e'), e = q - p(θ),
 η = z the augmented system becomes (F.2a)
 
-    ξ' = A_ξ ξ + B_ξ (w - p''(θ)),   η' = A_η η + B_η v,
-    p''(θ) = d²p/dθ² θ'^2 + dp/dθ v   (the second time derivative along θ(t)),
+    ξ' = A_ξ ξ + B_ξ (w - p̈),   η' = A_η η + B_η v,
+    p̈ = d²/dt² p(θ(t)) = p_θθ(θ) θ'^2 + p_θ(θ) v,
 
 two decoupled chains of double integrators. The terminal laws are (F.3)
 
@@ -18,22 +18,23 @@ two decoupled chains of double integrators. The terminal laws are (F.3)
 which renders the polytope E_z (F.4) (the E_η of Appendix F, the E_z of (5.25b))
 positively invariant, and (F.6)
 
-    u_E(x, z) = C(q, q') q' + g(q) + B(q) (K_ξ ξ + p''(θ)),
+    u_E(x, z) = C(q, q') q' + g(q) + B(q) (K_ξ ξ + p̈),
 
 after which ξ' = (A_ξ + B_ξ K_ξ) ξ with the LQR gain K_ξ and Lyapunov matrix P_ξ (F.5).
 The level c of the ellipsoid ξ^T P_ξ ξ <= c^2 comes from (F.8)-(F.9): the torque of
 (F.6) stays in the 2-norm ball ||u|| <= ū (F.7a) and the speed in ||q'|| <= q̄' (F.7b)
-on E = {ξ^T P_ξ ξ <= c^2, z ∈ E_z} (F.10), using the bounds B̄, C̄, ḡ, p̄', p̄''.
+on E = {ξ^T P_ξ ξ <= c^2, z ∈ E_z} (F.10), using bounds B̄, C̄, ḡ and p̄', p̄'' of
+ṗ = p_θ θ' and p̈.
 
 How the bounds are computed (sampled maximisation with local refinement, not interval
 arithmetic): B̄ = max ||B(q)||, ḡ = max ||g(q)|| over q on the torus [-π, π)^n
 (revolute joints, B, C, g 2π-periodic) and C̄ = max ||C(q, q')|| over ||q'|| <= q̄'
 (C is linear in q', so over the unit sphere times q̄'), each by a dense grid followed by
-a halving pattern search from the best grid points; p̄' = max ||p'(θ) θ'|| and
-p̄'' = max ||p''(θ)|| over z ∈ E_z under v = v_E(z), the same way on E_z. p̄'' is the
-exact supremum on E_z of the closed-loop p'', not the thesis's triangle-inequality
-estimate (see `RobotBounds`). For the arm of Section 5.2.2 the results equal the closed
-forms (tests): B̄ = λmax(B) at cos q2 = 1, ḡ = ((g1 + g2)^2 + g2^2)^1/2.
+a halving pattern search from the best grid points; p̄' = max ||ṗ|| and p̄'' = max ||p̈||
+over z ∈ E_z with v = v_E(z), the same way on E_z. p̄'' is the supremum on E_z of the
+closed-loop p̈, not the estimate printed in Appendix F, which is no upper bound (see
+`RobotBounds`). For the arm of Section 5.2.2 the results equal the closed forms (tests):
+B̄ = λmax(B) at cos q2 = 1, ḡ = ((g1 + g2)^2 + g2^2)^1/2, C̄ from a 1-D maximisation.
 
 Robot model interface: ``nu`` = n joints, ``nx`` = 2n, state x = (q, q'), vectorised
 ``mass_matrix(q)`` (..., n, n), ``coriolis(q, qd)`` (..., n, n) linear in qd,
@@ -70,7 +71,7 @@ __all__ = [
 
 
 def transversal_chain(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """A_ξ, B_ξ of (F.2a): ξ = (e, e') in R^2n, ξ' = (e', w - p'')."""
+    """A_ξ, B_ξ of (F.2a): ξ = (e, e') in R^2n, ξ' = (e', w - p̈)."""
     A = np.zeros((2 * n, 2 * n))
     A[:n, n:] = np.eye(n)
     B = np.zeros((2 * n, n))
@@ -82,7 +83,7 @@ def transversal_lqr(n: int, Q=None, R=None) -> tuple[np.ndarray, np.ndarray]:
     """K_ξ (n, 2n) and P_ξ (2n, 2n) of (F.5)/(F.6): LQR of (F.2a) with Q_ξ, R_ξ (default I).
 
     P_ξ solves A^T P + P A - P B R^-1 B^T P + Q = 0 and K_ξ = -R^-1 B^T P, so that
-    w = K_ξ ξ + p'' gives ξ' = (A_ξ + B_ξ K_ξ) ξ. (Appendix F prints K_ξ without the
+    w = K_ξ ξ + p̈ gives ξ' = (A_ξ + B_ξ K_ξ) ξ. (Appendix F prints K_ξ without the
     minus sign; with Q = R = I both are ± [[1, 0, 1.73, 0], [0, 1, 0, 1.73]].)
     """
     n = int(n)
@@ -104,8 +105,9 @@ def path_parameter_gain(theta0: float, theta_dot_max: float, k1: float = -0.1,
                         theta_end: float = 0.0) -> np.ndarray:
     """K_η = (k1, k2) with the largest k2 that (F.3) admits: k2 = -k1 (θ0 - θ_end) / θ'_max.
 
-    For θ0 = -5.3, θ'_max = 0.4, k1 = -0.1 this is k2 = -1.325, which the thesis rounds
-    to -1.33 (Appendix F). Raises if that k2 violates k2^2 > -4 k1 (complex poles).
+    For θ0 = -5.3, θ'_max = 0.4, k1 = -0.1 this is k2 = -1.325, printed as -1.33 in
+    Appendix F (whose normal n1 = (-0.78, -0.63) is that of -1.325). Raises if that k2
+    violates k2^2 > -4 k1 (complex poles).
     """
     k1 = float(k1)
     eta1_min = float(theta0) - float(theta_end)
@@ -207,10 +209,11 @@ def _check_f3(K_eta: np.ndarray, eta1_min: float, theta_dot_max: float) -> None:
 class RobotBounds:
     """The bounds of Appendix F, Step 3, and the radius of (F.8).
 
-    p_ddot_bar is the supremum over E_z of ||p''(θ) θ'^2 + p'(θ) K_η η||. The thesis's
-    estimate ||p''||max θ'_max^2 + ||p'||max |k1 θ0 + k2 θ'_max| is not an upper bound
-    (|k1 θ0 + k2 θ'_max| = 0.002 is the value of |v_E| at one corner, max |v_E| on E_z is
-    0.53); `thesis_p_ddot_estimate` keeps it for comparison.
+    p_ddot_bar is the supremum over E_z of ||p̈|| = ||p_θθ θ'^2 + p_θ K_η η||. The estimate
+    of Appendix F, ||p_θθ||max θ'_max^2 + ||p_θ||max |k1 θ0 + k2 θ'_max|, is not an upper
+    bound: |k1 θ0 + k2 θ'_max| is |v_E| at the corner (θ0, θ'_max) (0.002 for k2 = -1.33,
+    0 for -1.325), while |v_E| reaches 0.53 at (θ0, 0). `thesis_p_ddot_estimate` keeps it
+    for comparison.
     """
 
     torque_limit: float
@@ -224,15 +227,15 @@ class RobotBounds:
     g_bar: float
     """max over q of ||g(q)||_2."""
     p_dot_bar: float
-    """max over E_z of ||p'(θ) θ'||."""
+    """max over E_z of ||ṗ|| = ||p_θ(θ) θ'||."""
     p_ddot_bar: float
-    """max over E_z of ||p''(θ) θ'^2 + p'(θ) v_E(z)||."""
+    """max over E_z of ||p̈|| = ||p_θθ(θ) θ'^2 + p_θ(θ) v_E(z)||."""
     K_xi_norm: float
     """||K_ξ||_2."""
     error_radius: float
     """The right side of (F.8): ||ξ|| below it keeps ||u_E|| <= ū."""
     thesis_p_ddot_estimate: float
-    """||p''||max θ'_max^2 + ||p'||max |k1 θ0 + k2 θ'_max|, as printed in Appendix F."""
+    """||p_θθ||max θ'_max^2 + ||p_θ||max |k1 θ0 + k2 θ'_max|, as printed in Appendix F."""
 
 
 def robot_bounds(model, path: Path, z_region: PathParameterRegion, K_xi, *,
@@ -269,7 +272,7 @@ def robot_bounds(model, path: Path, z_region: PathParameterRegion, K_xi, *,
         np.r_[torus[0], lo], np.r_[torus[1], hi], np.r_[torus[2], per], per_axis(2 * n - 1))
     C_bar = C_unit * qd_bar
 
-    # p' θ' and p'' on E_z, parametrised by (η1, s) with θ' = s θ'_max(η1), s ∈ [0, 1].
+    # ṗ and p̈ on E_z, parametrised by (η1, s) with θ' = s θ'_max(η1), s ∈ [0, 1].
     zr = z_region
     eta1_min = zr.theta0 - zr.theta_end
 
@@ -343,7 +346,7 @@ class TerminalRegion:
     model: object
     path: Path
     K_xi: np.ndarray
-    """(n, 2n), w = K_ξ ξ + p'' (F.6)."""
+    """(n, 2n), w = K_ξ ξ + p̈ (F.6)."""
     P_xi: np.ndarray
     """(2n, 2n), V(ξ) = ξ^T P_ξ ξ (F.5)."""
     c: float
@@ -422,7 +425,7 @@ class TerminalRegion:
         """(u_E (..., n), v_E (..., 1)) of (F.6) and (F.3), for x = (q, q'), z = (θ, θ').
 
         u_E = C(q, q') q' + g(q) + B(q) (K_ξ ξ + p_θθ θ'^2 + p_θ v_E): the computed torque
-        (F.1) with w = K_ξ ξ + p'', which makes ξ' = (A_ξ + B_ξ K_ξ) ξ exactly.
+        (F.1) with w = K_ξ ξ + p̈, which makes ξ' = (A_ξ + B_ξ K_ξ) ξ exactly.
         """
         x, z, n = self._split(x, z)
         xi, d = self._xi(x, z, n, z[..., 0])
@@ -434,25 +437,34 @@ class TerminalRegion:
         return u, v
 
 
-def robot_terminal_region(model, path: Path, *, K_eta=(-0.1, -1.33), theta_dot_max: float = 0.4,
+def robot_terminal_region(model, path: Path, *, K_eta=None, theta_dot_max: float = 0.4,
                           virtual_input_bounds=(-50.0, 50.0), Q_xi=None, R_xi=None,
                           torque_limit: float | None = None,
                           joint_speed_limit: float | None = None,
                           grid_points: int = 73) -> TerminalRegion:
     """The terminal region E (F.10) and laws (F.3), (F.6) of Appendix F.
 
-    Defaults are the thesis's (Section 5.2.2): K_η = (-0.1, -1.33), θ'_max = 0.4,
-    v ∈ [-50, 50], Q_ξ = I, R_ξ = I; ū and q̄' default to the model's bounds
+    Defaults are the thesis's (Section 5.2.2): θ'_max = 0.4, v ∈ [-50, 50], Q_ξ = I,
+    R_ξ = I and K_η = `path_parameter_gain` (θ0, θ'_max, k1 = -0.1) = (-0.1, -1.325), the
+    (F.3) limit: the thesis prints it as -1.33, but its normal (-0.78, -0.63) of E_z
+    is that of k2 = -1.325 ((-0.7796, -0.6263); k2 = -1.33 gives (-0.7809, -0.6247)).
+    ū and q̄' default to the model's bounds
     (|u| <= 4000 N m, |q'| <= 1.5π rad/s for `TwoLinkArmModel`), θ ∈ path.domain.
     Raises ValueError for a robot that is not fully actuated, a path of another
     dimension, gains violating (F.3), v_E leaving the virtual input bounds on E_z,
     or bounds too tight for (F.9) to have a solution.
+
+    For Section 5.2.2 this gives c = 2.65 (c^2 = 7.03), (F.9b) binding; the thesis's
+    c = 1.59 (c^2 = 2.53) is smaller, so its region lies inside: ``with_radius(1.59)``.
     """
     n = _check_robot(model, path)
+    if K_eta is None:
+        K_eta = path_parameter_gain(path.domain[0], theta_dot_max, -0.1, path.domain[1])
     z_region = path_parameter_region(K_eta, path.domain, theta_dot_max)
     v_lo, v_hi = (float(v) for v in virtual_input_bounds)
     if not v_lo < v_hi:
-        raise ValueError(f"virtual_input_bounds must be (lower < upper), got {virtual_input_bounds}")
+        raise ValueError(f"virtual_input_bounds must be (lower < upper), "
+                         f"got {virtual_input_bounds}")
     v_corners = z_region.virtual_control(z_region.vertices)  # v_E is linear: corners bound it
     if v_corners.min() < v_lo or v_corners.max() > v_hi:
         raise ValueError(f"v_E = K_eta eta ranges over [{v_corners.min():.4g}, "

@@ -42,7 +42,7 @@ class SQPOptions:
     """Relative stationarity ||grad L||_inf / max(1, ||grad J||_inf) for convergence."""
     constraint_tolerance: float = 1e-7
     """Largest constraint violation (scaled) for convergence."""
-    step_tolerance: float = 1e-5
+    step_tolerance: float = 1e-4
     """Largest step (scaled) for convergence."""
     line_search: bool = True
     armijo: float = 1e-4
@@ -85,6 +85,8 @@ class OCPSolution:
     qp_time: float
     qp_iterations: int
     multipliers: dict = field(default_factory=dict)
+    history: list = field(default_factory=list)
+    """Per iteration: objective, stationarity, violation, step and step length."""
 
 
 class SQPSolver:
@@ -392,6 +394,7 @@ class SQPSolver:
         stat = viol = step = np.inf
         objective = np.nan
         self._rho_e = opts.elastic_penalty
+        history = []
         result = None
         it = 0
         for it in range(1, iters + 1):
@@ -427,7 +430,9 @@ class SQPSolver:
                 if self._rho_e >= opts.elastic_penalty_max:
                     status = "infeasible"  # a stationary point of the violation
                     break
+                # Stationary but infeasible: a full step at a higher elastic weight.
                 self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
+                s, q = s + dss * self.Dx, q + dqs * self.Du
                 continue
             if elastic > opts.constraint_tolerance:
                 self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
@@ -447,11 +452,17 @@ class SQPSolver:
                             alpha <= opts.min_step_length):
                         break
                     alpha *= opts.backtrack
+            history.append({"objective": objective, "stationarity": stat, "violation": viol,
+                            "step": step, "alpha": alpha, "mu": mu, "rho_e": self._rho_e})
             s, q = s + alpha * ds, q + alpha * dq
             if opts.line_search and alpha <= opts.min_step_length:
                 # No decrease of the merit within rounding: a KKT point if the residuals say so.
-                kkt_ok = stat <= opts.tolerance and viol <= opts.constraint_tolerance
-                status, success = ("converged", True) if kkt_ok else ("line_search_failed", False)
+                if stat > opts.tolerance:
+                    status = "line_search_failed"
+                elif viol <= opts.constraint_tolerance:
+                    status, success = "converged", True
+                else:
+                    status = "infeasible"  # stationary for the elastic problem
                 break
         if result is not None and it == iters and status == "max_iterations":
             objective = self._merit(s, q, params, 0.0)
@@ -465,7 +476,7 @@ class SQPSolver:
             kkt_residual=float(max(stat, viol)), stationarity=float(stat),
             constraint_violation=float(viol), step_norm=float(step),
             solve_time=time.perf_counter() - t_start, qp_time=qp_time, qp_iterations=qp_iters,
-            multipliers=multipliers)
+            multipliers=multipliers, history=history)
 
 
 def _project_psd(H, floor: float = 0.0):

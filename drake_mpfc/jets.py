@@ -121,8 +121,9 @@ def derivative(x) -> Jet | float:
     return x.derivative() if isinstance(x, Jet) else 0.0 * np.asarray(x, dtype=float)
 
 
-# Small arrays: the cost is the number of numpy calls, so every recurrence below makes O(1)
-# calls per order (one `vecdot` over the past coefficients) and none per point θ.
+# On the small arrays of a horizon the cost is the number of numpy calls: every operation
+# below makes O(1) calls per order (one `vecdot` over the past coefficients), none per point θ,
+# and a linear argument a_0 + a_1 t (θ scaled and shifted) has closed forms.
 
 
 @lru_cache
@@ -135,21 +136,29 @@ def _k(n: int, ndim: int) -> np.ndarray:
 
 @lru_cache
 def _factorials(n: int, ndim: int) -> np.ndarray:
+    """0!, 1!, ..., (n-1)! as a column like `_k`."""
     f = np.array([factorial(i) for i in range(n)], dtype=float).reshape(_k(n, ndim).shape)
     f.flags.writeable = False
     return f
 
 
 @lru_cache
+def _taylor_exp(n: int, ndim: int, factor: complex) -> np.ndarray:
+    """factor^k / k!, the coefficients of exp(factor t), as a column like `_k`."""
+    e = np.array([factor**i / factorial(i) for i in range(n)]).reshape(_k(n, ndim).shape)
+    e.flags.writeable = False
+    return e
+
+
+@lru_cache
 def _cauchy_pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(i, j) with i + j = k for k = 0..n-1 in order, and where each k starts."""
+    """All (i, j) with i + j = k, for k = 0..n-1 in turn, and where each k starts."""
     i = np.concatenate([np.arange(k + 1) for k in range(n)])
-    j = np.concatenate([np.arange(k, -1, -1) for k in range(n)])
-    return i, j, np.cumsum([0] + list(range(1, n)))
+    return i, np.concatenate([np.arange(k, -1, -1) for k in range(n)]), np.cumsum(np.r_[0, 1:n])
 
 
 def _vecdot(x: np.ndarray, y: np.ndarray, out=None) -> np.ndarray:
-    """∑_j x_j y_j over the order axis (x real, or conjugated: numpy's vecdot conjugates x)."""
+    """∑_j conj(x_j) y_j over the order axis (numpy's vecdot conjugates x)."""
     return np.vecdot(x, y, axis=0, out=out)
 
 
@@ -160,7 +169,7 @@ def _const(v):
 
 def _lift(c: np.ndarray, v) -> np.ndarray:
     """Coefficients c (K+1, *shape) with axes added so that c[k] broadcasts against v."""
-    extra = np.ndim(v) + 1 - c.ndim
+    extra = getattr(v, "ndim", 0) + 1 - c.ndim
     return c.reshape(c.shape[:1] + (1,) * extra + c.shape[1:]) if extra > 0 else c
 
 
@@ -171,25 +180,37 @@ def _common(a: Jet, b: Jet) -> tuple[np.ndarray, np.ndarray]:
     return (_lift(x, y[0]), _lift(y, x[0])) if x.ndim != y.ndim else (x, y)
 
 
-def _add(a, b):
-    if isinstance(a, Jet) and isinstance(b, Jet):
-        x, y = _common(a, b)
-        return Jet(x + y)
-    if not isinstance(a, Jet):
-        a, b = b, a
-    v = _const(b)
-    x = _lift(a.c, v)
-    if np.ndim(v) == 0:
-        c = x.copy()
+def _linear(a: np.ndarray):
+    """a_1 if a = a_0 + a_1 t exactly (then f(a)_k = f^(k)(a_0) a_1^k / k!), else None."""
+    if len(a) > 2 and np.count_nonzero(a[2:]):
+        return None
+    return a[1] if len(a) > 1 else 0.0
+
+
+def _shift(x: np.ndarray, v, fresh: bool = False) -> np.ndarray:
+    """x + v for a constant v: only the value moves (x is copied unless fresh)."""
+    x = _lift(x, v)
+    if getattr(v, "ndim", 0) == 0:
+        c = x if fresh else x.copy()
     else:
         c = np.empty((len(x), *np.broadcast_shapes(x.shape[1:], v.shape)))
         c[...] = x
-    c[0] += v  # a constant only moves the value
-    return Jet(c)
+    c[0] += v
+    return c
+
+
+def _add(a, b, sign: float = 1.0):
+    """a + sign b."""
+    if isinstance(a, Jet) and isinstance(b, Jet):
+        x, y = _common(a, b)
+        return Jet(x + y if sign > 0 else x - y)
+    if isinstance(a, Jet):
+        return Jet(_shift(a.c, sign * _const(b)))
+    return Jet(_shift(b.c, _const(a)) if sign > 0 else _shift(-b.c, _const(a), fresh=True))
 
 
 def _sub(a, b):
-    return _add(a, -b if isinstance(b, Jet) else -_const(b))
+    return _add(a, b, -1.0)
 
 
 def _mul(a, b):
@@ -219,36 +240,46 @@ def _cmul(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def _cdiv(x: np.ndarray | None, y: np.ndarray) -> np.ndarray:
     """(x / y)_k = (x_k - ∑_{1≤j≤k} y_j q_{k-j}) / y_0; x = None stands for 1."""
-    ys = y / y[0]
+    q0 = 1.0 / y[0]
+    if x is None and (y1 := _linear(y)) is not None:  # 1 / (y_0 + y_1 t) = q_0 ∑ (-q_0 y_1 t)^k
+        return q0 * (-q0 * y1) ** _k(len(y), y.ndim)
+    ys = y * q0
     if x is None:
         q = np.zeros(y.shape)
-        q[0] = 1.0 / y[0]
+        q[0] = q0
     else:
-        q = x / y[0]
+        q = x * q0
     for k in range(1, len(q)):
         q[k] -= _vecdot(ys[1 : k + 1], q[k - 1 :: -1])
     return q
 
 
-def _exponential(a: np.ndarray, f0, factor=1.0) -> np.ndarray:
+def _exponential(a: np.ndarray, f0, factor: complex = 1.0) -> np.ndarray:
     """f with f(0) = f0 and f' = factor a' f, i.e. k f_k = factor ∑_{1≤j≤k} j a_j f_{k-j}."""
-    ja = a * _k(len(a), a.ndim)
+    n = len(a)
+    if (a1 := _linear(a)) is not None:  # f = f_0 exp(factor a_1 t)
+        return f0 * _taylor_exp(n, a.ndim, factor) * a1 ** _k(n, a.ndim)
+    ja = a * _k(n, a.ndim)
     f = np.empty(a.shape, dtype=np.result_type(f0, factor))
     f[0] = f0
-    for k in range(1, len(a)):
+    for k in range(1, n):
         np.multiply(_vecdot(ja[1 : k + 1], f[k - 1 :: -1]), factor / k, out=f[k, ...])
     return f
 
 
 def _logarithm(a: np.ndarray, w) -> np.ndarray:
-    """m_k = k l_k (k ≥ 1; m_0 unset) of l = log b, b_k = s a_k for k ≥ 1, w = s / b_0.
+    """m_k = k l_k (k ≥ 1; m_0 unset) of l = log b, where b_k = s a_k for k ≥ 1 and w = s / b_0.
 
-    From b l' = b': m_k = w (k a_k - ∑_{1≤j<k} a_{k-j} m_j); s = 1 gives log a, s = i
-    gives log(1 + i a) = log sqrt(1 + a²) + i arctan a.
+    From b l' = b': m_k = w (k a_k - ∑_{1≤j<k} a_{k-j} m_j). With s = 1 this is log a, with
+    s = i it is log(1 + i a) = log sqrt(1 + a²) + i arctan a. A linear a has the closed form
+    m_k = -k (-w a_1)^k / k.
     """
+    k = _k(len(a), a.ndim)
+    if (a1 := _linear(a)) is not None:
+        return -((-w * a1) ** k)
     wa = a * w
-    m = wa * _k(len(a), a.ndim)
-    wa = np.conj(wa)  # vecdot conjugates its first argument
+    m = wa * k
+    wa = np.conj(wa) if np.iscomplexobj(wa) else wa  # undo vecdot's conjugation
     for k in range(2, len(a)):
         m[k] -= _vecdot(wa[k - 1 : 0 : -1], m[1:k])
     return m
@@ -267,9 +298,9 @@ def _log(a):
 
 
 def _sincos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """sin a and cos a as the imaginary and real parts of e^{i a}: z' = i a' z."""
-    z = _exponential(a, np.cos(a[0]) + 1j * np.sin(a[0]), 1j)
-    return z.imag.copy(), z.real.copy()
+    """sin a and cos a as the imaginary and real parts of z = e^{i a}: z' = i a' z."""
+    z = _exponential(a, np.exp(1j * a[0]), 1j)
+    return z.imag, z.real
 
 
 def _sin(a):
@@ -286,7 +317,7 @@ def _tan(a):
 
 def _arctan(a):
     a = a.c
-    m = _logarithm(a, 1j / (1.0 + 1j * a[0])).imag  # arctan a = Im log(1 + i a)
+    m = _logarithm(a, 1.0 / (a[0] - 1j)).imag  # arctan a = Im log(1 + i a); i / (1 + i a_0)
     m[1:] /= _k(len(a), a.ndim)[1:]
     m[0] = np.arctan(a[0])
     return Jet(m)
@@ -314,7 +345,7 @@ def _power(a, b):
     if isinstance(b, Jet):  # a^b = exp(b log a)
         return _exp(_mul(b, _log(a) if isinstance(a, Jet) else np.log(_const(a))))
     r = _const(b)
-    if np.ndim(r) == 0 and float(r).is_integer() and 0 <= r <= 64:  # exact, also where a = 0
+    if getattr(r, "ndim", 0) == 0 and float(r).is_integer() and 0 <= r <= 64:  # exact at a = 0
         n, result, base = int(r), 1.0, a
         while n:
             if n & 1:

@@ -53,7 +53,7 @@ class Path:
 
     def _check_theta(self, th: np.ndarray) -> np.ndarray:
         theta0, theta1 = self.domain
-        if th.size and theta0 <= th.min() and th.max() <= theta1:  # the common case, cheaply
+        if th.size and theta0 <= np.minimum.reduce(th, None) and np.maximum.reduce(th, None) <= theta1:
             return th
         if np.isnan(th).any():
             raise ValueError(f"theta is NaN (path {self.name!r}, domain {self.domain})")

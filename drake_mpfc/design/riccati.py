@@ -164,8 +164,9 @@ def design_riccati(reference: Reference, Q_tilde, R, dt: float = 1e-3,
     or if (A(T), B(T)) is not stabilisable (no stabilising ARE solution).
 
     The RDE is integrated backwards from T over the symmetric part only (the full matrix
-    equation has an unstable antisymmetric mode) with the implicit Radau method: with a
-    small R the closed loop is fast (about -4400/min for the CSTR) and the RDE stiff.
+    equation has an unstable antisymmetric mode) with the implicit Radau method: the
+    linearisation of (3.21) contains A - B R⁻¹ Bᵀ P, whose fast eigenvalue for a small R
+    (about -4400/min for the CSTR) makes the RDE stiff.
     """
     model = reference.model
     nx, nu = model.nx, model.nu

@@ -1,0 +1,224 @@
+"""Output MPFC of the 2-DoF robot from its URDF, with the terminal region of Appendix F (Section 5.2.2).
+
+The plant is the URDF's `MultibodyPlant` (joint torques in, state out); the
+controller predicts with `TwoLinkArmModel`, the same dynamics (5.21), and follows
+the joint-space path (5.23) with the timing law θ'' = v, the cost of Remark 5.2 and
+the terminal region (5.25): (e, e')ᵀ P_ξ (e, e') <= c², z in E_z.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
+from drake_mpfc.design.terminal_regions import robot_terminal_region
+from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.paths import robot_path
+from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmParams
+from drake_mpfc.timing import IntegratorChainTimingLaw
+
+from .base import Result, simulate
+from .path_following import add_path_following_loop, collect_logs, path_following_metrics
+
+THESIS_SECTION = "5.2.2"
+
+# The URDF's link masses give g2 = 25 kg * 9.81 m/s^2 * 1 m = 245.25 N m (the data
+# sheet rounds to 245.3); the prediction model uses the plant's value.
+PLANT_PARAMS = TwoLinkArmParams(g2=245.25)
+
+
+class Mode(enum.Enum):
+    SQP = "sqp"
+    """Iterate to convergence every sample."""
+    RTI = "rti"
+    """One QP per sample (real-time iteration), after a converged first sample."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """The thesis's settings of 5.2.2 (EXAMPLES.md)."""
+
+    x0: tuple[float, float, float, float] = (-5.86, 2.43, 0.0, 0.0)
+    """Initial (q1, q2, q1', q2') [rad, rad/s]; any 2π-branch (the controller picks one)."""
+    theta0: float = -5.3
+    horizon: float = 0.75
+    """T_p [s]."""
+    period: float = 0.005
+    """δ [s]."""
+    intervals: int = 30
+    """OCP intervals (RK4, inputs piecewise constant per interval)."""
+    q: tuple[float, ...] = (1e5, 1e5, 10.0, 10.0, 5.0)
+    """Q on (e, e', θ)."""
+    r: tuple[float, float, float] = (1e-6, 1e-6, 1e-4)
+    """R on (u - ũ, v); ũ = g(p(0))."""
+    v_bound: float = 50.0
+    terminal_region: bool = True
+    """Use the terminal region (5.25); otherwise no terminal constraint."""
+    terminal_radius: float | None = 1.59
+    """c of (5.25); None: the radius (F.9) computed from the bounds (2.65 here)."""
+    mode: Mode = Mode.SQP
+    max_iterations: int = 50
+    duration: float = 4.0
+    """Simulated time [s]."""
+    meshcat: bool = True
+    """Record the run in MeshCat and export OUT/meshcat.html."""
+
+    def __post_init__(self):
+        if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
+            raise ValueError(f"x0 must be 4 finite numbers, got {self.x0}")
+        if not -5.3 <= self.theta0 <= 0.0:
+            raise ValueError(f"theta0 must lie in the path's domain [-5.3, 0], got {self.theta0}")
+        if self.duration <= 0 or self.period <= 0 or self.horizon < self.period:
+            raise ValueError("need duration > 0 and 0 < period <= horizon")
+
+
+def problem(config: Config) -> MPFCProblem:
+    model, path = TwoLinkArmModel(PLANT_PARAMS), robot_path()
+    terminal = None
+    if config.terminal_region:
+        region = robot_terminal_region(model, path, virtual_input_bounds=(-config.v_bound,
+                                                                          config.v_bound))
+        if config.terminal_radius is not None:
+            region = region.with_radius(config.terminal_radius)
+        terminal = EllipsoidTerminal(region.P_xi, region.c, region.A_z, region.b_z)
+    return MPFCProblem(
+        plant=model, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
+        R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
+        u_offset=model.gravity(path(0.0)), error_derivative=True,
+        v_bounds=(-config.v_bound, config.v_bound), terminal=terminal,
+        periodic_states=(0, 1), input_scale=[1e3, 1e3, 10.0])
+
+
+def controller(config: Config) -> MPFC:
+    iterations = 1 if config.mode is Mode.RTI else config.max_iterations
+    return MPFC(problem(config), config.period, SQPOptions(max_iterations=iterations))
+
+
+@dataclass
+class Handles:
+    diagram: object
+    plant: object
+    loop: object
+    visualizer: object | None
+    meshcat: object | None
+
+
+def build(config: Config, meshcat=None) -> Handles:
+    """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
+    builder = DiagramBuilder()
+    arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat)
+    loop = add_path_following_loop(builder, arm.plant.get_state_output_port(),
+                                   arm.plant.get_actuation_input_port(), controller(config),
+                                   [config.theta0, 0.0], config.period)
+    diagram = builder.Build()
+    diagram.set_name("robot_mpfc")
+    return Handles(diagram, arm.plant, loop, arm.visualizer, meshcat)
+
+
+def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
+        meshcat=None) -> Result:
+    """One closed loop from ``config.x0``; with ``out_dir``: figures, diagram, MeshCat."""
+    from pydrake.systems.analysis import Simulator
+
+    if meshcat is None and config.meshcat and out_dir is not None:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    h = build(config, meshcat)
+    sim = Simulator(h.diagram)
+    ctx = sim.get_context()
+    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
+                                      np.array(config.x0))
+    sim.get_mutable_integrator().set_target_accuracy(1e-8)
+    if h.visualizer is not None:
+        h.visualizer.StartRecording()
+    simulate(h.diagram, sim, config.duration if duration is None else duration, progress,
+             label="robot_mpfc")
+    logs = collect_logs(h.loop, ctx)
+    metrics = path_following_metrics("robot_mpfc", h.loop.controller, logs)
+    metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
+    result = Result(metrics, logs, h.diagram)
+    if out_dir is not None:
+        from drake_mpfc.viz.diagram import render_diagram
+
+        render_diagram(h.diagram, f"{out_dir}/diagram.svg")
+        result.figures = plot_run(logs, h.loop.controller.problem, out_dir)
+        if h.visualizer is not None:
+            from drake_mpfc.viz.meshcat import export_robot_recording
+
+            result.figures.append(export_robot_recording(h, logs, out_dir))
+    return result
+
+
+def plot_run(logs, pb: MPFCProblem, out_dir) -> list:
+    """Fig. 5.7: q with p(θ), q' with bounds, z and v, torques with bounds."""
+    from drake_mpfc.viz.plots import pyplot, save
+
+    plt = pyplot()
+    t, x, z = logs["t"], logs["x"] + logs["branch_offset"], logs["z"]
+    ref = pb.path(np.clip(z[:, 0], *pb.path.domain))
+    fig, ax = plt.subplots(2, 2, figsize=(10, 6))
+    for i, c in enumerate(("C0", "C1")):
+        ax[0, 0].plot(t, x[:, 2 + i], c, label=f"q{i + 1}'")
+        ax[0, 1].plot(t, x[:, i], c, label=f"q{i + 1}")
+        ax[0, 1].plot(t, ref[:, i], c + "--", lw=1, label=f"p{i + 1}(θ)")
+        ax[1, 1].plot(t, logs["u"][:, i], c, label=f"u{i + 1}")
+    for b in (-1.5 * np.pi, 1.5 * np.pi):
+        ax[0, 0].axhline(b, color="k", ls="--", lw=0.8)
+    for b in (-4000, 4000):
+        ax[1, 1].axhline(b, color="k", ls="--", lw=0.8)
+    ax[1, 0].plot(t, z[:, 0], label="z1 = θ")
+    ax[1, 0].plot(t, z[:, 1], label="z2 = θ'")
+    ax[1, 0].plot(t, logs["v"][:, 0] / 10, label="v / 10")
+    titles = (("joint speeds [rad/s]", "joints [rad] and reference"),
+              ("path state and virtual input", "torques [N m]"))
+    for i in range(2):
+        for j in range(2):
+            ax[i, j].set_title(titles[i][j])
+            ax[i, j].set_xlabel("t [s]")
+            ax[i, j].legend(fontsize=7)
+            ax[i, j].grid(alpha=0.3)
+    return [save(fig, out_dir, "robot_fig_5_7")]
+
+
+INITIAL_CONDITIONS = (
+    (-5.86, 2.43, 0.0, 0.0),
+    (-4.5, -2.0, 0.0, 0.0),
+    (-6.5, -5.0, 0.0, 0.0),
+    (-4.4, -5.5, 0.0, 0.0),
+    (-6.0, -3.0, 1.0, -1.0),
+)
+"""Fig. 5.8's spread: joints off the path start p(θ0) = (-6.35, -3.93) by up to 2 rad."""
+
+
+def figures(out_dir) -> list:
+    """Fig. 5.8: several initial conditions in the joint plane and in Cartesian space."""
+    from drake_mpfc.viz.plots import pyplot, save
+
+    plt = pyplot()
+    runs = [run(Config(x0=x0, meshcat=False), progress=False).logs
+            for x0 in INITIAL_CONDITIONS]
+    path, model = robot_path(), TwoLinkArmModel(PLANT_PARAMS)
+    th = np.linspace(*path.domain, 400)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax[0].plot(*path(th).T, "k--", lw=1.2, label="path p(θ)")
+    ax[1].plot(*model.tool_position(path(th)).T, "k--", lw=1.2, label="path image")
+    for lg in runs:
+        q = lg["x"][:, :2] + lg["branch_offset"][:2]
+        ax[0].plot(*q.T, lw=1)
+        ax[0].annotate("", xy=q[len(q) // 20], xytext=q[0],
+                       arrowprops=dict(arrowstyle="->", color="k"))
+        ax[1].plot(*model.tool_position(q).T, lw=1)
+    ax[0].set_xlabel("q1 [rad]")
+    ax[0].set_ylabel("q2 [rad]")
+    ax[1].set_xlabel("tool x [m]")
+    ax[1].set_ylabel("tool z [m]")
+    ax[1].set_aspect("equal")
+    for a in ax:
+        a.legend()
+        a.grid(alpha=0.3)
+    return [save(fig, out_dir, "robot_fig_5_8")]

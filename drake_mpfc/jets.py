@@ -60,7 +60,7 @@ class Jet:
         """The jet of f' (order K-1)."""
         if self.order < 1:
             raise ValueError("the derivative of an order-0 jet is unknown")
-        return Jet(self.c[1:] * _k(len(self.c), self.c.ndim)[1:])
+        return _jet(self.c[1:] * _k(len(self.c), self.c.ndim)[1:])
 
     def __getitem__(self, key) -> Jet:
         key = key if isinstance(key, tuple) else (key,)
@@ -107,7 +107,7 @@ class Jet:
         return _power(other, self)
 
     def __neg__(self):
-        return Jet(-self.c)
+        return _jet(-self.c)
 
     def __pos__(self):
         return self
@@ -157,19 +157,30 @@ def _cauchy_pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return i, np.concatenate([np.arange(k, -1, -1) for k in range(n)]), np.cumsum(np.r_[0, 1:n])
 
 
-def _vecdot(x: np.ndarray, y: np.ndarray, out=None) -> np.ndarray:
+def _vecdot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """∑_j conj(x_j) y_j over the order axis (numpy's vecdot conjugates x)."""
-    return np.vecdot(x, y, axis=0, out=out)
+    return np.vecdot(x, y, axis=0)
+
+
+def _jet(c: np.ndarray) -> Jet:
+    """A jet on coefficients computed here (a float array already: no checks)."""
+    jet = object.__new__(Jet)
+    jet.c = c
+    return jet
 
 
 def _const(v):
     """A non-jet operand as a float or a float array (object arrays raise TypeError)."""
-    return v if isinstance(v, float) else np.asarray(v, dtype=float)
+    if isinstance(v, float | int):
+        return float(v)
+    return np.asarray(v, dtype=float)
 
 
 def _lift(c: np.ndarray, v) -> np.ndarray:
     """Coefficients c (K+1, *shape) with axes added so that c[k] broadcasts against v."""
-    extra = getattr(v, "ndim", 0) + 1 - c.ndim
+    if isinstance(v, float):  # also numpy's 0-d float64
+        return c
+    extra = v.ndim + 1 - c.ndim
     return c.reshape(c.shape[:1] + (1,) * extra + c.shape[1:]) if extra > 0 else c
 
 
@@ -189,10 +200,10 @@ def _linear(a: np.ndarray):
 
 def _shift(x: np.ndarray, v, fresh: bool = False) -> np.ndarray:
     """x + v for a constant v: only the value moves (x is copied unless fresh)."""
-    x = _lift(x, v)
-    if getattr(v, "ndim", 0) == 0:
+    if isinstance(v, float) or v.ndim == 0:
         c = x if fresh else x.copy()
     else:
+        x = _lift(x, v)
         c = np.empty((len(x), *np.broadcast_shapes(x.shape[1:], v.shape)))
         c[...] = x
     c[0] += v
@@ -203,10 +214,10 @@ def _add(a, b, sign: float = 1.0):
     """a + sign b."""
     if isinstance(a, Jet) and isinstance(b, Jet):
         x, y = _common(a, b)
-        return Jet(x + y if sign > 0 else x - y)
+        return _jet(x + y if sign > 0 else x - y)
     if isinstance(a, Jet):
-        return Jet(_shift(a.c, sign * _const(b)))
-    return Jet(_shift(b.c, _const(a)) if sign > 0 else _shift(-b.c, _const(a), fresh=True))
+        return _jet(_shift(a.c, sign * _const(b)))
+    return _jet(_shift(b.c, _const(a)) if sign > 0 else _shift(-b.c, _const(a), fresh=True))
 
 
 def _sub(a, b):
@@ -214,22 +225,22 @@ def _sub(a, b):
 
 
 def _mul(a, b):
-    if isinstance(a, Jet) and isinstance(b, Jet):
-        return Jet(_cmul(*_common(a, b)))
     if not isinstance(a, Jet):
         a, b = b, a
+    elif isinstance(b, Jet):
+        return _jet(_cmul(*_common(a, b)))
     v = _const(b)
-    return Jet(_lift(a.c, v) * v)
+    return _jet(_lift(a.c, v) * v)
 
 
 def _div(a, b):
     if isinstance(b, Jet):
         if isinstance(a, Jet):
-            return Jet(_cdiv(*_common(a, b)))
+            return _jet(_cdiv(*_common(a, b)))
         v = _const(a)
-        return Jet(_lift(_cdiv(None, b.c), v) * v)
+        return _jet(_lift(_cdiv(None, b.c), v) * v)
     v = _const(b)
-    return Jet(_lift(a.c, v) / v)
+    return _jet(_lift(a.c, v) / v)
 
 
 def _cmul(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -260,7 +271,7 @@ def _exponential(a: np.ndarray, f0, factor: complex = 1.0) -> np.ndarray:
     if (a1 := _linear(a)) is not None:  # f = f_0 exp(factor a_1 t)
         return f0 * _taylor_exp(n, a.ndim, factor) * a1 ** _k(n, a.ndim)
     ja = a * _k(n, a.ndim)
-    f = np.empty(a.shape, dtype=np.result_type(f0, factor))
+    f = np.empty(a.shape, dtype=f0.dtype)
     f[0] = f0
     for k in range(1, n):
         np.multiply(_vecdot(ja[1 : k + 1], f[k - 1 :: -1]), factor / k, out=f[k, ...])
@@ -279,14 +290,15 @@ def _logarithm(a: np.ndarray, w) -> np.ndarray:
         return -((-w * a1) ** k)
     wa = a * w
     m = wa * k
-    wa = np.conj(wa) if np.iscomplexobj(wa) else wa  # undo vecdot's conjugation
+    if wa.dtype.kind == "c":
+        wa = np.conj(wa)  # undo vecdot's conjugation
     for k in range(2, len(a)):
         m[k] -= _vecdot(wa[k - 1 : 0 : -1], m[1:k])
     return m
 
 
 def _exp(a):
-    return Jet(_exponential(a.c, np.exp(a.c[0])))
+    return _jet(_exponential(a.c, np.exp(a.c[0])))
 
 
 def _log(a):
@@ -294,7 +306,7 @@ def _log(a):
     m = _logarithm(a, 1.0 / a[0])
     m[1:] /= _k(len(a), a.ndim)[1:]
     m[0] = np.log(a[0])
-    return Jet(m)
+    return _jet(m)
 
 
 def _sincos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -304,15 +316,15 @@ def _sincos(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _sin(a):
-    return Jet(_sincos(a.c)[0])
+    return _jet(_sincos(a.c)[0])
 
 
 def _cos(a):
-    return Jet(_sincos(a.c)[1])
+    return _jet(_sincos(a.c)[1])
 
 
 def _tan(a):
-    return Jet(_cdiv(*_sincos(a.c)))
+    return _jet(_cdiv(*_sincos(a.c)))
 
 
 def _arctan(a):
@@ -320,7 +332,7 @@ def _arctan(a):
     m = _logarithm(a, 1.0 / (a[0] - 1j)).imag  # arctan a = Im log(1 + i a); i / (1 + i a_0)
     m[1:] /= _k(len(a), a.ndim)[1:]
     m[0] = np.arctan(a[0])
-    return Jet(m)
+    return _jet(m)
 
 
 def _sqrt(a):
@@ -330,7 +342,7 @@ def _sqrt(a):
     h = 0.5 / s[0]
     for k in range(1, len(a)):  # 2 s_0 s_k = a_k - ∑_{1≤j<k} s_j s_{k-j}
         s[k] = (a[k] - _vecdot(s[1:k], s[k - 1 : 0 : -1])) * h
-    return Jet(s)
+    return _jet(s)
 
 
 def _abs(a):
@@ -338,7 +350,7 @@ def _abs(a):
     sign = np.zeros(a.shape)
     for ck in a.c:
         sign = np.where(sign == 0, np.sign(ck), sign)
-    return Jet(sign * a.c)
+    return _jet(sign * a.c)
 
 
 def _power(a, b):
@@ -361,7 +373,7 @@ def _power(a, b):
     for k in range(1, len(x)):  # x_0 k p_k = ∑_{1≤j≤k} (r j - (k - j)) x_j p_{k-j}
         w = (r * j[1 : k + 1] - j[k - 1 :: -1]) * x[1 : k + 1]
         p[k] = _vecdot(w, p[k - 1 :: -1]) / (k * x[0])
-    return Jet(p)
+    return _jet(p)
 
 
 _UFUNCS = {

@@ -69,13 +69,12 @@ class Decision:
         return self.u_pred[k]
 
 
-def usable(sol: OCPSolution, constraint_tolerance: float = 1e-6) -> bool:
-    """A solution whose prediction may be applied: converged, or stopped early
-    (iteration limit, no merit decrease left) at a point that satisfies the
-    constraints. The SQP's own status stays in the message; only a failed QP or a
-    violated prediction is a failure."""
-    return sol.success or (sol.status in ("max_iterations", "line_search_failed")
-                           and sol.constraint_violation <= constraint_tolerance)
+def usable(sol: OCPSolution) -> bool:
+    """A solution whose first input may be applied: converged, or stopped early (the
+    iteration limit of a real-time iteration, no merit decrease left) after QPs
+    that solved. The SQP status, KKT residual and constraint violation say how good
+    it is; only failed QPs and infeasibility are failures."""
+    return sol.success or sol.status in ("max_iterations", "line_search_failed")
 
 
 class SampledDataController(LeafSystem):
@@ -174,18 +173,23 @@ class SampledDataController(LeafSystem):
     def _fall_back(self, t, x, z, previous, failed, message, elapsed) -> Decision:
         iterations = failed.status.iterations if failed is not None else 0
         kkt = failed.status.kkt_residual if failed is not None else float("nan")
-        if previous is not None:
+        horizon = previous.step * previous.u_pred.shape[0] if previous is not None else 0.0
+        if previous is not None and t - previous.memory.get("solved_at", previous.t) < horizon:
             x_pred, u_pred = previous.shifted(t)
             status = SolverStatus(False, True, iterations, kkt, elapsed,
                                   f"{message}; shifted previous solution")
+            memory = {**previous.memory, "solved_at": previous.memory.get("solved_at", previous.t)}
             return replace(previous, t=t, u=u_pred[0, : self.nu], v=u_pred[0, self.nu:],
-                           x_pred=x_pred, u_pred=u_pred, status=status, solution=None)
+                           x_pred=x_pred, u_pred=u_pred, status=status, solution=None,
+                           memory=memory)
+        # No previous prediction left to shift (none, or its horizon has run out).
         w = np.asarray(self._fallback_input(t, x, z), dtype=float)
         status = SolverStatus(False, True, iterations, kkt, elapsed, f"{message}; terminal law")
         N, step = self.prediction_grid
+        memory = previous.memory if previous is not None else self._initial_memory(x, z)
         return Decision(t=t, u=w[: self.nu], v=w[self.nu:],
                         x_pred=np.tile(np.r_[x, z], (N + 1, 1)), u_pred=np.tile(w, (N, 1)),
-                        step=step, status=status, memory=self._initial_memory(x, z))
+                        step=step, status=status, memory={**memory, "solved_at": -np.inf})
 
     @staticmethod
     def _check(w, n, name):

@@ -17,6 +17,7 @@ progress and plain Gauss–Newton crawls along it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,6 +84,10 @@ class MPFCProblem:
     terminal: object | None = None
     end_penalty: object | None = None
     periodic_states: tuple[int, ...] = ()
+    state_bounds: Box | None = None
+    """Bounds on x used in the OCP (default: the plant's), e.g. tightened by a margin."""
+    terminal_law: object | None = None
+    """Optional (x, z) -> (u, v), the safe law applied when no prediction is left."""
     soft_penalty: float = 1e4
     state_scale: np.ndarray | None = None
     input_scale: np.ndarray | None = None
@@ -158,12 +163,28 @@ class PathErrorResidual:
         self.ny = self.C.shape[0]
         self.size = self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu + 1
 
+    def path_derivatives(self, theta, order):
+        """p and its derivatives, extended beyond the domain by the Taylor polynomial
+        of degree ``order`` at the end it leaves (soft bounds let iterates step over)."""
+        path = self.pb.path
+        lo, hi = path.domain
+        tc = np.clip(theta, lo, hi)
+        P = path.derivatives(tc, order)
+        d = theta - tc
+        if np.any(d != 0):
+            ext = np.zeros_like(P)
+            for k in range(order + 1):
+                for j in range(order + 1 - k):
+                    ext[k] += P[k + j] * (d ** j / math.factorial(j))[:, None]
+            P = ext
+        return P
+
     def errors(self, xa, ua=None, order=1):
         """e, (e'), their Jacobians w.r.t. (x, z, u, v), and the path derivatives."""
         pb, nx, ny = self.pb, self.pb.nx, self.ny
         x, z = xa[:, :nx], xa[:, nx:]
         th = z[:, 0]
-        P = pb.path.derivatives(th, order + (2 if pb.error_derivative else 1))
+        P = self.path_derivatives(th, order + (2 if pb.error_derivative else 1))
         e = x @ self.C.T - P[0]
         if not pb.error_derivative:
             return e, None, P
@@ -199,7 +220,7 @@ class PathErrorResidual:
         """sum_i lam_i Hess(r_i) in (θ, θ'): -p'' for e, -p''' θ' and -p'' for e'."""
         pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
         n = xa.shape[0]
-        P = pb.path.derivatives(xa[:, nx], 3 if pb.error_derivative else 2)
+        P = self.path_derivatives(xa[:, nx], 3 if pb.error_derivative else 2)
         Hxx = np.zeros((n, nx + nz, nx + nz))
         Hxx[:, nx, nx] = -np.sum(lam[:, :ny] * P[2], axis=1)
         if pb.error_derivative:
@@ -248,8 +269,8 @@ def build_mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
             return float(value), g, H
         terminal_cost = TerminalCost(end_penalty)
     pl = pb.plant
-    state_bounds = Box(np.r_[pl.state_bounds.lower, pb.z_bounds.lower],
-                       np.r_[pl.state_bounds.upper, pb.z_bounds.upper])
+    xb = pb.state_bounds or pl.state_bounds
+    state_bounds = Box(np.r_[xb.lower, pb.z_bounds.lower], np.r_[xb.upper, pb.z_bounds.upper])
     input_bounds = Box(np.r_[pl.input_bounds.lower, pb.v_bounds[0]],
                        np.r_[pl.input_bounds.upper, pb.v_bounds[1]])
     ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), horizon=pb.horizon,
@@ -371,5 +392,11 @@ class MPFC(SampledDataController):
         return simulate(self.ocp.dynamics, xa0, u, self.ocp.step, self.ocp.substeps), u
 
     def _fallback_input(self, t, x, z):
-        """Stop moving along the path and hold the path end's steady input."""
-        return np.r_[self.problem.u_offset, np.clip(0.0, *self.problem.v_bounds)]
+        """The problem's terminal law, else: hold ũ and stop moving along the path."""
+        pb = self.problem
+        if pb.terminal_law is not None:
+            offset = self.branch_offset(x, z)
+            u, v = pb.terminal_law(x + offset, z)
+            return np.r_[pb.plant.input_bounds.clip(np.ravel(u)), np.clip(np.ravel(v),
+                                                                          *pb.v_bounds)]
+        return np.r_[pb.u_offset, np.clip(0.0, *pb.v_bounds)]

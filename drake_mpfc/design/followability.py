@@ -87,9 +87,11 @@ _OPS = {
 class NumpyFunction:
     """An array of expressions over ordered variables as a vectorised numpy function.
 
-    The expression trees are flattened once into a list of numpy operations with shared
-    subexpressions computed once. ``fn(values)`` takes values of shape (..., n) in the order
-    of ``variables`` and returns shape (..., *exprs.shape).
+    ``fn(values)`` takes values of shape (..., n) in the order of ``variables`` and returns
+    shape (..., *exprs.shape). The expression trees are flattened once into a list of numpy
+    operations; equal operations on equal operands are computed once. (pydrake hashes
+    expressions by identity, so a shared subtree is walked once per occurrence: compile time
+    grows with the size of the tree.)
     """
 
     def __init__(self, exprs, variables):
@@ -100,11 +102,10 @@ class NumpyFunction:
         self._slot_of_var = {v.get_id(): i for i, v in enumerate(self.variables)}
         self._constants: dict[float, int] = {}
         self._memo: dict[tuple, int] = {}
-        self._seen: dict[int, list] = {}
         self._program: list[tuple[int, object, tuple[int, ...]]] = []
         self._nslots = self.n
         self._outputs = [self._compile(_expr(e)) for e in exprs.reshape(-1)]
-        del self._memo, self._seen
+        del self._memo
 
     def _new_slot(self) -> int:
         self._nslots += 1
@@ -116,17 +117,6 @@ class NumpyFunction:
         return self._constants[c]
 
     def _compile(self, e: Expression) -> int:
-        # Expressions are DAGs: remember compiled nodes (structural hash, then EqualTo) so a
-        # shared subexpression is walked once, not once per path to it.
-        seen = self._seen.setdefault(hash(e), [])
-        for other, slot in seen:
-            if e.EqualTo(other):
-                return slot
-        slot = self._compile_node(e)
-        seen.append((e, slot))
-        return slot
-
-    def _compile_node(self, e: Expression) -> int:
         kind = e.get_kind()
         _, args = e.Unapply()
         if kind == ExpressionKind.Constant:
@@ -395,6 +385,7 @@ class SymbolicPath:
         return f"SymbolicPath({self.name!r}, dim={self.dim})"
 
     def derivative(self, order: int) -> np.ndarray:
+        """p^(order)(θ) as expressions, shape (dim,)."""
         if order < 0:
             raise ValueError(f"order must be >= 0, got {order}")
         while len(self._d) <= order:
@@ -402,9 +393,11 @@ class SymbolicPath:
         return self._d[order]
 
     def at(self, w, order: int = 0) -> np.ndarray:
+        """p^(order)(w) for an expression or variable w, shape (dim,)."""
         return np.array([e.Substitute(self.theta, _expr(w)) for e in self.derivative(order)])
 
     def derivatives(self, theta, order: int) -> np.ndarray:
+        """p, p', ..., p^(order) at θ (numeric), shape (order+1, *np.shape(theta), dim)."""
         if order not in self._num:
             exprs = np.stack([self.derivative(k) for k in range(order + 1)])
             self._num[order] = NumpyFunction(exprs, [self.theta])
@@ -415,11 +408,13 @@ class SymbolicPath:
         return self.derivatives(theta, 0)[0]
 
 
+@functools.lru_cache(maxsize=8)
 def symbolic_robot_path(**kwargs) -> SymbolicPath:
     """(5.23) from `drake_mpfc.paths.robot_path` (same formula, same keyword arguments)."""
     return SymbolicPath.from_function_path(robot_path(**kwargs))
 
 
+@functools.lru_cache(maxsize=8)
 def symbolic_ship_path(**kwargs) -> SymbolicPath:
     """(4.48) from `drake_mpfc.paths.ship_path` (same formula, same keyword arguments)."""
     return SymbolicPath.from_function_path(ship_path(**kwargs))
@@ -639,9 +634,11 @@ def singular_points(rd: RelativeDegree, region, fixed=None, num: int = 101,
     """Where the decoupling matrix is singular in a box of the variables it depends on.
 
     ``region`` maps variables (or their names) to intervals (lo, hi); ``fixed`` gives values
-    to the other variables A depends on. On a grid of ``num`` points per axis, sign changes
-    of det A between neighbours are refined by Brent's method (square A); for non-square A
-    (Gram determinant >= 0) grid points with σ_min/σ_max < tol are returned.
+    to the other variables A depends on. On a grid of ``num`` points per axis, grid points
+    with σ_min/σ_max < tol are singular, and for square A every sign change of det A between
+    neighbours is refined by Brent's method onto the singular set. (Zeros of det A without a
+    sign change, and the singular set of non-square A, are seen only where the grid meets
+    them within tol.)
     """
     names = [v.get_name() for v in rd.variables]
     region = {(k.get_name() if isinstance(k, Variable) else str(k)): v
@@ -682,11 +679,10 @@ def singular_points(rd: RelativeDegree, region, fixed=None, num: int = 101,
         singular = rd.regularity(values(pts)[..., :rd.system.nx],
                                  values(pts)[..., rd.system.nx:]) < tol
         return SingularPoints((), pts[singular], False)
-    A_square = rd.decoupling_matrix.shape[0] == rd.decoupling_matrix.shape[1]
-    s = measure(mesh)
-    found = []
-    if A_square:
-        found.extend(mesh[s == 0.0])
+    v = values(mesh)
+    found = list(mesh[rd.regularity(v[..., :rd.system.nx], v[..., rd.system.nx:]) < tol])
+    if rd.decoupling_matrix.shape[0] == rd.decoupling_matrix.shape[1]:
+        s = measure(mesh)
         for ax in range(len(axes)):
             a = np.moveaxis(mesh, ax, 0)
             sa = np.moveaxis(s, ax, 0)
@@ -699,10 +695,6 @@ def singular_points(rd: RelativeDegree, region, fixed=None, num: int = 101,
 
                 t = brentq(along, 0.0, 1.0, xtol=1e-14)
                 found.append(p0 + t * (p1 - p0))
-    else:
-        v = values(mesh)
-        reg = rd.regularity(v[..., :rd.system.nx], v[..., rd.system.nx:])
-        found.extend(mesh[reg < tol])
     pts = np.array(found).reshape(-1, len(axes))
     if pts.size:
         pts = np.unique(np.round(pts, 12), axis=0)
@@ -720,8 +712,8 @@ class ExactPathFollowingInputs:
     (4.47)). On the zero-path-error manifold both are (4.29) and keep e ≡ 0.
 
     With θ as an output (Lemma 4.1) only u is determined and v is free (the speed along the
-    path, Theorem 4.1): call ``inputs(x, z, v)``. Without it (Remark 4.5, the ship) (u, v) are
-    both determined: ``inputs(x, z)``. Returns (u (..., nu), v (..., 1)). The equations are
+    path, Theorem 4.1): call ``exact(x, z, v)``. Without it (Remark 4.5, the ship) (u, v) are
+    both determined: ``exact(x, z)``. Returns (u (..., nu), v (..., 1)). The equations are
     solved by Newton's method from ``u = 0`` (one step when they are affine in the inputs).
     """
 
@@ -822,9 +814,10 @@ class PhasePortrait:
     singular_curves: list
     """Curves δ = 0 as (m, 2) arrays of (θ, x3): x3 = φ(θ) ± π/2 + 2πk in the x3 range."""
     forward_cycle: np.ndarray
-    """The stable oscillation of forward motion (δ > 0), (m, 2) of (θ, x3) over the θ grid."""
+    """The stable oscillation of forward motion (δ > 0), (m, 2) of (θ, x3) on the θ range
+    (None if the path's period is unknown)."""
     backward_cycle: np.ndarray
-    """The oscillation of backward motion (δ < 0), (m, 2) of (θ, x3) over the θ grid."""
+    """The oscillation of backward motion (δ < 0), (m, 2) of (θ, x3) on the θ range."""
     trajectories: list
     """Solutions of (4.45a): (t, eta (k, 2), sign of δ(η(0))) for each start."""
 
@@ -841,7 +834,9 @@ class NominalSolution:
     v: np.ndarray
     """v_P(t) (4.47) = θ''(t)."""
     theta_dot: np.ndarray
+    """θ'(t) = w/δ (4.7a)."""
     delta: np.ndarray
+    """δ(η(t)) (4.40), > 0 along forward motion."""
 
 
 class ShipPathFollowing:
@@ -856,11 +851,18 @@ class ShipPathFollowing:
 
     def __init__(self, params: ShipParameters | None = None, path=None, period=None):
         self.params = ShipParameters() if params is None else params
+        if not isinstance(self.params, ShipParameters):
+            raise TypeError(f"params must be ShipParameters, got {type(self.params).__name__}")
         if path is None:
             path = symbolic_ship_path()
             period = 2.0 * math.pi / 1.5e-3 if period is None else period
+        if getattr(path, "dim", None) != 2 or not hasattr(path, "derivatives"):
+            raise ValueError("path must be a planar path (dim 2) with derivatives(theta, order)")
+        if period is not None and not (np.isfinite(period) and period > 0):
+            raise ValueError(f"period must be positive and finite, got {period}")
         self.path = path
         self.period = None if period is None else float(period)
+        self._cycles: dict[int, np.ndarray] = {}
         p = self.params
         if math.isclose(p.tau, p.L):
             raise ValueError("(4.46) needs τ ≠ L")
@@ -1002,7 +1004,9 @@ class ShipPathFollowing:
 
     def _cycle_over(self, theta, direction):
         """The limit cycle's x3 at arbitrary θ (periodic continuation)."""
-        cyc = self.limit_cycle(direction, theta0=0.0, num=2001)
+        if direction not in self._cycles:
+            self._cycles[direction] = self.limit_cycle(direction, theta0=0.0, num=2001)
+        cyc = self._cycles[direction]
         th_cyc = cyc[:, 0] if direction == 1 else cyc[:, 0] + self.period  # onto [0, P]
         return np.stack([theta, np.interp(np.mod(theta, self.period), th_cyc, cyc[:, 1])], -1)
 

@@ -18,6 +18,7 @@ from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
 from drake_mpfc.design.terminal_regions import robot_terminal_region
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.paths import robot_path
+from drake_mpfc.plants.base import Box
 from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmParams
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
@@ -29,6 +30,7 @@ THESIS_SECTION = "5.2.2"
 # The URDF's link masses give g2 = 25 kg * 9.81 m/s^2 * 1 m = 245.25 N m (the data
 # sheet rounds to 245.3); the prediction model uses the plant's value.
 PLANT_PARAMS = TwoLinkArmParams(g2=245.25)
+_speeds = np.array([0.0, 0.0, 1.0, 1.0])
 
 
 class Mode(enum.Enum):
@@ -56,6 +58,9 @@ class Config:
     r: tuple[float, float, float] = (1e-6, 1e-6, 1e-4)
     """R on (u - ũ, v); ũ = g(p(0))."""
     v_bound: float = 50.0
+    speed_margin: float = 0.01
+    """Back-off of the joint-speed bound in the OCP [rad/s]: the bound is imposed at the
+    nodes (every 25 ms), the plant may exceed a node value in between."""
     terminal_region: bool = True
     """Use the terminal region (5.25); otherwise no terminal constraint."""
     terminal_radius: float | None = 1.59
@@ -78,19 +83,23 @@ class Config:
 
 def problem(config: Config) -> MPFCProblem:
     model, path = TwoLinkArmModel(PLANT_PARAMS), robot_path()
+    region = robot_terminal_region(model, path, virtual_input_bounds=(-config.v_bound,
+                                                                      config.v_bound))
+    if config.terminal_radius is not None:
+        region = region.with_radius(config.terminal_radius)
     terminal = None
     if config.terminal_region:
-        region = robot_terminal_region(model, path, virtual_input_bounds=(-config.v_bound,
-                                                                          config.v_bound))
-        if config.terminal_radius is not None:
-            region = region.with_radius(config.terminal_radius)
         terminal = EllipsoidTerminal(region.P_xi, region.c, region.A_z, region.b_z)
     return MPFCProblem(
         plant=model, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
         R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
         u_offset=model.gravity(path(0.0)), error_derivative=True,
         v_bounds=(-config.v_bound, config.v_bound), terminal=terminal,
-        periodic_states=(0, 1), input_scale=[1e3, 1e3, 10.0])
+        periodic_states=(0, 1), input_scale=[1e3, 1e3, 10.0],
+        terminal_law=region.terminal_control,  # (F.3)/(F.6), the fallback of last resort
+        state_bounds=Box(model.state_bounds.lower + config.speed_margin * _speeds,
+                         model.state_bounds.upper - config.speed_margin * _speeds),
+        soft_penalty=1e6)  # exact penalty above the speed bounds' multipliers (Q ~ 1e5)
 
 
 def controller(config: Config) -> MPFC:

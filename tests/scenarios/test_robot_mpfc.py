@@ -1,0 +1,80 @@
+"""Output MPFC of the robot (5.2.2) in closed loop with the URDF MultibodyPlant.
+
+What the theory says must hold: path convergence e -> 0, forward motion θ' >= 0,
+θ -> 0 with the arm at rest at p(0), torque bounds at every sample, joint-speed
+bounds at the nodes and (within 1e-2 rad/s) in the simulated plant, no failed solve
+including at the end of the path; the real-time iteration reaches the end of the
+path at the same time as the converged SQP.
+"""
+
+import numpy as np
+import pytest
+
+from drake_mpfc.paths import robot_path
+from drake_mpfc.scenarios import robot_mpfc as robot
+
+SPEED_LIMIT = 1.5 * np.pi
+
+
+def end_time(logs, level=-0.01):
+    k = np.flatnonzero(logs["z"][:, 0] > level)
+    return logs["t"][k[0]] if k.size else np.inf
+
+
+def check_closed_loop(result):
+    logs, m = result.logs, result.metrics
+    # torque and virtual-input bounds at every sample (hard constraints of the QP)
+    assert np.all(np.abs(logs["sample_u"]) <= 4000.0 + 1e-6)
+    assert np.all(np.abs(logs["sample_v"]) <= 50.0 + 1e-6)
+    # joint speeds: in the simulated plant within 1e-2 rad/s of the bound
+    assert np.max(np.abs(logs["x"][:, 2:])) <= SPEED_LIMIT + 1e-2
+    # forward motion and the end of the path
+    theta, theta_dot = logs["z"][:, 0], logs["z"][:, 1]
+    assert theta_dot.min() >= -1e-6
+    assert np.all(np.diff(theta) >= -1e-9)
+    assert abs(theta[-1]) < 1e-3 and abs(theta_dot[-1]) < 1e-3
+    # the arm at rest at p(0)
+    q_end = logs["x"][-1, :2] + logs["branch_offset"][:2]
+    np.testing.assert_allclose(q_end, robot_path()(0.0), atol=2e-3)
+    assert np.max(np.abs(logs["x"][-1, 2:])) < 1e-2
+    # path convergence: small error over the last second
+    assert m["final_path_error"] < 2e-3
+    # no failed solve, no fallback, anywhere (end of the path included)
+    assert m["solver"]["failures"] == 0 and m["solver"]["fallbacks"] == 0
+
+
+@pytest.fixture(scope="module")
+def rti_thesis():
+    return robot.run(robot.Config(mode=robot.Mode.RTI, meshcat=False), progress=False)
+
+
+def test_thesis_initial_condition_real_time_iteration(rti_thesis):
+    check_closed_loop(rti_thesis)
+    # the controller moved q2 = 2.43 to the branch nearest the path (errata)
+    assert rti_thesis.logs["branch_offset"][1] == pytest.approx(-2 * np.pi)
+
+
+@pytest.mark.slow
+def test_thesis_initial_condition_converged_sqp_and_rti_agree(rti_thesis):
+    sqp = robot.run(robot.Config(mode=robot.Mode.SQP, meshcat=False), progress=False)
+    check_closed_loop(sqp)
+    t_sqp, t_rti = end_time(sqp.logs), end_time(rti_thesis.logs)
+    assert np.isfinite(t_sqp)
+    assert abs(t_rti - t_sqp) <= 0.1 * t_sqp
+
+
+@pytest.mark.parametrize("x0", [(-4.5, -2.0, 0.0, 0.0), (-6.5, -5.0, 0.0, 0.0)])
+def test_other_initial_conditions_converge(x0):
+    result = robot.run(robot.Config(x0=x0, mode=robot.Mode.RTI, meshcat=False),
+                       progress=False)
+    check_closed_loop(result)
+
+
+def test_branch_choice_does_not_depend_on_the_measured_branch():
+    ctrl = robot.controller(robot.Config())
+    literal = ctrl.solve([-5.86, 2.43, 0, 0], [-5.3, 0.0])
+    wrapped = ctrl.solve([-5.86, 2.43 - 2 * np.pi, 0, 0], [-5.3, 0.0])
+    assert literal.status.success and wrapped.status.success
+    np.testing.assert_allclose(literal.u, wrapped.u, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(literal.x_pred[:, 1] + literal.memory["offset"][1] * 0,
+                               wrapped.x_pred[:, 1], atol=1e-6)

@@ -121,9 +121,10 @@ def derivative(x) -> Jet | float:
     return x.derivative() if isinstance(x, Jet) else 0.0 * np.asarray(x, dtype=float)
 
 
-# On the small arrays of a horizon the cost is the number of numpy calls: every operation
-# below makes O(1) calls per order (one `vecdot` over the past coefficients), none per point θ,
-# and a linear argument a_0 + a_1 t (θ scaled and shifted) has closed forms.
+# On the few points of a horizon the cost is the number of numpy calls, not the arithmetic:
+# every operation below makes O(1) calls per order (one `vecdot` over the past coefficients),
+# a product one gather and one `reduceat`, and a function of a linear argument a_0 + a_1 t
+# (θ scaled and shifted) has a closed form.
 
 
 @lru_cache
@@ -281,15 +282,14 @@ def _exponential(a: np.ndarray, f0, factor: complex = 1.0) -> np.ndarray:
 def _logarithm(a: np.ndarray, w) -> np.ndarray:
     """m_k = k l_k (k ≥ 1; m_0 unset) of l = log b, where b_k = s a_k for k ≥ 1 and w = s / b_0.
 
-    From b l' = b': m_k = w (k a_k - ∑_{1≤j<k} a_{k-j} m_j). With s = 1 this is log a, with
-    s = i it is log(1 + i a) = log sqrt(1 + a²) + i arctan a. A linear a has the closed form
-    m_k = -k (-w a_1)^k / k.
+    From b l' = b': m_k = w (k a_k - ∑_{1≤j<k} a_{k-j} m_j), and m_k = -(-w a_1)^k for a linear
+    a. With s = 1 this is log a, with s = i it is log(1 + i a) = log sqrt(1 + a²) + i arctan a.
     """
-    k = _k(len(a), a.ndim)
+    ks = _k(len(a), a.ndim)
     if (a1 := _linear(a)) is not None:
-        return -((-w * a1) ** k)
+        return -((-w * a1) ** ks)
     wa = a * w
-    m = wa * k
+    m = wa * ks
     if wa.dtype.kind == "c":
         wa = np.conj(wa)  # undo vecdot's conjugation
     for k in range(2, len(a)):

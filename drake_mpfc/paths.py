@@ -44,6 +44,7 @@ class Path:
         self.dim = int(dim)
         self.domain = (theta0, theta1)
         self.name = name
+        self._memo = {}  # (θ shape, θ bytes) -> derivatives, least recently used first
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, dim={self.dim}, domain={self.domain})"
@@ -53,8 +54,10 @@ class Path:
 
     def _check_theta(self, th: np.ndarray) -> np.ndarray:
         theta0, theta1 = self.domain
-        if th.size and theta0 <= np.minimum.reduce(th, None) and np.maximum.reduce(th, None) <= theta1:
-            return th
+        if th.size:  # the common case first, with two reductions: inside, nothing to clip
+            lo, hi = np.minimum.reduce(th, None), np.maximum.reduce(th, None)
+            if theta0 <= lo and hi <= theta1:  # False for NaN
+                return th
         if np.isnan(th).any():
             raise ValueError(f"theta is NaN (path {self.name!r}, domain {self.domain})")
         tol = 1e-9 * (1.0 + np.abs(th))
@@ -72,20 +75,20 @@ class Path:
         The last few results for small θ arrays are remembered (an SQP iteration asks several
         times for the same nodes); each call returns a fresh array.
         """
-        if isinstance(order, bool) or not isinstance(order, Integral) or order < 0:
+        integer = type(order) is int or isinstance(order, Integral) and not isinstance(order, bool)
+        if not integer or order < 0:
             raise ValueError(f"order must be an integer >= 0, got {order!r}")
         th = np.asarray(theta, dtype=float)
         if th.size > _MEMO_POINTS:
             return self._derivatives(self._check_theta(th), int(order))
         key = (th.shape, th.tobytes())
-        memo = self.__dict__.setdefault("_memo", {})
-        d = memo.pop(key, None)
-        if d is None or len(d) <= order:
+        d = self._memo.pop(key, None)
+        if d is None or len(d) <= order:  # a higher order serves the lower ones too
             d = self._derivatives(self._check_theta(th), int(order))
-        memo[key] = d  # most recent last
-        if len(memo) > _MEMO_SIZE:
-            del memo[next(iter(memo))]
-        return d[: order + 1].copy()
+        self._memo[key] = d
+        if len(self._memo) > _MEMO_SIZE:
+            del self._memo[next(iter(self._memo))]
+        return d[: order + 1].copy()  # callers may write into it, the memo stays intact
 
     def __call__(self, theta) -> np.ndarray:
         """p(θ), shape (*np.shape(theta), n)."""
@@ -276,13 +279,16 @@ class SplinePath(Path):
 def car_path(alpha=6.0, beta=5.0, gamma=20.0, omega=0.35, theta0=-30.0) -> FunctionPath:
     """(5.14): p(θ) = (θ, ρ(θ), arctan ρ'(θ)), ρ(θ) = -α log(γ/(β+|θ|)) sin(ωθ), θ ∈ [θ0, 0].
 
-    On θ ≤ 0, |θ| = -θ, so ρ is written with β - θ: smooth up to the end θ = 0 (left-sided).
+    On θ ≤ 0, |θ| = -θ, so ρ is written with β - θ: smooth up to the end θ = 0 (left-sided),
+    and -log(γ/(β - θ)) as log(β - θ) - log γ: the series of the log of a linear function is
+    closed-form (`jets`), which halves the cost of ρ.
     """
     if not theta0 < 0:
         raise ValueError(f"theta0 must be < 0, got {theta0}")
+    log_gamma = np.log(gamma)
 
     def rho(th):
-        return -alpha * np.log(gamma / (beta - th)) * np.sin(omega * th)
+        return alpha * (np.log(beta - th) - log_gamma) * np.sin(omega * th)
 
     def fn(th):
         r = rho(th)

@@ -24,7 +24,6 @@ from drake_mpfc.ocp.sqp import OCPSolution
 
 from .status import SolverStatus
 
-
 _NO_DECISION = ()  # abstract values cannot hold None: the empty tuple before the first sample
 
 
@@ -70,11 +69,12 @@ class Decision:
 
 
 def usable(sol: OCPSolution) -> bool:
-    """A solution whose first input may be applied: converged, or stopped early (the
-    iteration limit of a real-time iteration, no merit decrease left) after QPs
-    that solved. The SQP status, KKT residual and constraint violation say how good
+    """A solution whose first input may be applied: converged, stopped at the
+    iteration limit (a real-time iteration) after QPs that solved, or with no merit
+    decrease left at a feasible point. The SQP status, KKT residual and constraint violation say how good
     it is; only failed QPs and infeasibility are failures."""
-    return sol.success or sol.status in ("max_iterations", "line_search_failed")
+    return sol.success or sol.status == "max_iterations" or (
+        sol.status == "line_search_failed" and sol.constraint_violation <= 1e-6)
 
 
 class SampledDataController(LeafSystem):

@@ -181,7 +181,7 @@ class PathErrorResidual:
 
     def errors(self, xa, ua=None, order=1):
         """e, (e'), their Jacobians w.r.t. (x, z, u, v), and the path derivatives."""
-        pb, nx, ny = self.pb, self.pb.nx, self.ny
+        pb, nx = self.pb, self.pb.nx
         x, z = xa[:, :nx], xa[:, nx:]
         th = z[:, 0]
         P = self.path_derivatives(th, order + (2 if pb.error_derivative else 1))
@@ -358,7 +358,7 @@ class MPFC(SampledDataController):
     def _solve(self, t, x, z, previous):
         memory = previous.memory if previous is not None else self._initial_memory(x, z)
         xa0 = np.r_[x + memory["offset"], z]
-        N, nu = self.ocp.intervals, self.nu
+        nu = self.nu
         if previous is not None:
             xg, ug = previous.shifted(t)
             xg[0] = xa0

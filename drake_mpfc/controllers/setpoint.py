@@ -72,7 +72,8 @@ class SetPointNMPC(SampledDataController):
             sets.append(TerminalEllipsoid(lambda x: (x - x_s, np.eye(model.nx)), P,
                                           terminal_radius))
         elif terminal != "none":
-            raise ValueError(f"terminal must be 'none', 'equality' or 'ellipsoid', got {terminal!r}")
+            raise ValueError("terminal must be 'none', 'equality' or 'ellipsoid', "
+                             f"got {terminal!r}")
         self.model, self.x_s, self.u_s = model, x_s, u_s
         self.ocp = OCP(dynamics=model, horizon=horizon, intervals=intervals,
                        stage_cost=quadratic_stage_residual(Q, R, x_s, u_s),
@@ -89,9 +90,7 @@ class SetPointNMPC(SampledDataController):
         else:
             xg, ug = None, np.tile(self.u_s, (self.ocp.intervals, 1))
         sol = self.solver.solve(x, xg, ug)
-        ok = sol.success or (sol.status == "max_iterations"
-                             and sol.constraint_violation <= 1e-4)
-        status = SolverStatus(ok, False, sol.iterations, sol.kkt_residual, sol.solve_time,
+        status = SolverStatus(usable(sol), False, sol.iterations, sol.kkt_residual, sol.solve_time,
                               sol.status)
         return Decision(t=t, u=sol.u[0].copy(), v=np.zeros(0), x_pred=sol.x, u_pred=sol.u,
                         step=self.ocp.step, status=status, solution=sol)

@@ -39,7 +39,8 @@ def _check_psd(W, name: str, n: int) -> np.ndarray:
         raise ValueError(f"{name} must be symmetric")
     lam = np.linalg.eigvalsh(W)
     if lam.min() < -1e-12 * max(1.0, lam.max()):
-        raise ValueError(f"{name} must be positive semidefinite, smallest eigenvalue {lam.min():.3g}")
+        raise ValueError(f"{name} must be positive semidefinite, "
+                         f"smallest eigenvalue {lam.min():.3g}")
     return W
 
 
@@ -175,9 +176,15 @@ class StackedDynamics:
         return np.concatenate([self.a.f(xa, ua), self.b.f(xb, ub)], axis=-1)
 
     def jacobians(self, x, u):
+        return self.linearize(x, u)[1:]
+
+    def linearize(self, x, u):
+        """(f, A, B) of the stacked model, each part linearised once."""
+        from .shooting import linearize
+
         xa, xb, ua, ub = self._split(np.asarray(x, float), np.asarray(u, float))
-        Aa, Ba = self.a.jacobians(xa, ua)
-        Ab, Bb = self.b.jacobians(xb, ub)
+        fa, Aa, Ba = linearize(self.a, xa, ua)
+        fb, Ab, Bb = linearize(self.b, xb, ub)
         lead = np.broadcast_shapes(Aa.shape[:-2], Ab.shape[:-2])
         A = np.zeros(lead + (self.nx, self.nx))
         B = np.zeros(lead + (self.nx, self.nu))
@@ -186,4 +193,6 @@ class StackedDynamics:
         A[..., na:, na:] = Ab
         B[..., :na, :ma] = Ba
         B[..., na:, ma:] = Bb
-        return A, B
+        f = np.concatenate([np.broadcast_to(fa, lead + (na,)),
+                            np.broadcast_to(fb, lead + (self.b.nx,))], axis=-1)
+        return f, A, B

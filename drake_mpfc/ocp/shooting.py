@@ -11,6 +11,15 @@ from __future__ import annotations
 import numpy as np
 
 
+def linearize(model, x, u):
+    """(f, df/dx, df/du) at (x, u); one call where the model offers ``linearize``."""
+    fused = getattr(model, "linearize", None)
+    if fused is not None:
+        return fused(x, u)
+    A, B = model.jacobians(x, u)
+    return model.f(x, u), A, B
+
+
 def rk4(model, x, u, h: float, substeps: int = 1) -> np.ndarray:
     """Phi(x, u): ``substeps`` RK4 steps of length h/substeps, u constant."""
     dt = h / substeps
@@ -43,8 +52,7 @@ def rk4_with_sensitivities(model, x, u, h: float, substeps: int = 1):
                 xi = x + c * dt * ks[-1]
                 Sxi = Sx + c * dt * kxs[-1]
                 Sui = Su + c * dt * kus[-1]
-            fi = model.f(xi, u)
-            Ai, Bi = model.jacobians(xi, u)
+            fi, Ai, Bi = linearize(model, xi, u)
             ks.append(fi)
             kxs.append(Ai @ Sxi)
             kus.append(Ai @ Sui + Bi)

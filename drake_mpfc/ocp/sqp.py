@@ -137,12 +137,14 @@ class SQPSolver:
         rows, cols = [], []
         for k in range(N):
             r = k * nx + np.arange(nx)
-            rows.append(np.repeat(r, nx)); cols.append(np.tile(k * nx + np.arange(nx), nx))
+            rows.append(np.repeat(r, nx))
+            cols.append(np.tile(k * nx + np.arange(nx), nx))
         for k in range(N):
             r = k * nx + np.arange(nx)
             rows.append(np.repeat(r, nu))
             cols.append(np.tile(self.n_s + k * nu + np.arange(nu), nx))
-        rows.append(np.arange(N * nx)); cols.append(nx + np.arange(N * nx))
+        rows.append(np.arange(N * nx))
+        cols.append(nx + np.arange(N * nx))
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         self._dyn_perm = np.lexsort((rows, cols))
         pattern = sp.csc_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)),
@@ -280,7 +282,7 @@ class SQPSolver:
 
     # ------------------------------------------------------------------ QP update
     def _update_qp(self, x0, s, q, params):
-        o, N, nx, nu = self.ocp, self.N, self.nx, self.nu
+        o, nx, nu = self.ocp, self.nx, self.nu
         Dx, Du = self.Dx, self.Du
         Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, o.step, o.substeps)
         J, g, H = self._stage(s[:-1], q, params, True)
@@ -457,12 +459,15 @@ class SQPSolver:
             s, q = s + alpha * ds, q + alpha * dq
             if opts.line_search and alpha <= opts.min_step_length:
                 # No decrease of the merit within rounding: a KKT point if the residuals say so.
-                if stat > opts.tolerance:
-                    status = "line_search_failed"
-                elif viol <= opts.constraint_tolerance:
+                if viol <= opts.constraint_tolerance and stat <= opts.tolerance:
                     status, success = "converged", True
-                else:
+                elif viol > opts.constraint_tolerance and self._rho_e < opts.elastic_penalty_max:
+                    self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
+                    continue  # retry with the terminal sets weighted higher
+                elif stat <= opts.tolerance:
                     status = "infeasible"  # stationary for the elastic problem
+                else:
+                    status = "line_search_failed"
                 break
         if result is not None and it == iters and status == "max_iterations":
             objective = self._merit(s, q, params, 0.0)

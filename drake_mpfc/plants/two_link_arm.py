@@ -171,7 +171,11 @@ class TwoLinkArmModel(PlantModel):
         return np.concatenate([x[..., 2:], qdd], axis=-1)
 
     def jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:
-        """Exact (df/dx, df/du) of (5.21a), shapes (..., 4, 4) and (..., 4, 2).
+        """Exact (df/dx, df/du) of (5.21a), shapes (..., 4, 4) and (..., 4, 2)."""
+        return self.linearize(x, u)[1:]
+
+    def linearize(self, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """f and its exact Jacobians (df/dx, df/du) of (5.21a), sharing B^-1 and q''.
 
         With r = u - C(q, q') q' - g(q) and q'' = B^-1 r, using d(B^-1) = -B^-1 dB B^-1:
         dq''/dq = B^-1 (dr/dq - dB/dq q''), dq''/dq' = B^-1 dr/dq', dq''/du = B^-1.
@@ -208,7 +212,7 @@ class TwoLinkArmModel(PlantModel):
         A[..., 2:, 2:] = dqdd_dqd
         B = np.zeros(lead + (4, 2))
         B[..., 2:, :] = binv
-        return A, B
+        return np.concatenate([x[..., 2:], qdd], axis=-1), A, B
 
     def _accelerations(self, x, u) -> tuple[np.ndarray, np.ndarray]:
         """q'' of (5.21a) and B(q)^-1, for broadcast x (..., 4) and u (..., 2)."""

@@ -1,4 +1,4 @@
-"""Output MPFC of the 2-DoF robot from its URDF, with the terminal region of Appendix F (Section 5.2.2).
+"""Output MPFC of the 2-DoF robot from its URDF, terminal region of Appendix F (Section 5.2.2).
 
 The plant is the URDF's `MultibodyPlant` (joint torques in, state out); the
 controller predicts with `TwoLinkArmModel`, the same dynamics (5.21), and follows

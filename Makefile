@@ -13,14 +13,15 @@ SHELL := /bin/bash
 VENV := .venv
 PYTHON := $(VENV)/bin/python
 STAMP := $(VENV)/.stamp
-DEMO ?= car_mpfc
+DEMO ?= robot_mpfc
+FIGURES ?= car_mpfc robot_mpfc
 PYTEST_ARGS ?=
 
 # Prefix for apt-get when not running as root.
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_GET := DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get
 
-.PHONY: venv system-deps test demo bench lint
+.PHONY: venv system-deps test demo figures bench lint
 
 venv: $(STAMP)
 
@@ -81,6 +82,13 @@ test: venv system-deps
 
 demo: venv system-deps
 	$(PYTHON) -m drake_mpfc run $(DEMO) --out out/$(DEMO)
+
+# The figures shown in README.md, regenerated from the scenarios' closed loops.
+figures: venv system-deps
+	@set -e; for name in $(FIGURES); do \
+	  echo "== $$name"; \
+	  $(PYTHON) -m drake_mpfc figures $$name --out docs/figures/$$name; \
+	done
 
 bench: venv
 	@set -e; found=0; \

@@ -156,9 +156,7 @@ def _figures(module, out: Path):
 def _cmd_figures(args) -> int:
     module = _scenario(args.name)
     out = args.out if args.out is not None else Path("out") / args.name
-    if not out.is_dir():
-        raise _UsageError(f"no results in {out}; run `python -m {PROG} run {args.name} "
-                          f"--out {out}` first")
+    out.mkdir(parents=True, exist_ok=True)
     _print_figures(_figures(module, out))
     return 0
 

@@ -114,8 +114,7 @@ def test_figures_command_redraws_a_stored_run(fake, tmp_path, capsys):
     assert cli.main(["run", "fake", "--out", str(out_dir)]) == 0
     assert cli.main(["figures", "fake", "--out", str(out_dir)]) == 0
     assert (out_dir / "fake.txt").exists()
-    assert cli.main(["figures", "fake", "--out", str(tmp_path / "none")]) == 2
-    assert "no results" in capsys.readouterr().err
+
 
 
 @pytest.mark.parametrize("assignment, message", [

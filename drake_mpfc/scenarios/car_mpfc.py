@@ -141,7 +141,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
         from drake_mpfc.viz.diagram import render_diagram
 
         render_diagram(h.diagram, f"{out_dir}/diagram.svg")
-        result.figures = plot_run({config.end_penalty.value: logs}, out_dir)
+        result.figures = (plot_run({config.end_penalty.value: logs}, out_dir)
+                          + plot_exact_path_following(out_dir))
     return result
 
 
@@ -171,8 +172,41 @@ def plot_run(runs: dict, out_dir) -> list:
     return paths
 
 
+def plot_exact_path_following(out_dir) -> list:
+    """Fig. 5.3 (exact path-following inputs for v = 0) and Fig. 5.4 (F and dE_k/dθ·g)."""
+    from drake_mpfc.design.penalties import car_fig_5_3_data, car_fig_5_4_data
+    from drake_mpfc.viz.plots import pyplot, save
+
+    plt = pyplot()
+    traj = car_fig_5_3_data(np.linspace(0.0, 3000.0, 1500))
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.2))
+    for i, (label, bound) in enumerate((("u1 [m/s]", (0.0, 6.0)), ("u2 [rad]", (-0.63, 0.63)))):
+        ax[i].plot(traj.t, traj.u[:, i])
+        for b in bound:
+            ax[i].axhline(b, color="k", ls="--", lw=0.8)
+        ax[i].set_xlabel("t [s]")
+        ax[i].set_ylabel(label)
+        ax[i].grid(alpha=0.3)
+    fig.suptitle("exact path-following inputs, v = 0 (Fig. 5.3)")
+    paths = [save(fig, out_dir, "car_fig_5_3")]
+    theta, F, rates = car_fig_5_4_data()
+    fig, ax = plt.subplots(figsize=(6.5, 3.4))
+    ax.plot(theta, F, "k", label="F along the path")
+    for rate, label in zip(rates, ("E1 = -1900 θ", "E2 = 225 θ²")):
+        ax.plot(theta, rate, label=f"dE/dθ · g, {label}")
+        ax.plot(theta, rate + F, ls=":", label=f"(5.12a) left side, {label}")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("θ")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.suptitle("stage cost and end-penalty rate along the path (Fig. 5.4)")
+    paths.append(save(fig, out_dir, "car_fig_5_4"))
+    return paths
+
+
 def figures(out_dir) -> list:
-    """Fig. 5.5: closed loops with E1 and with E2 from the thesis's initial condition."""
+    """Figs. 5.3-5.5: exact inputs, the (5.12a) terms, closed loops with E1 and E2."""
     runs = {p.value: run(Config(end_penalty=p), progress=False).logs
             for p in (EndPenalty.E1, EndPenalty.E2)}
-    return plot_run(runs, out_dir)
+    return plot_run(runs, out_dir) + plot_exact_path_following(out_dir)

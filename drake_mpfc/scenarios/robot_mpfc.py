@@ -205,11 +205,14 @@ INITIAL_CONDITIONS = (
 
 
 def figures(out_dir) -> list:
-    """Fig. 5.8: several initial conditions in the joint plane and in Cartesian space."""
+    """Fig. 5.7 (the thesis's initial condition) and Fig. 5.8 (several initial
+    conditions in the joint plane and in Cartesian space)."""
     from drake_mpfc.viz.plots import pyplot, save
 
+    written = [p for p in run(Config(meshcat=False), out_dir=out_dir, progress=False).figures
+               if p.suffix == ".png"]
     plt = pyplot()
-    runs = [run(Config(x0=x0, meshcat=False), progress=False).logs
+    runs = [run(Config(x0=x0, meshcat=False, mode=Mode.RTI), progress=False).logs
             for x0 in INITIAL_CONDITIONS]
     path, model = robot_path(), TwoLinkArmModel(PLANT_PARAMS)
     th = np.linspace(*path.domain, 400)
@@ -230,4 +233,4 @@ def figures(out_dir) -> list:
     for a in ax:
         a.legend()
         a.grid(alpha=0.3)
-    return [save(fig, out_dir, "robot_fig_5_8")]
+    return written + [save(fig, out_dir, "robot_fig_5_8")]

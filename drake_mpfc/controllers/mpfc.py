@@ -67,6 +67,11 @@ class MPFCProblem:
         end_penalty: callable E(θ) -> (value, dE/dθ, d2E/dθ2) or None.
         periodic_states: indices of plant states that are angles (q ≡ q + 2π).
         state_scale, input_scale: scaling of (x, z) and (u, v) for the solver.
+        input_weight_semidefinite: accept an R that is only positive semidefinite on u
+            (e.g. R = 0). The stability results of 5.1-5.2 assume R > 0; the ship of
+            5.2.3 puts no weight on u, v, θ, since on the zero-path-error manifold the
+            inputs are unique, (4.47). The SQP's QPs stay strictly convex through its
+            Hessian regularisation.
     """
 
     plant: PlantModel
@@ -91,6 +96,7 @@ class MPFCProblem:
     soft_penalty: float = 1e4
     state_scale: np.ndarray | None = None
     input_scale: np.ndarray | None = None
+    input_weight_semidefinite: bool = False
     output_constant_jacobian: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -104,8 +110,10 @@ class MPFCProblem:
         self.R = _check_psd(self.R, "R", pl.nu + 1)
         if np.linalg.eigvalsh(self.Q[:ne, :ne]).min() <= 0:
             raise ValueError("Q must be positive definite on the path error")
-        if np.linalg.eigvalsh(self.R[: pl.nu, : pl.nu]).min() <= 0:
-            raise ValueError("R must be positive definite on the input")
+        if (not self.input_weight_semidefinite
+                and np.linalg.eigvalsh(self.R[: pl.nu, : pl.nu]).min() <= 0):
+            raise ValueError("R must be positive definite on the input (or set "
+                             "input_weight_semidefinite)")
         self.u_offset = (np.zeros(pl.nu) if self.u_offset is None
                          else pl.check_input(self.u_offset, "u_offset"))
         lo, hi = map(float, self.v_bounds)
@@ -250,11 +258,18 @@ def build_mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
             return e[0], G
         sets.append(TerminalEquality(zero_path, residual.ny))
     elif isinstance(pb.terminal, EllipsoidTerminal):
+        m = 2 * residual.ny if pb.error_derivative else residual.ny
+        u_hold = np.r_[pb.u_offset, 0.0][None, :]
+
         def xi(xa):
-            r, rx, _ = residual(xa[None, :], np.r_[pb.u_offset, 0.0][None, :], None)
-            m = 2 * residual.ny if pb.error_derivative else residual.ny
+            r, rx, _ = residual(xa[None, :], u_hold, None)
             return r[0, :m], rx[0, :m]
-        sets.append(TerminalEllipsoid(xi, pb.terminal.P, pb.terminal.radius))
+
+        def xi_value(xa):
+            e, e_dot, _ = residual.errors(xa[None, :], u_hold, order=0)
+            return np.concatenate([e[0]] + ([e_dot[0]] if e_dot is not None else []))
+
+        sets.append(TerminalEllipsoid(xi, pb.terminal.P, pb.terminal.radius, xi_value))
         if pb.terminal.A_z is not None:
             A = np.zeros((len(pb.terminal.b_z), nx + nz))
             A[:, nx:] = pb.terminal.A_z

@@ -771,7 +771,8 @@ class MinimumTimeFeedforward:
     def __init__(self, projection: PathProjection, v_bounds, intervals: int = 60,
                  input_bounds: Box | None = None, state_bounds: Box | None = None,
                  constraint_points=(0.0, 0.5, 1.0), regularization: float = 1e-6,
-                 margin: float = 1e-6, options: SQPOptions | None = None,
+                 margin: float = 1e-6, proximal: float = 1.0,
+                 options: SQPOptions | None = None,
                  require_consistency: bool = True, consistency_num: int = 2001):
         if not isinstance(projection, PathProjection):
             raise TypeError(f"projection must be a PathProjection, got {type(projection).__name__}")
@@ -779,7 +780,9 @@ class MinimumTimeFeedforward:
         self.projection, self.n, self.N = projection, projection.n, int(intervals)
         if self.N < 2:
             raise ValueError(f"intervals must be >= 2, got {intervals}")
-        self.v_bounds = v_bounds if isinstance(v_bounds, Box) else Box(*np.reshape(v_bounds, (2, 1)))
+        if not isinstance(v_bounds, Box):
+            v_bounds = Box(*np.reshape(np.asarray(v_bounds, dtype=float), (2, 1)))
+        self.v_bounds = v_bounds
         if self.v_bounds.size != 1 or not np.all(np.isfinite(self.v_bounds.lower)) or not (
                 self.v_bounds.lower[0] < 0 < self.v_bounds.upper[0]):
             raise ValueError(f"V must be a finite interval containing 0 inside, got {v_bounds}")
@@ -790,7 +793,11 @@ class MinimumTimeFeedforward:
             raise ValueError(f"constraint_points must be fractions in [0, 1], got {pts}")
         if not regularization >= 0:
             raise ValueError(f"regularization must be >= 0, got {regularization}")
-        self.constraint_points, self.regularization, self.margin = pts, float(regularization), margin
+        self.constraint_points, self.regularization = pts, float(regularization)
+        self.margin = float(margin)
+        if not proximal >= 0:
+            raise ValueError(f"proximal must be >= 0, got {proximal}")
+        self.proximal = float(proximal)
         self.consistency = steady_state_consistency(projection, self.state_bounds,
                                                     self.input_bounds, consistency_num)
         if require_consistency and not self.consistency.strong:
@@ -821,28 +828,34 @@ class MinimumTimeFeedforward:
         return rows
 
     def _rows_of(self, maps: ProjectedMaps, derivatives: bool):
-        src = {"u": (maps.u, maps.u_q), "x": (maps.x, maps.x_q), "m": (maps.margins, maps.margins_q)}
+        src = {"u": (maps.u, maps.u_q), "x": (maps.x, maps.x_q),
+               "m": (maps.margins, maps.margins_q)}
         val = np.column_stack([src[k][0][:, i] / s for k, i, _, _, s in self._rows])
         if not derivatives:
             return val, None
         jac = np.stack([src[k][1][:, i] / s for k, i, _, _, s in self._rows], axis=1)
         return val, jac
 
-    def _node_constraint(self, sigma: float) -> NodeConstraint:
-        n, N = self.n, self.N
+    def _node_constraint(self) -> NodeConstraint:
+        """All constrained quantities at the fractions σ of every motion interval, one block."""
+        n, N, sig = self.n, self.N, self.constraint_points
+        S = sig.size
 
         def fun(X, U):
-            z, T, v = X[:, :n], X[:, n], U[:, 0]
-            zt, dz, dv, dt = chain_flow(z, v, sigma * T / N)
-            maps = self.projection.evaluate(zt, v, derivatives=True)
-            c, J = self._rows_of(maps, True)  # J (M, rows, n+1) w.r.t. (z(t), v)
-            Jz = J[:, :, :n]
-            cx = np.concatenate([Jz @ dz, (Jz @ dt[:, :, None]) * (sigma / N)], axis=2)
+            M = X.shape[0]
+            z, T, v = (np.repeat(a, S, axis=0) for a in (X[:, :n], X[:, n], U[:, 0]))
+            s = np.tile(sig, M)
+            zt, dz, dv, dt = chain_flow(z, v, s * T / N)
+            c, J = self._rows_of(self.projection.evaluate(zt, v, derivatives=True), True)
+            Jz = J[:, :, :n]  # w.r.t. z(t); J[:, :, n] w.r.t. v
+            cx = np.concatenate([Jz @ dz, (Jz @ dt[:, :, None]) * (s / N)[:, None, None]], 2)
             cu = np.stack([np.einsum("mri,mi->mr", Jz, dv) + J[:, :, n], np.zeros(c.shape)], 2)
-            return c, cx, cu
+            r = c.shape[1]
+            return (c.reshape(M, S * r), cx.reshape(M, S * r, n + 1),
+                    cu.reshape(M, S * r, 2))
 
-        lo = np.array([r[2] / r[4] for r in self._rows])
-        up = np.array([r[3] / r[4] for r in self._rows])
+        lo = np.tile([r[2] / r[4] for r in self._rows], S)
+        up = np.tile([r[3] / r[4] for r in self._rows], S)
         return NodeConstraint(fun, lo, up, nodes=tuple(range(1, N + 1)))
 
     # ---------------------------------------------------------------- initial guess
@@ -904,6 +917,14 @@ class MinimumTimeFeedforward:
             ru[:, 0, 0] = 1.0 / v_scale
             return r, np.zeros((M, 1, n + 1)), ru
 
+        D = np.r_[self.state_scale, v_scale, T_ref]
+        prox = self.proximal / (2.0 * D * D)  # scaled Hessian proximal * I (h = 1)
+
+        def curvature(x, u, p, lam):
+            M = x.shape[0]
+            return (np.broadcast_to(np.diag(prox[:n + 1]), (M, n + 1, n + 1)),
+                    np.zeros((M, n + 1, 2)), np.broadcast_to(np.diag(prox[n + 1:]), (M, 2, 2)))
+
         def terminal_cost(x):
             g = np.zeros(n + 1)
             g[n] = 1.0 / T_ref
@@ -925,10 +946,10 @@ class MinimumTimeFeedforward:
         frozen = NodeConstraint(lambda x, u: (u[:, 1:], np.zeros((len(x), 1, n + 1)),
                                               np.tile([[[0.0, 1.0]]], (len(x), 1, 1))),
                                 [0.0], [0.0], nodes=tuple(range(1, N + 1)))
-        constraints = [setup, frozen] + [self._node_constraint(s) for s in self.constraint_points]
+        constraints = [setup, frozen, self._node_constraint()]
         self.ocp = OCP(
             dynamics=_TimeScaledChain(n, N), horizon=float(N + 1), intervals=N + 1,
-            stage_cost=ResidualCost(residual, 1, [max(reg, 0.0)]),
+            stage_cost=ResidualCost(residual, 1, [reg], curvature),
             input_bounds=Box([self.v_bounds.lower[0], -np.inf], [self.v_bounds.upper[0], np.inf]),
             state_bounds=Box(lower, upper), soft_state_bounds=False,
             terminal_cost=TerminalCost(terminal_cost), constraints=constraints,

@@ -37,8 +37,10 @@ class TerminalEquality(TerminalSet):
 class TerminalEllipsoid(TerminalSet):
     """r(x_N)^T P r(x_N) <= radius^2 with ``fun(x)`` -> (r (nr,), R (nr, nx))."""
 
-    def __init__(self, fun: Callable, P, radius: float):
+    def __init__(self, fun: Callable, P, radius: float, value: Callable | None = None):
         self.fun = fun
+        self.value = value or (lambda x: fun(x)[0])
+        """r(x) alone, for the merit function (no Jacobian)."""
         self.set_shape(P, radius)
 
     def set_shape(self, P, radius: float):
@@ -57,8 +59,7 @@ class TerminalEllipsoid(TerminalSet):
         self.size = P.shape[0]
 
     def violation(self, x) -> float:
-        r = self.fun(x)[0]
-        return max(float(np.linalg.norm(self.L @ r)) - self.radius, 0.0)
+        return max(float(np.linalg.norm(self.L @ self.value(x))) - self.radius, 0.0)
 
 
 class TerminalPolytope(TerminalSet):

@@ -167,8 +167,11 @@ class TwoLinkArmModel(PlantModel):
     def f(self, x, u) -> np.ndarray:
         """(q', B(q)^-1 (u - C(q, q') q' - g(q))) (5.21a), shape (..., 4)."""
         x, u = broadcast_pair(x, u, self.nx, self.nu, "x", "u")
-        qdd = self._accelerations(x, u)[0]
-        return np.concatenate([x[..., 2:], qdd], axis=-1)
+        i11, i12, i22, r1, r2 = self._inverse_and_residual(x, u)
+        f = np.empty(x.shape)
+        f[..., :2] = x[..., 2:]
+        f[..., 2], f[..., 3] = i11 * r1 + i12 * r2, i12 * r1 + i22 * r2
+        return f
 
     def jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:
         """Exact (df/dx, df/du) of (5.21a), shapes (..., 4, 4) and (..., 4, 2)."""
@@ -179,56 +182,51 @@ class TwoLinkArmModel(PlantModel):
 
         With r = u - C(q, q') q' - g(q) and q'' = B^-1 r, using d(B^-1) = -B^-1 dB B^-1:
         dq''/dq = B^-1 (dr/dq - dB/dq q''), dq''/dq' = B^-1 dr/dq', dq''/du = B^-1.
+        Written entry by entry (2 x 2 blocks): this is the OCP's hot path.
         """
         x, u = broadcast_pair(x, u, self.nx, self.nu, "x", "u")
         p = self.params
-        qdd, binv = self._accelerations(x, u)
-        q1, q2 = x[..., 0], x[..., 1]
-        q1d, q2d = x[..., 2], x[..., 3]
-        s1, s2, c2 = np.sin(q1), np.sin(q2), np.cos(q2)
-        s12 = np.sin(q1 + q2)
-        zero = np.zeros_like(q1)
-
-        # dr/dq = -dg/dq - d(C q')/dq; only q2 enters C q' = h (2 q1' q2' + q2'^2, -q1'^2).
-        dg_dq = _mat2(-p.g1 * s1 - p.g2 * s12, -p.g2 * s12, -p.g2 * s12, -p.g2 * s12)
-        dh = p.c1 * c2
-        dn_dq2 = np.stack([dh * (2.0 * q1d * q2d + q2d * q2d), -dh * q1d * q1d], axis=-1)
-        dr_dq = -dg_dq
-        dr_dq[..., :, 1] -= dn_dq2
-        # dB/dq2 q'' (B depends on q2 only).
-        db_dq2 = _mat2(-p.b2 * s2, -p.b4 * s2, -p.b4 * s2, zero)
-        dr_dq[..., :, 1] -= _matvec(db_dq2, qdd)
-        dqdd_dq = binv @ dr_dq
-
-        h = p.c1 * s2
-        dn_dqd = _mat2(2.0 * h * q2d, 2.0 * h * (q1d + q2d), -2.0 * h * q1d, zero)
-        dqdd_dqd = -(binv @ dn_dqd)
-
+        q1, q2, q1d, q2d = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
+        i11, i12, i22, r1, r2 = self._inverse_and_residual(x, u)
+        qdd1, qdd2 = i11 * r1 + i12 * r2, i12 * r1 + i22 * r2
+        s1, s2, c2, s12 = np.sin(q1), np.sin(q2), np.cos(q2), np.sin(q1 + q2)
+        dh, h = p.c1 * c2, p.c1 * s2
+        # R = dr/dq - dB/dq2 q'' (B, C depend on q2 only); N = d(C q')/dq'.
+        R11 = p.g1 * s1 + p.g2 * s12
+        R21 = p.g2 * s12
+        R12 = R21 - dh * (2.0 * q1d * q2d + q2d * q2d) + s2 * (p.b2 * qdd1 + p.b4 * qdd2)
+        R22 = R21 + dh * q1d * q1d + p.b4 * s2 * qdd1
+        N11, N12, N21 = 2.0 * h * q2d, 2.0 * h * (q1d + q2d), -2.0 * h * q1d
         lead = x.shape[:-1]
+        f = np.empty(lead + (4,))
+        f[..., 0], f[..., 1], f[..., 2], f[..., 3] = q1d, q2d, qdd1, qdd2
         A = np.zeros(lead + (4, 4))
-        A[..., 0, 2] = 1.0
-        A[..., 1, 3] = 1.0
-        A[..., 2:, :2] = dqdd_dq
-        A[..., 2:, 2:] = dqdd_dqd
+        A[..., 0, 2] = A[..., 1, 3] = 1.0
+        A[..., 2, 0] = i11 * R11 + i12 * R21
+        A[..., 2, 1] = i11 * R12 + i12 * R22
+        A[..., 3, 0] = i12 * R11 + i22 * R21
+        A[..., 3, 1] = i12 * R12 + i22 * R22
+        A[..., 2, 2] = -(i11 * N11 + i12 * N21)
+        A[..., 2, 3] = -i11 * N12
+        A[..., 3, 2] = -(i12 * N11 + i22 * N21)
+        A[..., 3, 3] = -i12 * N12
         B = np.zeros(lead + (4, 2))
-        B[..., 2:, :] = binv
-        return np.concatenate([x[..., 2:], qdd], axis=-1), A, B
+        B[..., 2, 0], B[..., 2, 1], B[..., 3, 0], B[..., 3, 1] = i11, i12, i12, i22
+        return f, A, B
 
-    def _accelerations(self, x, u) -> tuple[np.ndarray, np.ndarray]:
-        """q'' of (5.21a) and B(q)^-1, for broadcast x (..., 4) and u (..., 2)."""
+    def _inverse_and_residual(self, x, u):
+        """Entries of B(q)^-1 and r = u - C(q, q') q' - g(q), for broadcast x and u."""
         p = self.params
-        q1, q2 = x[..., 0], x[..., 1]
-        q1d, q2d = x[..., 2], x[..., 3]
+        q1, q2, q1d, q2d = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
         c2 = np.cos(q2)
         b11 = p.b1 + p.b2 * c2
         b12 = p.b3 + p.b4 * c2
         det = b11 * p.b5 - b12 * b12
-        binv = _mat2(p.b5 / det, -b12 / det, -b12 / det, b11 / det)
         h = p.c1 * np.sin(q2)
         c12 = np.cos(q1 + q2)
         r1 = u[..., 0] - h * (2.0 * q1d * q2d + q2d * q2d) - p.g1 * np.cos(q1) - p.g2 * c12
         r2 = u[..., 1] + h * q1d * q1d - p.g2 * c12
-        return _matvec(binv, np.stack([r1, r2], axis=-1)), binv
+        return p.b5 / det, -b12 / det, b11 / det, r1, r2
 
     # ---------------------------------------------------------------- outputs
 

@@ -26,6 +26,7 @@ import types
 SCENARIOS: dict[str, str] = {
     # "name": "drake_mpfc.scenarios.module",  (one line per scenario)
     "car_mpfc": "drake_mpfc.scenarios.car_mpfc",
+    "cstr_tracking": "drake_mpfc.scenarios.cstr_tracking",
     "robot_mpfc": "drake_mpfc.scenarios.robot_mpfc",
 }
 

@@ -160,7 +160,7 @@ def plot_run(runs: dict, out_dir) -> list:
     ax.set_xlabel("x1 [m]")
     ax.set_ylabel("x2 [m]")
     ax.set_aspect("equal")
-    ax.legend(loc="lower left")
+    ax.legend(loc="upper center")
     paths = [save(fig, out_dir, "car_plane")]
     series = {label: {"theta": (lg["t"], lg["z"][:, 0]), "v": (lg["t"], lg["v"][:, 0]),
                       "u1": (lg["t"], lg["u"][:, 0]), "u2": (lg["t"], lg["u"][:, 1])}

@@ -1,0 +1,473 @@
+"""Tracking NMPC of the CSTR with time-varying terminal regions against a 2-DoF controller (Section 3.5.5).
+
+The Henson–Seborg CSTR (3.53) follows a set-point change of c_A from 0.6 to 0.45 mol/l in
+18 min (reference by system inversion, Fig. 3.4). Offline: the RDE (3.21) with Q(t) of
+(3.29) and P(T) from the ARE (3.22), the feedback K(t) of (3.24), π(t) from LP (3.39) and
+π~(t) from (3.44) on the grid δt = 1e-3 min (Fig. 3.5). Online: the NMPC (3.15) with
+T_p = 1 min, δ = 0.01 min, the stage cost of Assumption 3.3 and the terminal region
+e(t_k + T_p) in L~_{t_k+T_p}, E(t) dropped (Lemma 3.5); against it the 2-DoF controller
+u = clip(K(t)e + u_r(t)) (continuous in time), from several initial states at t = 0
+(Fig. 3.6). Time in minutes.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from drake_mpfc.controllers.decision_log import DecisionLogger
+from drake_mpfc.controllers.tracking import (
+    TerminalConstraint,
+    TrackingNMPC,
+    TrackingProblem,
+    TwoDofController,
+    TwoDofLaw,
+)
+from drake_mpfc.design.level_sets import compare_with_constant_level, design_level_sets
+from drake_mpfc.design.reference import cstr_reference
+from drake_mpfc.design.riccati import design_riccati
+from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.plants.base import Box
+from drake_mpfc.plants.cstr import Cstr, CstrModel
+
+from .base import Result, simulate, solver_summary
+
+THESIS_SECTION = "3.5.5"
+
+INITIAL_STATES = ((0.5, 360.0), (0.8, 330.0), (0.4, 320.0), (0.7, 350.0), (0.3, 350.0))
+"""(c_A [mol/l], T [K]) at t = 0, off x_r(0) = (0.6, 344.4). From (0.5, 360) the clipped
+2-DoF loop runs away thermally above T = 400 K (the state constraint violation of Fig. 3.6);
+the others converge under both controllers, the 2-DoF loop slowly."""
+
+
+class Controller(enum.Enum):
+    NMPC = "nmpc"
+    TWO_DOF = "two_dof"
+
+
+@dataclass(frozen=True)
+class Config:
+    """The thesis's settings of 3.5.5 (EXAMPLES.md); time in minutes."""
+
+    initial_states: tuple[tuple[float, float], ...] = INITIAL_STATES
+    """The spread of initial states (c_A, T) at t = 0."""
+    c_A_start: float = 0.6
+    c_A_end: float = 0.45
+    transition: float = 18.0
+    """Length T of the reference's transition [min]."""
+    q_f: tuple[tuple[float, float], tuple[float, float]] = ((60.7, -6.5), (-6.5, 2.5))
+    """Q_F (= Q~ of (3.29))."""
+    r_f: float = 1e-3
+    """R_F (= R of (3.21))."""
+    state_lower: tuple[float, float] = (0.1, 300.0)
+    state_upper: tuple[float, float] = (0.9, 400.0)
+    input_lower: float = 270.0
+    input_upper: float = 350.0
+    design_dt: float = 1e-3
+    """Grid of the RDE, LP (3.39) and shrinking (3.44) [min]."""
+    horizon: float = 1.0
+    """T_p [min]."""
+    period: float = 0.01
+    """δ [min]."""
+    intervals: int = 20
+    """OCP intervals (inputs piecewise constant on T_p / intervals)."""
+    terminal: TerminalConstraint = TerminalConstraint.LEVEL_SET
+    end_penalty_weight: float = 0.0
+    """η of (3.50); 0 drops the end penalty (Lemma 3.5)."""
+    max_iterations: int = 50
+    two_dof_period: float | None = None
+    """None: the 2-DoF feedback is continuous in time; else sampled at this period."""
+    band: float = 0.01
+    """Relative band |x_i - x_r,i| <= band |x_r,i| for the settling time."""
+    duration: float = 25.0
+    """Simulated time [min] (past the reference's end at 18 min)."""
+
+    def __post_init__(self):
+        states = np.asarray(self.initial_states, dtype=float)
+        if states.ndim != 2 or states.shape[1] != 2 or states.shape[0] < 1 \
+                or not np.all(np.isfinite(states)):
+            raise ValueError(f"initial_states must be a list of (c_A, T) pairs, got "
+                             f"{self.initial_states}")
+        Box(self.state_lower, self.state_upper)
+        Box([self.input_lower], [self.input_upper])
+        for name in ("transition", "design_dt", "horizon", "period", "duration", "r_f"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value}")
+        if self.period > self.horizon:
+            raise ValueError(f"period δ = {self.period} exceeds the horizon T_p = {self.horizon}")
+        if not 0 < self.band < 1:
+            raise ValueError(f"band must lie in (0, 1), got {self.band}")
+        if self.two_dof_period is not None and not self.two_dof_period > 0:
+            raise ValueError(f"two_dof_period must be positive or None, got {self.two_dof_period}")
+
+
+# --------------------------------------------------------------------------- offline design
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """The offline design of 3.5.5 and how long each part took [s]."""
+
+    model: CstrModel
+    reference: object
+    riccati: object
+    level_sets: object
+    constant_level: object
+    times: dict
+
+
+def model(config: Config) -> CstrModel:
+    """The CSTR with the constraints of the Config."""
+    m = CstrModel()
+    m.state_bounds = Box(config.state_lower, config.state_upper)
+    m.input_bounds = Box([config.input_lower], [config.input_upper])
+    return m
+
+
+def design(config: Config) -> Design:
+    """Reference, RDE, LP (3.39), shrinking (3.44), computed once per process and data."""
+    return _design(config.c_A_start, config.c_A_end, config.transition,
+                   tuple(map(tuple, config.q_f)), config.r_f, tuple(config.state_lower),
+                   tuple(config.state_upper), config.input_lower, config.input_upper,
+                   config.design_dt)
+
+
+@functools.lru_cache(maxsize=4)
+def _design(c_A_start, c_A_end, transition, q_f, r_f, state_lower, state_upper, input_lower,
+            input_upper, dt) -> Design:
+    m = model(Config(c_A_start=c_A_start, c_A_end=c_A_end, transition=transition, q_f=q_f,
+                     r_f=r_f, state_lower=state_lower, state_upper=state_upper,
+                     input_lower=input_lower, input_upper=input_upper, design_dt=dt))
+    times = {}
+    start = time.perf_counter()
+    reference = cstr_reference(m, c_A_start, c_A_end, transition)
+    times["reference_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    riccati = design_riccati(reference, np.array(q_f), np.array([[r_f]]), dt=dt)
+    times["riccati_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    level_sets = design_level_sets(riccati)
+    times["level_sets_s"] = time.perf_counter() - start
+    times["lp_s"] = level_sets.lp_info["solve_time"]
+    start = time.perf_counter()
+    constant = compare_with_constant_level(level_sets)
+    times["constant_level_s"] = time.perf_counter() - start
+    return Design(m, reference, riccati, level_sets, constant, times)
+
+
+def two_dof_law(d: Design) -> TwoDofLaw:
+    return TwoDofLaw(d.reference, d.riccati.K_at, d.model.input_bounds)
+
+
+def problem(config: Config, d: Design | None = None) -> TrackingProblem:
+    d = design(config) if d is None else d
+    return TrackingProblem(
+        model=d.model, reference=d.reference, Q=np.array(config.q_f), R=np.array([[config.r_f]]),
+        horizon=config.horizon, intervals=config.intervals, terminal=config.terminal,
+        terminal_region=d.level_sets.terminal_region,
+        end_penalty_weight=config.end_penalty_weight, terminal_law=two_dof_law(d),
+        state_scale=[0.1, 10.0], input_scale=[10.0])
+
+
+def controller(config: Config, d: Design | None = None) -> TrackingNMPC:
+    return TrackingNMPC(problem(config, d), config.period,
+                        SQPOptions(max_iterations=config.max_iterations))
+
+
+# --------------------------------------------------------------------------- closed loops
+
+@dataclass
+class Handles:
+    diagram: object
+    plant: Cstr
+    controller: object
+    state_log: object
+    control_log: object
+    decisions: DecisionLogger | None
+
+
+def build(config: Config, x0=None, kind: Controller = Controller.NMPC) -> Handles:
+    """One closed loop: CSTR + NMPC (or 2-DoF controller) + loggers at δ."""
+    d = design(config)
+    x0 = config.initial_states[0] if x0 is None else x0
+    builder = DiagramBuilder()
+    plant = builder.AddNamedSystem("cstr", Cstr(d.model, x0=x0))
+    if kind is Controller.NMPC:
+        ctrl = builder.AddNamedSystem("tracking_nmpc", controller(config, d))
+    else:
+        ctrl = builder.AddNamedSystem("two_dof", TwoDofController(two_dof_law(d),
+                                                                  config.two_dof_period))
+    builder.Connect(plant.get_state_output_port(), ctrl.get_estimated_state_input_port())
+    builder.Connect(ctrl.get_control_output_port(), plant.get_control_input_port())
+    decisions = None
+    if kind is Controller.NMPC:
+        decisions = builder.AddNamedSystem("decision_log", DecisionLogger(config.period))
+        builder.Connect(ctrl.get_predicted_trajectory_output_port(),
+                        decisions.get_decision_input_port())
+    state_log = LogVectorOutput(plant.get_state_output_port(), builder, config.period)
+    control_log = LogVectorOutput(ctrl.get_control_output_port(), builder, config.period)
+    diagram = builder.Build()
+    diagram.set_name(f"cstr_tracking_{kind.value}")
+    return Handles(diagram, plant, ctrl, state_log, control_log, decisions)
+
+
+def simulate_loop(config: Config, x0, kind: Controller, duration: float,
+                  progress: bool = False) -> dict:
+    """Simulate one loop; its signals on the δ grid (and the NMPC's per-sample records)."""
+    from pydrake.systems.analysis import Simulator
+
+    h = build(config, x0, kind)
+    bounds = design(config).model.state_bounds
+    sim = Simulator(h.diagram)
+    sim.get_mutable_integrator().set_target_accuracy(1e-8)
+    simulate(h.diagram, sim, duration, progress, label=f"cstr_tracking {kind.value} x0={x0}")
+    ctx = sim.get_context()
+    xs, us = h.state_log.FindLog(ctx), h.control_log.FindLog(ctx)
+    out = {"t": xs.sample_times(), "x": xs.data().T, "u": us.data().T}
+    if h.decisions is not None:
+        ds = h.decisions.decisions
+        out.update(
+            sample_t=np.array([dd.t for dd in ds]),
+            solve_ms=np.array([1e3 * dd.status.solve_time for dd in ds]),
+            iterations=np.array([dd.status.iterations for dd in ds]),
+            success=np.array([dd.status.success for dd in ds]),
+            fallback=np.array([dd.status.fallback for dd in ds]),
+            converged=np.array([dd.status.message == "converged" for dd in ds]),
+            terminal_violation=np.array([h.controller.terminal_violation(dd) for dd in ds]),
+            sample_u=np.array([dd.u for dd in ds]),
+            prediction_state_violation=np.array([np.max(bounds.violation(dd.x_pred))
+                                                 for dd in ds]))
+    return out
+
+
+def loop_metrics(config: Config, loop: dict) -> dict:
+    """Tracking cost, settling time into the band, constraint violations, errors."""
+    d = design(config)
+    t, x, u = loop["t"], loop["x"], loop["u"]
+    x_r, u_r = d.reference.state_and_input(t)
+    e, w = x - x_r, u - u_r
+    Q, R = np.array(config.q_f), np.array([[config.r_f]])
+    stage = np.einsum("ki,ij,kj->k", e, Q, e) + np.einsum("ki,ij,kj->k", w, R, w)
+    outside = np.any(np.abs(e) > config.band * np.abs(x_r), axis=1)
+    last_out = np.flatnonzero(outside)
+    if not last_out.size:
+        band_time = float(t[0])
+    elif last_out[-1] + 1 < t.size:
+        band_time = float(t[last_out[-1] + 1])
+    else:
+        band_time = None
+    state_violation = d.model.state_bounds.violation(x)
+    input_violation = d.model.input_bounds.violation(u)
+    error = np.linalg.norm(e, axis=1)
+    after = t >= d.reference.T
+    return {
+        "x0": x[0].tolist(),
+        "tracking_cost": float(np.trapezoid(stage, t)),
+        "band_time": band_time,
+        "state_violation_count": int(np.sum(state_violation > 0)),
+        "input_violation_count": int(np.sum(input_violation > 0)),
+        "max_state_violation": float(np.max(state_violation, initial=0.0)),
+        "max_input_violation": float(np.max(input_violation, initial=0.0)),
+        "max_temperature": float(np.max(x[:, 1])),
+        "final_tracking_error": float(error[-1]),
+        "max_error_after_reference_end": (float(np.max(error[after])) if after.any()
+                                          else None),
+    }
+
+
+def solver_metrics(loop: dict) -> dict:
+    """`solver_summary` of the NMPC's per-sample records (and samples not converged)."""
+    statuses = [{"success": bool(s), "fallback": bool(f), "solve_time": 1e-3 * ms,
+                 "iterations": int(i)} for s, f, ms, i in zip(
+                     loop["success"], loop["fallback"], loop["solve_ms"], loop["iterations"])]
+    return {**solver_summary(statuses),
+            "unconverged": int(np.sum(~loop["converged"] & loop["success"]))}
+
+
+def nmpc_metrics(loop: dict) -> dict:
+    """Solver records, feasibility and the terminal constraint of the accepted predictions."""
+    accepted = loop["success"] & ~loop["fallback"]
+    return {
+        "solver": solver_metrics(loop),
+        "first_sample_feasible": bool(loop["success"][0]),
+        "infeasible_samples_after_first": int(np.sum(~loop["success"][1:])),
+        "max_terminal_violation": float(np.max(loop["terminal_violation"][accepted],
+                                               initial=0.0)),
+    }
+
+
+def design_metrics(d: Design) -> dict:
+    ls, cmp = d.level_sets, d.constant_level
+    return {
+        "times_s": dict(d.times),
+        "grid_points": int(ls.t.size),
+        "pi_range": [float(ls.pi.min()), float(ls.pi.max())],
+        "pi_tilde_range": [float(ls.pi_tilde.min()), float(ls.pi_tilde.max())],
+        "pi_tilde_le_pi": bool(np.all(ls.pi_tilde <= ls.pi + 1e-12)),
+        "constant_level": float(cmp.c),
+        "volume_ratio_mean": cmp.mean_ratio,
+        "volume_ratio_min": float(np.min(cmp.volume_time_varying / cmp.volume_constant)),
+        "volume_ratio_max": float(np.max(cmp.volume_time_varying / cmp.volume_constant)),
+        "lp": {k: ls.lp_info[k] for k in ("status", "iterations", "solve_time", "rows")},
+        "shrinking": dict(ls.shrink_info),
+    }
+
+
+def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
+    """The spread: NMPC and 2-DoF loops from every initial state, metrics and logs."""
+    d = design(config)
+    duration = config.duration if duration is None else float(duration)
+    loops = {kind: [simulate_loop(config, x0, kind, duration, progress)
+                    for x0 in config.initial_states] for kind in Controller}
+    comparison = []
+    for i, x0 in enumerate(config.initial_states):
+        entry = {"x0": list(x0)}
+        for kind in Controller:
+            entry[kind.value] = loop_metrics(config, loops[kind][i])
+        entry["nmpc"].update(nmpc_metrics(loops[Controller.NMPC][i]))
+        comparison.append(entry)
+    nm = [c["nmpc"] for c in comparison]
+    all_nmpc = {k: np.concatenate([lp[k] for lp in loops[Controller.NMPC]])
+                for k in ("success", "fallback", "solve_ms", "iterations", "converged")}
+    metrics = {
+        "scenario": "cstr_tracking",
+        "sim_time": duration,
+        "final_tracking_error": max(m["final_tracking_error"] for m in nm),
+        "max_input_violation": max(m["max_input_violation"] for m in nm),
+        "max_state_violation": max(m["max_state_violation"] for m in nm),
+        "max_terminal_violation": max(m["max_terminal_violation"] for m in nm),
+        "solver": solver_metrics(all_nmpc),
+        "comparison": comparison,
+        "design": design_metrics(d),
+    }
+    logs = _stack_logs(d, loops)
+    result = Result(metrics, logs, None)
+    if out_dir is not None:
+        result.figures = plot_all(config, d, logs, out_dir)
+    return result
+
+
+def _stack_logs(d: Design, loops: dict) -> dict:
+    """Signals of all loops on a common δ grid (time along axis 0, then the initial state)."""
+    n = min(lp["t"].size for kind in loops for lp in loops[kind])
+    t = loops[Controller.NMPC][0]["t"][:n]
+    x_r, u_r = d.reference.state_and_input(t)
+    logs = {"t": t, "x_r": x_r, "u_r": u_r, "design_t": d.level_sets.t,
+            "pi": d.level_sets.pi, "pi_tilde": d.level_sets.pi_tilde}
+    for kind in Controller:
+        logs[f"{kind.value}_x"] = np.stack([lp["x"][:n] for lp in loops[kind]], axis=1)
+        logs[f"{kind.value}_u"] = np.stack([lp["u"][:n] for lp in loops[kind]], axis=1)
+    ns = min(lp["sample_t"].size for lp in loops[Controller.NMPC])
+    for key in ("sample_t", "solve_ms", "iterations", "success", "fallback",
+                "terminal_violation"):
+        logs[f"nmpc_{key}"] = np.stack([lp[key][:ns] for lp in loops[Controller.NMPC]], axis=1)
+    return logs
+
+
+# --------------------------------------------------------------------------- figures
+
+def terminal_tube(d: Design, t) -> np.ndarray:
+    """Half-widths of the projection of L~_t onto each state axis:
+    max e_i over {eᵀ(P + I)e <= π~²} = π~ sqrt(((P + I)⁻¹)_ii); shape (*t.shape, nx)."""
+    M, radius = d.level_sets.terminal_region(t)
+    return np.asarray(radius)[..., None] * np.sqrt(np.diagonal(np.linalg.inv(M), axis1=-2,
+                                                               axis2=-1))
+
+
+def _ellipse(M, level, center, n=200):
+    """Points of {x | (x - c)ᵀ M (x - c) = level²} in the plane."""
+    w, U = np.linalg.eigh(M)
+    a = np.linspace(0.0, 2 * np.pi, n)
+    circle = np.stack([np.cos(a), np.sin(a)], axis=-1)
+    return center + level * (circle / np.sqrt(w)) @ U.T
+
+
+def plot_all(config: Config, d: Design, logs: dict, out_dir) -> list:
+    from drake_mpfc.viz.plots import pyplot, save
+
+    plt = pyplot()
+    b = d.model.state_bounds
+    ib = d.model.input_bounds
+    t_ref = np.linspace(0.0, config.duration, 1001)
+    x_ref, u_ref = d.reference.state_and_input(t_ref)
+    paths = []
+    # Fig. 3.4: reference and reference input.
+    fig, ax = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for a, y, label in zip(ax, (x_ref[:, 0], x_ref[:, 1], u_ref[:, 0]),
+                           ("c_A,r [mol/l]", "T_r [K]", "T_C,r [K]")):
+        a.plot(t_ref, y)
+        a.set_ylabel(label)
+        a.grid(alpha=0.3)
+    ax[-1].set_xlabel("t [min]")
+    paths.append(save(fig, out_dir, "cstr_fig_3_4_reference"))
+    # Fig. 3.5: π, π~ over t; the level sets along the reference in the c_A-T plane.
+    ls = d.level_sets
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    ax[0].plot(ls.t, ls.pi, "r", label="π(t), LP (3.39)")
+    ax[0].plot(ls.t, ls.pi_tilde, "b", label="π~(t), (3.44)")
+    ax[0].axhline(d.constant_level.c, color="k", ls=":", label="largest constant level c")
+    ax[0].set_xlabel("t [min]")
+    ax[0].legend()
+    ax[0].grid(alpha=0.3)
+    cmp = d.constant_level
+    ax[1].semilogy(cmp.t, cmp.volume_time_varying, "b", label="vol L~_t")
+    ax[1].semilogy(cmp.t, cmp.volume_constant, "k:", label="vol {V <= c²}")
+    ax[1].set_xlabel("t [min]")
+    ax[1].set_title(f"mean volume ratio {cmp.mean_ratio:.2f}")
+    ax[1].legend()
+    ax[1].grid(alpha=0.3)
+    x_plane = d.reference.state(ls.t)
+    ax[2].plot(x_plane[:, 0], x_plane[:, 1], "k", lw=1.2, label="reference")
+    for k, tk in enumerate(np.arange(0.0, d.reference.T + 1e-9, 1.5)):
+        M = d.riccati.shape_matrix(tk)
+        c = d.reference.state(np.array(tk))
+        for level, color, name in ((ls.pi_at(tk), "r", "L_t"), (ls.pi_tilde_at(tk), "b", "L~_t")):
+            pts = _ellipse(M, float(level), c)
+            ax[2].plot(pts[:, 0], pts[:, 1], color, lw=0.8, label=name if k == 0 else None)
+    ax[2].set_xlabel("c_A [mol/l]")
+    ax[2].set_ylabel("T [K]")
+    ax[2].legend()
+    ax[2].grid(alpha=0.3)
+    paths.append(save(fig, out_dir, "cstr_fig_3_5_level_sets"))
+    # Fig. 3.6: closed loops, 2-DoF left, NMPC right.
+    t = logs["t"]
+    tube = terminal_tube(d, t)
+    fig, ax = plt.subplots(4, 2, figsize=(12, 10), sharex=True)
+    for j, kind in enumerate((Controller.TWO_DOF, Controller.NMPC)):
+        x, u = logs[f"{kind.value}_x"], logs[f"{kind.value}_u"]
+        rows = ((x[..., 0], logs["x_r"][:, 0], tube[:, 0], (b.lower[0], b.upper[0]), "c_A [mol/l]"),
+                (x[..., 1], logs["x_r"][:, 1], tube[:, 1], (b.lower[1], b.upper[1]), "T [K]"),
+                (x[..., 1] - logs["x_r"][:, 1:2], 0 * t, tube[:, 1], None, "T - T_r [K] (zoom)"),
+                (u[..., 0], logs["u_r"][:, 0], None, (ib.lower[0], ib.upper[0]), "T_C [K]"))
+        for a, (y, y_r, half, bounds, label) in zip(ax[:, j], rows):
+            a.plot(t, y, lw=1)
+            a.plot(t, y_r, "k--", lw=0.8)
+            if half is not None:
+                a.fill_between(t, y_r - half, y_r + half, color="orange", alpha=0.5, lw=0)
+            if bounds is not None:
+                lo, hi = bounds
+                span = hi - lo
+                a.axhspan(lo - span, lo, color="tab:blue", alpha=0.15, lw=0)
+                a.axhspan(hi, hi + span, color="tab:blue", alpha=0.15, lw=0)
+                data = np.concatenate([np.ravel(y), np.ravel(y_r)])
+                a.set_ylim(min(data.min(), lo) - 0.05 * span, max(data.max(), hi) + 0.05 * span)
+            else:
+                a.set_ylim(-2.0, 2.0)
+            a.set_ylabel(label)
+            a.grid(alpha=0.3)
+        ax[0, j].set_title("2-DoF u = clip(K e + u_r)" if kind is Controller.TWO_DOF
+                           else f"NMPC (3.15), T_p = {config.horizon} min, δ = {config.period}")
+        ax[-1, j].set_xlabel("t [min]")
+    paths.append(save(fig, out_dir, "cstr_fig_3_6_closed_loops"))
+    return paths
+
+
+def figures(out_dir) -> list:
+    """Figs. 3.4-3.6 from a run of the spread with the thesis's settings."""
+    return run(Config(), out_dir=out_dir, progress=False).figures

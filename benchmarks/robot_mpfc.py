@@ -1,0 +1,311 @@
+"""Compute times of the robot's output MPFC (Section 5.2.2, (5.19)) in closed loop.
+
+Three controllers run the same closed loop from the thesis's initial state
+x(0) = (-5.86, 2.43, 0, 0), z(0) = (-5.3, 0) (angles on the path's 2π-branch, EXAMPLES.md
+erratum) with δ = 5 ms on the OCP grid N = 30, T_p = 0.75 s (h = 25 ms):
+
+- ``sqp``: our `MPFC`, SQP with Clarabel iterated to convergence each sample;
+- ``rti``: our `MPFC` as a real-time iteration (one SQP iteration per sample; the
+  first sample still converges);
+- ``ipopt``: the CasADi + Ipopt peer (benchmarks/peers/robot_ipopt.py), warm-started by
+  the previous solution shifted by δ (states interpolated, inputs held), once with
+  primal values only and once with Ipopt's ``warm_start_init_point`` (multipliers too).
+
+The plant is the augmented model (5.21) + θ'' = v integrated by RK4 with 5 substeps
+per sample. Reported: per-sample compute time (median, p99, max; the first sample
+apart), iterations, the time θ first exceeds -0.01, for our SQP the split between
+Clarabel's Solve and the rest, and the per-iteration time for N = 15, 30, 60, 120
+(T_p fixed). The numbers go into benchmarks/RESULTS.md between the markers
+``<!-- robot_mpfc:start -->`` and ``<!-- robot_mpfc:end -->``; other sections are kept.
+
+    python benchmarks/robot_mpfc.py [--duration 3.5] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib.util
+import os
+import platform
+import sys
+import time
+from importlib.metadata import version
+from pathlib import Path
+
+import numpy as np
+
+from drake_mpfc.ocp.shooting import rk4
+from drake_mpfc.ocp.sqp import SQPOptions
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "RESULTS.md"
+START, END = "<!-- robot_mpfc:start -->", "<!-- robot_mpfc:end -->"
+PERIOD = 0.005
+PLANT_SUBSTEPS = 5
+THETA_END = -0.01
+
+
+def load_peer():
+    spec = importlib.util.spec_from_file_location("robot_ipopt_peer",
+                                                  HERE / "peers" / "robot_ipopt.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
+    spec.loader.exec_module(module)
+    return module
+
+
+def shift(x, u, h, dt):
+    """The prediction (x (N+1, n), u (N, m)) on a grid of step h, shifted by dt."""
+    N = u.shape[0]
+    grid = h * np.arange(N + 1)
+    tau = dt + grid
+    xs = np.stack([np.interp(tau, grid, x[:, i]) for i in range(x.shape[1])], axis=1)
+    k = np.clip(np.floor(tau[:-1] / h + 1e-9).astype(int), 0, N - 1)
+    return xs, u[k]
+
+
+class Loop:
+    """Closed-loop bookkeeping shared by the controllers."""
+
+    def __init__(self, name, dynamics, xa0, steps):
+        self.name, self.dynamics, self.xa, self.steps = name, dynamics, xa0.copy(), steps
+        self.times, self.iterations, self.failures = [], [], 0
+        self.qp_time = self.sqp_time = 0.0
+        self.theta_reached = None
+
+    def advance(self, k, ua, elapsed, iterations, ok):
+        self.times.append(elapsed)
+        self.iterations.append(iterations)
+        self.failures += not ok
+        self.xa = rk4(self.dynamics, self.xa, ua, PERIOD, PLANT_SUBSTEPS)
+        if self.theta_reached is None and self.xa[4] > THETA_END:
+            self.theta_reached = (k + 1) * PERIOD
+
+    def summary(self):
+        t = np.array(self.times[1:]) * 1e3
+        return dict(name=self.name, samples=len(self.times), first=self.times[0] * 1e3,
+                    median=float(np.median(t)), p99=float(np.percentile(t, 99)),
+                    max=float(t.max()), mean_iterations=float(np.mean(self.iterations[1:])),
+                    failures=self.failures, theta_reached=self.theta_reached,
+                    clarabel_share=(self.qp_time / self.sqp_time if self.sqp_time else None),
+                    theta_final=float(self.xa[4]))
+
+
+def run_ours(name, rp, options, steps):
+    ctrl = rp.controller(options, PERIOD)
+    x, z = rp.x0.copy(), rp.z0.copy()
+    loop = Loop(name, ctrl.ocp.dynamics, np.r_[x, z], steps)
+    previous = None
+    for k in range(steps):
+        t0 = time.perf_counter()
+        d = ctrl.solve(loop.xa[:4], loop.xa[4:], k * PERIOD, previous)
+        elapsed = time.perf_counter() - t0
+        if d.solution is not None:
+            loop.qp_time += d.solution.qp_time
+            loop.sqp_time += d.solution.solve_time
+        loop.advance(k, np.r_[d.u, d.v], elapsed, d.status.iterations,
+                     d.status.success and not d.status.fallback)
+        previous = d
+    return loop
+
+
+def run_ipopt(name, rp, peer_module, steps, tol, dual_warm_start):
+    ctrl = rp.controller(SQPOptions(), PERIOD)  # only for the branch shift and the rollout
+    r = rp.region
+    peer = peer_module.RobotIpoptMPFC(r.P_xi, r.c, r.A_z, r.b_z, params=rp.params,
+                                      horizon=rp.problem.horizon,
+                                      intervals=rp.problem.intervals, tol=tol,
+                                      warm_start_init_point=dual_warm_start)
+    offset = ctrl.branch_offset(rp.x0, rp.z0)
+    loop = Loop(name, ctrl.ocp.dynamics, np.r_[rp.x0, rp.z0], steps)
+    h = ctrl.ocp.step
+    x_pred = u_pred = None
+    for k in range(steps):
+        t0 = time.perf_counter()
+        xa = np.r_[loop.xa[:4] + offset, loop.xa[4:]]
+        if x_pred is None:
+            xg, ug = ctrl._cold_start(xa)
+        else:
+            xg, ug = shift(x_pred, u_pred, h, PERIOD)
+            xg[0] = xa
+        d = peer.solve(xa, xg, ug)
+        if d["success"]:
+            x_pred, u_pred = d["x"], d["u"]
+        else:  # the shifted previous prediction (or the rollout) as the fallback
+            x_pred, u_pred = xg, ug
+        elapsed = time.perf_counter() - t0
+        loop.advance(k, u_pred[0], elapsed, d["iterations"], d["success"])
+    return loop
+
+
+def scaling(peer_module, region, intervals, repeats, sqp_options, tol):
+    """Per-iteration time of the first (cold-started) solve for several N."""
+    rows = []
+    for N in intervals:
+        rp = peer_module.robot_problem(N, region=region)
+        ctrl = rp.controller(sqp_options, PERIOD)
+        xa0 = np.r_[rp.x0 + ctrl.branch_offset(rp.x0, rp.z0), rp.z0]
+        xg, ug = ctrl._cold_start(xa0)
+        peer = peer_module.RobotIpoptMPFC(region.P_xi, region.c, region.A_z, region.b_z,
+                                          params=rp.params, intervals=N, tol=tol)
+        ours, theirs = [], []
+        for _ in range(repeats):
+            s = ctrl.solver.solve(xa0, xg, ug)
+            ours.append((s.solve_time, s.qp_time, s.iterations, s.objective, s.success))
+            d = peer.solve(xa0, xg, ug)
+            theirs.append((d["solve_time"], d["iterations"], d["penalty_objective"],
+                           d["success"]))
+        o, t = np.array(ours), np.array(theirs)
+        it = o[0, 2]
+        rows.append(dict(N=N, sqp_iterations=int(it), sqp_ms=1e3 * np.median(o[:, 0]) / it,
+                         qp_ms=1e3 * np.median(o[:, 1]) / it,
+                         rest_ms=1e3 * np.median(o[:, 0] - o[:, 1]) / it,
+                         sqp_objective=o[0, 3], sqp_success=bool(o[0, 4]),
+                         ipopt_iterations=int(t[0, 1]), ipopt_ms=1e3 * np.median(t[:, 0]) / t[0, 1],
+                         ipopt_objective=t[0, 2], ipopt_success=bool(t[0, 3])))
+    return rows
+
+
+def machine():
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import casadi
+
+    return dict(nproc=len(os.sched_getaffinity(0)), cpu=cpu, python=platform.python_version(),
+                load=os.getloadavg()[0],
+                drake=version("drake"), casadi=casadi.__version__, numpy=np.__version__)
+
+
+def _fmt(v, digits=1):
+    return "null" if v is None else f"{v:.{digits}f}"
+
+
+def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
+    m = info
+    lines = [
+        START,
+        "## Robot output MPFC (5.19), Section 5.2.2: compute times",
+        "",
+        f"Run {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, "
+        f"`python benchmarks/robot_mpfc.py --duration {args.duration}"
+        f"{' --quick' if args.quick else ''}`.",
+        f"Machine: {m['nproc']} CPUs available ({m['cpu']}), Python {m['python']}, "
+        f"drake {m['drake']}, casadi {m['casadi']} (Ipopt with MUMPS), numpy {m['numpy']}. "
+        f"1-minute load average {m['load_start']:.1f} at the start, {m['load']:.1f} at the end"
+        + (": other processes shared the CPUs, the times are those of a loaded machine."
+           if max(m["load_start"], m["load"]) > 1.5 else "."),
+        "",
+        f"Closed loop over {args.duration} s (δ = 5 ms, {loops[0].steps} samples) from "
+        "x(0) = (-5.86, 2.43 - 2π, 0, 0), z(0) = (-5.3, 0); N = 30, T_p = 0.75 s, one RK4 "
+        f"step per interval; plant: the augmented model, RK4 with {PLANT_SUBSTEPS} substeps "
+        f"per sample. Our SQP: relative stationarity {sqp_tol:g}, at most 200 iterations; "
+        f"Ipopt: tol = constr_viol_tol = {ipopt_tol:g}, exact Hessian, warm start by the "
+        "previous solution shifted by δ. Compute time is the wall time of the whole "
+        "controller call per sample; statistics over samples 2.., the first sample (a "
+        "cold start from the rollout under (ũ, 0)) apart; Ipopt's first sample includes "
+        "Opti's construction of the solver.",
+        "",
+        "| controller | median [ms] | p99 [ms] | max [ms] | first sample [ms] "
+        "| mean iterations | failed samples | θ > -0.01 at [s] | θ at the end |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for lp in loops:
+        s = lp.summary()
+        lines.append(f"| {s['name']} | {s['median']:.1f} | {s['p99']:.1f} | {s['max']:.1f} "
+                     f"| {s['first']:.0f} | {s['mean_iterations']:.2f} | {s['failures']} "
+                     f"| {_fmt(s['theta_reached'], 3)} | {s['theta_final']:.4f} |")
+    lines += ["", "Where our SQP's time goes (closed loop, summed over all samples):", "",
+              "| controller | Clarabel Solve | rest (linearisation, QP update, line search) |",
+              "|---|---|---|"]
+    for lp in loops:
+        s = lp.summary()
+        if s["clarabel_share"] is not None:
+            lines.append(f"| {s['name']} | {100 * s['clarabel_share']:.0f} % "
+                         f"| {100 * (1 - s['clarabel_share']):.0f} % |")
+    lines += ["", "Per-iteration time of a cold-started solve at the initial state against the "
+              "number of intervals N (T_p = 0.75 s fixed; median of "
+              f"{args.repeats} solves):", "",
+              "| N | SQP iterations | SQP [ms/it] | Clarabel [ms/it] | rest [ms/it] "
+              "| Ipopt iterations | Ipopt [ms/it] | objective SQP | objective Ipopt |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        flag = lambda ok: "" if ok else " (failed)"  # noqa: E731
+        lines.append(
+            f"| {r['N']} | {r['sqp_iterations']}{flag(r['sqp_success'])} | {r['sqp_ms']:.1f} "
+            f"| {r['qp_ms']:.1f} | {r['rest_ms']:.1f} "
+            f"| {r['ipopt_iterations']}{flag(r['ipopt_success'])} | {r['ipopt_ms']:.1f} "
+            f"| {r['sqp_objective']:.6f} | {r['ipopt_objective']:.6f} |")
+    lines += ["", END]
+    return "\n".join(lines)
+
+
+def write_section(text, path=RESULTS):
+    if path.exists():
+        old = path.read_text()
+        if START in old and END in old:
+            head, rest = old.split(START, 1)
+            new = head + text + rest.split(END, 1)[1]
+        else:
+            new = old.rstrip("\n") + "\n\n" + text + "\n"
+    else:
+        new = ("# Benchmark results\n\nEach section is written by the script it names, "
+               "from a run on the machine it states.\n\n" + text + "\n")
+    path.write_text(new)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration", type=float, default=3.5, help="closed-loop time [s]")
+    ap.add_argument("--quick", action="store_true",
+                    help="a short run (0.25 s, one solve per N) to check the script")
+    ap.add_argument("--repeats", type=int, default=3, help="solves per N in the scaling study")
+    ap.add_argument("--sqp-tolerance", type=float, default=1e-8)
+    ap.add_argument("--ipopt-tolerance", type=float, default=1e-8)
+    ap.add_argument("--no-write", action="store_true", help="print, do not touch RESULTS.md")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.duration, args.repeats = min(args.duration, 0.25), 1
+    steps = int(round(args.duration / PERIOD))
+    if steps < 2:
+        raise SystemExit("--duration must cover at least two samples")
+    load_start = os.getloadavg()[0]
+    peer = load_peer()
+    rp = peer.robot_problem()
+    sqp = SQPOptions(max_iterations=200, tolerance=args.sqp_tolerance)
+    loops = []
+    for make in (
+            lambda: run_ours("our SQP (Clarabel)", rp, sqp, steps),
+            lambda: run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1),
+                             steps),
+            lambda: run_ipopt("Ipopt, primal shift", rp, peer, steps, args.ipopt_tolerance,
+                              False),
+            lambda: run_ipopt("Ipopt, primal + dual warm start", rp, peer, steps,
+                              args.ipopt_tolerance, True)):
+        t0 = time.perf_counter()
+        lp = make()
+        s = lp.summary()
+        print(f"{s['name']}: median {s['median']:.1f} ms, p99 {s['p99']:.1f} ms, first "
+              f"{s['first']:.0f} ms, iterations {s['mean_iterations']:.2f}, failures "
+              f"{s['failures']}, θ > {THETA_END} at {s['theta_reached']}, θ_end "
+              f"{s['theta_final']:.4f}, Clarabel share {s['clarabel_share']} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+        loops.append(lp)
+    rows = scaling(peer, rp.region, (15, 30, 60, 120), args.repeats, sqp, args.ipopt_tolerance)
+    for r in rows:
+        print({k: (round(v, 6) if isinstance(v, float) else v) for k, v in r.items()})
+    text = markdown(machine() | {"load_start": load_start}, args, loops, rows,
+                    args.sqp_tolerance, args.ipopt_tolerance)
+    print(text)
+    if not args.no_write:
+        write_section(text)
+
+
+if __name__ == "__main__":
+    main()

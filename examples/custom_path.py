@@ -1,0 +1,58 @@
+"""Your own diagram: the car (5.13) follows a spline through your waypoints with the MPFC.
+
+    python examples/custom_path.py --duration 5
+"""
+
+import argparse
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem, ZeroPathTerminal
+from drake_mpfc.paths import SplinePath
+from drake_mpfc.plants.car import Car, CarModel
+from drake_mpfc.timing import FirstOrderTimingLaw, TimingLawSystem
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
+    args = parser.parse_args(argv)
+
+    # Waypoints in the car's state space (x1, x2, heading x3), the heading along the
+    # waypoints; the spline's θ is the chord length, from -L to 0 at the last waypoint.
+    xy = np.array([[-20, 0], [-16, 2], [-12, 3], [-8, 1], [-4, -1], [0, 0]], dtype=float)
+    heading = np.arctan2(np.gradient(xy[:, 1]), np.gradient(xy[:, 0]))
+    path = SplinePath(np.column_stack([xy, heading]))
+
+    problem = MPFCProblem(
+        plant=CarModel(), path=path, timing=FirstOrderTimingLaw(1e-3),  # θ' = -λθ + v
+        Q=np.diag([8e4, 8e5, 8e4, 0.5]), R=np.diag([10.0, 10.0, 1.0]),  # on (x - p(θ), θ), (u, v)
+        horizon=1.0, intervals=20, v_bounds=(0.0, 6.0), terminal=ZeroPathTerminal(),
+        end_penalty=lambda th: (-1900 * th, -1900.0, 0.0))              # E1(θ) of Lemma 5.1
+
+    builder = DiagramBuilder()
+    car = builder.AddNamedSystem("car", Car(x0=[-20.0, 1.0, 0.0]))
+    timing = builder.AddNamedSystem("timing_law", TimingLawSystem(problem.timing,
+                                                                  [path.domain[0]]))
+    mpfc = builder.AddNamedSystem("mpfc", MPFC(problem, period=0.05))
+    builder.Connect(car.get_state_output_port(), mpfc.get_estimated_state_input_port())
+    builder.Connect(timing.get_z_output_port(), mpfc.get_path_state_input_port())
+    builder.Connect(mpfc.get_control_output_port(), car.get_control_input_port())
+    builder.Connect(mpfc.get_virtual_input_output_port(), timing.get_v_input_port())
+    diagram = builder.Build()
+
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(args.duration)
+    context = simulator.get_context()
+    x = car.get_state_output_port().Eval(car.GetMyContextFromRoot(context))
+    theta = timing.get_z_output_port().Eval(timing.GetMyContextFromRoot(context))[0]
+    error = float(np.linalg.norm(x - path(theta)))
+    print(f"t = {args.duration:g} s: car at {np.round(x, 3)}, θ = {theta:.3f} "
+          f"of [{path.domain[0]:.2f}, 0], |x - p(θ)| = {error:.4f}")
+    return {"x": x, "theta": float(theta), "path_error": error, "path": path}
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""Our Clarabel SQP reaches the optimum of an independent CasADi + Ipopt solve of (5.19).
+
+The robot's output-MPFC OCP of Section 5.2.2 at the thesis's initial state, solved by
+`SQPSolver` and by the `casadi.Opti` formulation in benchmarks/peers/robot_ipopt.py.
+Ipopt starts from our cold start (the rollout of `MPFC._cold_start`), from a neutral
+guess (xa0 held, (ũ, 0)) and from our solution: all three must end at our optimum, as
+must our SQP from the neutral guess.
+Objectives are compared as exact-penalty values (stage cost + ρ · soft violation of the
+returned trajectory), which both formulations define identically.
+"""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+from drake_mpfc.ocp.sqp import SQPOptions  # noqa: E402
+
+IPOPT_TOL = 1e-10
+PEER = Path(__file__).resolve().parents[2] / "benchmarks" / "peers" / "robot_ipopt.py"
+
+
+def _load_peer():
+    spec = importlib.util.spec_from_file_location("robot_ipopt_peer", PEER)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def solved():
+    peer = _load_peer()
+    rp = peer.robot_problem()
+    ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=1e-9))
+    xa0 = np.r_[rp.x0 + ctrl.branch_offset(rp.x0, rp.z0), rp.z0]
+    x_cold, u_cold = ctrl._cold_start(xa0)
+    ours = ctrl.solver.solve(xa0, x_cold, u_cold)
+    ipopt = peer.RobotIpoptMPFC(rp.region.P_xi, rp.region.c, rp.region.A_z, rp.region.b_z,
+                                params=rp.params, tol=IPOPT_TOL)
+    starts = {"cold": (x_cold, u_cold), "neutral": (None, None), "ours": (ours.x, ours.u)}
+    theirs = {name: ipopt.solve(xa0, x, u) for name, (x, u) in starts.items()}
+    print(f"\nours: {ours.status}, {ours.iterations} iterations, J = {ours.objective:.12g}, "
+          f"KKT = {ours.kkt_residual:.2e}, {ours.solve_time:.3f} s")
+    for name, d in theirs.items():
+        print(f"ipopt from {name}: {d['status']}, {d['iterations']} iterations, "
+              f"f = {d['objective']:.12g}, J = {d['penalty_objective']:.12g} "
+              f"(rel. to ours {(ours.objective - d['penalty_objective']) / ours.objective:.1e}), "
+              f"max |du| = {np.abs(ours.u - d['u']).max(axis=0)}, {d['solve_time']:.3f} s")
+    return dict(ctrl=ctrl, ours=ours, ipopt=ipopt, theirs=theirs, xa0=xa0, rp=rp)
+
+
+def test_initial_state_is_on_the_paths_branch(solved):
+    # EXAMPLES.md erratum on the initial condition: q2 = 2.43 - 2π.
+    np.testing.assert_allclose(solved["xa0"], [-5.86, 2.43 - 2 * np.pi, 0, 0, -5.3, 0],
+                               atol=1e-12)
+
+
+def test_sqp_converges_to_a_kkt_point(solved):
+    ours = solved["ours"]
+    assert ours.success, ours.status
+    assert ours.kkt_residual <= 1e-6
+    assert ours.iterations < 200
+
+
+def test_both_formulations_define_the_same_objective(solved):
+    # The peer's own evaluation of our trajectory (its stage cost and penalty) equals ours.
+    ours = solved["ours"]
+    value = solved["ipopt"].evaluate(ours.x, ours.u)["objective"]
+    assert value == pytest.approx(ours.objective, rel=1e-12)
+
+
+@pytest.mark.parametrize("start", ["cold", "neutral", "ours"])
+def test_same_optimum_as_ipopt(solved, start):
+    ours, theirs = solved["ours"], solved["theirs"][start]
+    assert theirs["success"], theirs["status"]
+    rel = abs(ours.objective - theirs["penalty_objective"]) / abs(theirs["penalty_objective"])
+    assert rel < 1e-5
+    # Ipopt's own f differs from it by ρ sum(s), each slack relaxed to >= -constr_viol_tol.
+    assert abs(theirs["objective"] - theirs["penalty_objective"]) <= (
+        1.01 * 1e4 * theirs["s"].size * IPOPT_TOL)
+
+
+@pytest.mark.parametrize("who", ["ours", "cold", "neutral"])
+def test_constraints_hold(solved, who):
+    if who == "ours":
+        x, u = solved["ours"].x, solved["ours"].u
+    else:
+        x, u = solved["theirs"][who]["x"], solved["theirs"][who]["u"]
+    ev = solved["ipopt"].evaluate(x, u)
+    np.testing.assert_allclose(x[0], solved["xa0"], atol=1e-9)
+    assert ev["defect"] <= 1e-8
+    assert ev["input"] <= 1e-8
+    assert ev["ellipsoid"] <= 1e-8
+    assert ev["polytope"] <= 1e-8
+    # The soft state bounds are not needed at this optimum (θ' >= 0, |q'| <= 1.5π hold).
+    assert ev["soft_violation"] <= 1e-8
+
+
+@pytest.mark.parametrize("start", ["cold", "neutral", "ours"])
+def test_inputs_and_states_agree(solved, start):
+    """Inputs to 1e-5 of their range (0.04 N m, 5e-4 for v), states to 1e-6.
+
+    The cost is flat in u (R = 1e-6 and a torque moves the state by ~h^2/2 B^-1 per
+    interval), so u is fixed by the optimum only to about the solvers' tolerances
+    scaled by 1e5 or so; the states and the objective are pinned far tighter.
+    """
+    ours, theirs = solved["ours"], solved["theirs"][start]
+    du = np.abs(ours.u - theirs["u"]).max(axis=0)
+    assert np.all(du <= 1e-5 * np.array([8000.0, 8000.0, 100.0]))
+    assert np.abs(ours.x - theirs["x"]).max() <= 1e-6
+
+
+def test_sqp_from_the_neutral_guess_reaches_the_same_optimum(solved):
+    ctrl, xa0, ours = solved["ctrl"], solved["xa0"], solved["ours"]
+    N = ctrl.ocp.intervals
+    neutral = ctrl.solver.solve(xa0, np.tile(xa0, (N + 1, 1)),
+                                np.tile(np.r_[solved["rp"].problem.u_offset, 0.0], (N, 1)))
+    assert neutral.success, neutral.status
+    assert neutral.objective == pytest.approx(solved["theirs"]["neutral"]["penalty_objective"],
+                                              rel=1e-5)
+    assert np.abs(neutral.x - ours.x).max() <= 1e-6

@@ -329,7 +329,7 @@ def _tan(a):
 
 def _arctan(a):
     a = a.c
-    m = _logarithm(a, 1.0 / (a[0] - 1j)).imag  # arctan a = Im log(1 + i a); i / (1 + i a_0)
+    m = _logarithm(a, 1.0 / (a[0] - 1j)).imag  # arctan a = Im log(1 + i a): w = 1 / (a_0 - i)
     m[1:] /= _k(len(a), a.ndim)[1:]
     m[0] = np.arctan(a[0])
     return _jet(m)

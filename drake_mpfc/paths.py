@@ -14,7 +14,7 @@ from numbers import Integral
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from drake_mpfc.jets import SUPPORTED_UFUNCS, Jet, _factorials, derivative
+from drake_mpfc.jets import SUPPORTED_UFUNCS, Jet, derivative
 
 __all__ = [
     "Path",
@@ -73,7 +73,7 @@ class Path:
         """p, p', ..., p^(order) at θ: shape (order+1, *np.shape(theta), n); exact, not FD.
 
         The last few results for small θ arrays are remembered (an SQP iteration asks several
-        times for the same nodes); each call returns a fresh array.
+        times for the same nodes; a path is immutable data); each call returns a fresh array.
         """
         integer = type(order) is int or isinstance(order, Integral) and not isinstance(order, bool)
         if not integer or order < 0:
@@ -229,8 +229,7 @@ class FunctionPath(Path):
             else:
                 out[0, ..., i] = c
                 out[1:, ..., i] = 0.0
-        out *= _factorials(order + 1, out.ndim)
-        return out
+        return Jet(out).derivatives()
 
 
 class SplinePath(Path):
@@ -280,8 +279,8 @@ def car_path(alpha=6.0, beta=5.0, gamma=20.0, omega=0.35, theta0=-30.0) -> Funct
     """(5.14): p(θ) = (θ, ρ(θ), arctan ρ'(θ)), ρ(θ) = -α log(γ/(β+|θ|)) sin(ωθ), θ ∈ [θ0, 0].
 
     On θ ≤ 0, |θ| = -θ, so ρ is written with β - θ: smooth up to the end θ = 0 (left-sided),
-    and -log(γ/(β - θ)) as log(β - θ) - log γ: the series of the log of a linear function is
-    closed-form (`jets`), which halves the cost of ρ.
+    and -log(γ/(β - θ)) as log(β - θ) - log γ: the log of a linear function has a closed-form
+    series in `drake_mpfc.jets`, cheaper than the general recurrence.
     """
     if not theta0 < 0:
         raise ValueError(f"theta0 must be < 0, got {theta0}")

@@ -1,5 +1,8 @@
 """Taylor arithmetic against closed forms and finite differences."""
 
+from types import SimpleNamespace
+
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -83,3 +86,66 @@ def test_unsupported_ufunc_raises_type_error():
         np.arcsin(Jet.variable(0.1, 2))
     with pytest.raises(ValueError):
         Jet(np.zeros((0, 3)))
+
+
+# --- exactness against algorithmic differentiation ------------------------------------------
+
+ORDER = 6
+
+
+def _reference_derivatives(fn, theta=THETA, order=ORDER):
+    """f, f', ..., f^(order) at θ by CasADi's repeated differentiation of fn on a symbol."""
+    t = ca.SX.sym("t")
+    d = [fn(t)]
+    for _ in range(order):
+        d.append(ca.jacobian(d[-1], t))
+    f = ca.Function("f", [t], d)
+    return np.array([[float(v) for v in f(float(th))] for th in theta]).T
+
+
+def _assert_exact(jet, fn, rtol=1e-12):
+    d, ref = jet.derivatives(), _reference_derivatives(fn)
+    scale = np.abs(ref).max(axis=1, keepdims=True)  # per order: rounding, not truncation
+    np.testing.assert_array_less(np.abs(d - ref), np.broadcast_to(rtol * scale + 1e-300, d.shape))
+
+
+ARGUMENTS = {  # a linear argument takes the closed forms, a nonlinear one the recurrences
+    "linear": lambda t: 0.7 * t + 0.4,
+    "nonlinear": lambda t: 0.3 * t * t - 0.2 * t + 0.6,
+}
+FUNCTIONS = {  # f on jets, f on CasADi symbols
+    "exp": (np.exp, ca.exp),
+    "log": (np.log, ca.log),
+    "sqrt": (np.sqrt, ca.sqrt),
+    "sin": (np.sin, ca.sin),
+    "cos": (np.cos, ca.cos),
+    "tan": (np.tan, ca.tan),
+    "arctan": (np.arctan, ca.atan),
+    "reciprocal": (np.reciprocal, lambda e: 1.0 / e),
+    "square": (np.square, lambda e: e * e),
+    "power 2.5": (lambda x: x**2.5, lambda e: e**2.5),
+    "power -3": (lambda x: x**-3, lambda e: e**-3),
+    "power 5": (lambda x: x**5, lambda e: e**5),
+    "2 to the": (lambda x: 2.0**x, lambda e: 2.0**e),
+}
+
+
+@pytest.mark.parametrize("argument", list(ARGUMENTS))
+@pytest.mark.parametrize("function", list(FUNCTIONS))
+def test_functions_exact_against_algorithmic_differentiation(function, argument):
+    f, f_ref = FUNCTIONS[function]
+    a = ARGUMENTS[argument]
+    _assert_exact(f(a(Jet.variable(THETA, ORDER))), lambda t: f_ref(a(t)))
+
+
+@pytest.mark.parametrize(
+    "fn",
+    [
+        lambda t, m: (0.7 * t + 0.4) * m.sin(t) - m.cos(t) / (1.5 + t * t),
+        lambda t, m: (t * t + 1.0) ** (0.5 * t) + 3.0 / m.exp(t),
+        lambda t, m: m.log(2.0 - m.cos(t)) * m.arctan(t - 0.5) ** 2 - (1.0 - 2.0 * t) * t,
+    ],
+)
+def test_compositions_exact_against_algorithmic_differentiation(fn):
+    ops = SimpleNamespace(sin=ca.sin, cos=ca.cos, exp=ca.exp, log=ca.log, arctan=ca.atan)
+    _assert_exact(fn(Jet.variable(THETA, ORDER), np), lambda t: fn(t, ops))

@@ -1,5 +1,6 @@
 """Paths: exact derivatives, domains, closest point (5.7), splines, the thesis's paths."""
 
+import casadi as ca
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -90,7 +91,76 @@ def test_check_regular_reports_speed(path):
     assert path.check_regular() > 0.0
 
 
+def test_returned_arrays_do_not_alias_the_memo(path):
+    theta = np.linspace(*path.domain, 7)
+    first = path.derivatives(theta, 3)
+    expected = path._derivatives(theta, 3)  # bypasses the memo
+    np.testing.assert_array_equal(first, expected)
+    first[...] = np.nan  # a caller writing into its result
+    np.testing.assert_array_equal(path.derivatives(theta, 3), expected)
+    low = path.derivatives(theta, 1)  # served by the order-3 result
+    np.testing.assert_array_equal(low, expected[:2])
+    low += 1.0
+    np.testing.assert_array_equal(path.derivatives(theta, 3), expected)
+    theta[0] = theta[1]  # the memo keys on the values of θ, not on the array
+    np.testing.assert_array_equal(path.derivatives(theta, 3)[:, 0], expected[:, 1])
+    np.testing.assert_array_equal(
+        path.derivatives(theta[1:].reshape(2, 3), 2)[:, 1, 2], expected[:3, 6]
+    )
+    for shift in np.linspace(0.0, 1e-3, 12):  # more θ than remembered: still right
+        th = np.clip(theta + shift * (path.domain[1] - path.domain[0]), *path.domain)
+        np.testing.assert_array_equal(path.derivatives(th, 2), path._derivatives(th, 2))
+
+
 # --- FunctionPath -----------------------------------------------------------------------------
+
+
+def _reference_derivatives(fn, theta, order):
+    """p, ..., p^(order) at θ, shape (order+1, len(θ), n), by CasADi's repeated differentiation
+    of the components fn(t) on a symbol t."""
+    t = ca.SX.sym("t")
+    d = [ca.vertcat(*fn(t))]
+    for _ in range(order):
+        d.append(ca.jacobian(d[-1], t))
+    f = ca.Function("f", [t], d)
+    return np.array([[np.asarray(v).ravel() for v in f(float(th))] for th in theta]).swapaxes(0, 1)
+
+
+def _vdv_p2(t):
+    k1 = 1.287e12 * ca.exp(-9758.3 / (t + 273.15))
+    k2 = 9.043e9 * ca.exp(-8560.0 / (t + 273.15))
+    return t, 2.0 * ca.sqrt((k1 + 5.1 * k2) / k1)
+
+
+def _car(t):  # (5.14) as printed, |θ| = -θ on θ <= 0
+    rho = -6.0 * ca.log(20.0 / (5.0 - t)) * ca.sin(0.35 * t)
+    return t, rho, ca.atan(ca.jacobian(rho, t))
+
+
+REFERENCE_FORMULAS = {  # the thesis's formulas, written independently of paths.py
+    "car": _car,
+    "robot": lambda t: (t - np.pi / 3, 5.0 * ca.cos(0.6 * (t - np.pi / 3))),
+    "ship": lambda t: (t, -1e3 * ca.sin(-1.5e-3 * t)),
+    "vdv_p1": lambda t: (110.0 + 0.0 * t, t),
+    "vdv_p2": _vdv_p2,
+    "function": lambda t: (
+        ca.exp(-t) * ca.cos(3 * t),
+        ca.log(2 + t) * ca.sqrt(1 + t * t),
+        ca.tan(t / 2),
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(REFERENCE_FORMULAS))
+def test_function_path_derivatives_exact(name):
+    path = PATHS[name]()
+    theta = np.linspace(*path.domain, 9)
+    d = path.derivatives(theta, 4)
+    ref = _reference_derivatives(REFERENCE_FORMULAS[name], theta, 4)
+    # Rounding relative to each order and component; Van de Vusse P2 loses about a digit per
+    # order (k2 / k1 is nearly constant), to ~3e-12 at the 4th derivative.
+    scale = np.abs(ref).max(axis=1, keepdims=True)
+    np.testing.assert_array_less(np.abs(d - ref), np.broadcast_to(1e-11 * scale + 1e-300, d.shape))
 
 
 def test_non_regular_function_path_refused():

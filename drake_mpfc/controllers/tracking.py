@@ -33,7 +33,6 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_mpfc.design.followability import output_trackable
 from drake_mpfc.design.penalties import quadratic_tracking_end_penalty
 from drake_mpfc.ocp.problem import OCP, ResidualCost, _check_psd
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
@@ -44,7 +43,17 @@ from .base import Decision, SampledDataController, usable
 from .status import SolverStatus
 
 __all__ = ["Tracking", "TerminalConstraint", "TrackingProblem", "TrackingNMPC", "TwoDofLaw",
-           "TwoDofController", "output_trackable", "tracking_residual"]
+           "TwoDofController", "tracking_residual"]
+
+
+def __getattr__(name):
+    # `output_trackable` lives with the other followability checks (pydrake.symbolic);
+    # re-exported lazily so that importing the controllers does not load them.
+    if name == "output_trackable":
+        from drake_mpfc.design.followability import output_trackable
+
+        return output_trackable
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class Tracking(enum.Enum):
@@ -359,8 +368,13 @@ class TwoDofLaw:
 
     def __call__(self, t: float, x) -> np.ndarray:
         t = np.array(float(t))
-        e = np.asarray(x, dtype=float).reshape(-1) - np.asarray(self.reference.state(t))
-        u = np.asarray(self.gain(float(t)), dtype=float) @ e + np.asarray(self.reference.input(t))
+        ref = self.reference
+        if callable(getattr(ref, "state_and_input", None)):  # one inversion for both
+            x_r, u_r = ref.state_and_input(t)
+        else:
+            x_r, u_r = ref.state(t), ref.input(t)
+        e = np.asarray(x, dtype=float).reshape(-1) - np.asarray(x_r)
+        u = np.asarray(self.gain(float(t)), dtype=float) @ e + np.asarray(u_r)
         return self.input_bounds.clip(u.reshape(-1))
 
 
@@ -409,4 +423,4 @@ class TwoDofController(LeafSystem):
 
     def _sample(self, context, state):
         u = self.law(context.get_time(), self._estimated_state.Eval(context))
-        state.get_mutable_discrete_state(int(self._held)).SetFromVector(u)
+        state.get_mutable_vector(int(self._held)).SetFromVector(u)

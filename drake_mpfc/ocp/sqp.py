@@ -52,6 +52,10 @@ class SQPOptions:
     """Added to the scaled Hessian's diagonal, keeps every QP strictly convex."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
+    hessian: str = "exact"
+    """"gauss_newton": J^T W J plus the residuals' curvature; "exact": also the
+    curvature of the shooting constraints, sum_i lambda_i Hess(Phi_i) with the last QP's
+    multipliers (central differences of the exact sensitivities, all nodes at once)."""
     elastic_penalty: float = 1e3
     """Initial weight of the terminal sets' elastic slacks; grows x10 while they are used."""
     elastic_penalty_max: float = 1e9
@@ -62,6 +66,8 @@ class SQPOptions:
         for name in ("tolerance", "constraint_tolerance", "step_tolerance", "qp_tolerance"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive")
+        if self.hessian not in ("gauss_newton", "exact"):
+            raise ValueError(f"hessian must be 'gauss_newton' or 'exact', got {self.hessian!r}")
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
 
@@ -274,11 +280,13 @@ class SQPSolver:
         hard = np.concatenate(hard)
         return soft, float(np.sum(hard)), float(np.max(hard, initial=0.0))
 
-    def _merit(self, s, q, params, mu):
+    def _merit(self, s, q, params, mu, parts: bool = False):
+        """phi = J + rho * soft violation + mu * hard violation (and J + rho soft, hard)."""
         Phi = rk4(self.ocp.dynamics, s[:-1], q, self.ocp.step, self.ocp.substeps)
         J = self._stage(s[:-1], q, params, False)[0] + self._terminal_value(s[-1], False)[0]
         soft, hard, _ = self._violations(s, q, Phi)
-        return J + self.ocp.soft_penalty * soft + mu * hard
+        J += self.ocp.soft_penalty * soft
+        return (J + mu * hard, J, hard) if parts else J + mu * hard
 
     # ------------------------------------------------------------------ QP update
     def _update_qp(self, x0, s, q, params):
@@ -288,6 +296,8 @@ class SQPSolver:
         J, g, H = self._stage(s[:-1], q, params, True)
         JN, gN, HN = self._terminal_value(s[-1], True)
         D = np.concatenate([Dx, Du])
+        if self.options.hessian == "exact" and np.any(self._lam_dyn):
+            H = _project_psd(H + self._lagrangian_curvature(s[:-1], q, D))
         reg = self.options.regularization
         Hs = H * D[None, :, None] * D[None, None, :] + reg * np.eye(nx + nu)
         gs = g * D
@@ -336,6 +346,44 @@ class SQPSolver:
                 binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
                                                ts.b - ts.A @ s[-1])
         return Phi, J + JN
+
+    def _constraint_curvature(self, jacobians, x, u, mult, D, rel: float = 1e-5):
+        """-d/dw (C_x^T nu, C_u^T nu): the Hessian of -nu^T c(x, u) per node (M, m, m).
+
+        ``jacobians(x, u)`` -> (C_x (M', r, nx), C_u (M', r, nu)) of constraint rows c
+        with multipliers ``mult`` (M, r) in Drake's convention (L = J - nu^T c).
+        Central differences of the exact Jacobians, step rel * scale per variable; all
+        2 m perturbed copies of all M nodes in one vectorised call.
+        """
+        M, nx = x.shape[0], self.nx
+        m = nx + self.nu
+        w = np.concatenate([x, u], axis=1)
+        steps = rel * D
+        pert = np.concatenate([np.eye(m), -np.eye(m)]) * steps           # (2m, m)
+        wp = (w[None, :, :] + pert[:, None, :]).reshape(-1, m)           # (2m M, m)
+        Cx, Cu = jacobians(wp[:, :nx], wp[:, nx:])
+        nu_rep = np.tile(mult, (2 * m, 1))
+        G = np.concatenate([np.einsum("kij,ki->kj", Cx, nu_rep),
+                            np.einsum("kij,ki->kj", Cu, nu_rep)], axis=1).reshape(2 * m, M, m)
+        dG = (G[:m] - G[m:]) / (2.0 * steps[:, None, None])             # (m_j, M, m_i)
+        Hc = -np.transpose(dG, (1, 2, 0))
+        return 0.5 * (Hc + np.swapaxes(Hc, 1, 2))
+
+    def _lagrangian_curvature(self, x, u, D):
+        """Curvature of the shooting rows (Phi - x_{k+1}) / D_x and of the node
+        constraints, weighted by the last QP's multipliers (Newton-type SQP)."""
+        o = self.ocp
+
+        def shooting(xp, up):
+            _, A, B = rk4_with_sensitivities(o.dynamics, xp, up, o.step, o.substeps)
+            return A, B
+
+        H = self._constraint_curvature(shooting, x, u, self._lam_dyn / self.Dx, D)
+        for (c, nodes, _), nu in zip(self._node_constraints, self._lam_nodes):
+            if np.any(nu):
+                H[nodes] += self._constraint_curvature(
+                    lambda xp, up: c.fun(xp, up)[1:], x[nodes], u[nodes], nu, D)
+        return H
 
     def _dual_bound(self, result):
         """Largest multiplier of the QP's hard constraints (for the merit's mu)."""
@@ -396,6 +444,10 @@ class SQPSolver:
         stat = viol = step = np.inf
         objective = np.nan
         self._rho_e = opts.elastic_penalty
+        filter_ = []  # (violation, objective) pairs the iterates must improve on
+        self._lam_dyn = np.zeros((N, nx))  # the first iteration is Gauss–Newton
+        self._lam_nodes = [np.zeros((len(nodes), c.size)) for c, nodes, _ in
+                           self._node_constraints]
         history = []
         result = None
         it = 0
@@ -412,6 +464,9 @@ class SQPSolver:
                           else f"qp_failed ({code.name})")
                 break
             d = result.GetSolution(self.w)
+            self._lam_dyn = result.GetDualSolution(self._dyn).reshape(N, nx)
+            self._lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)
+                               for c, nodes, b in self._node_constraints]
             dss = d[: self.n_s].reshape(N + 1, nx)
             dqs = d[self.n_s: self.n_s + self.n_q].reshape(N, nu)
             Hs, HNs = self._hessian
@@ -448,10 +503,20 @@ class SQPSolver:
                 dphi = (grad_dir + o.soft_penalty * (float(np.sum(sig)) - soft)
                         + mu * (elastic - hard))
                 dphi = min(dphi, 0.0)
+                noise = 1e-13 * max(1.0, abs(phi0))  # merit changes below rounding
                 while True:
-                    trial = self._merit(s + alpha * ds, q + alpha * dq, params, mu)
-                    if trial <= phi0 + opts.armijo * alpha * dphi or (
+                    trial, J_t, h_t = self._merit(s + alpha * ds, q + alpha * dq, params, mu,
+                                                  parts=True)
+                    if trial <= phi0 + opts.armijo * alpha * dphi + noise or (
                             alpha <= opts.min_step_length):
+                        break
+                    # Filter acceptance (Wächter & Biegler 2006): progress in the objective
+                    # or in the violation against every stored pair, which avoids the
+                    # short steps of the Maratos effect near a solution.
+                    if all(h_t <= (1 - 1e-5) * hf or J_t <= Jf - 1e-5 * hf
+                           for hf, Jf in filter_ + [(hard, objective)]):
+                        if J_t > objective - 1e-5 * hard:
+                            filter_.append((hard, objective))
                         break
                     alpha *= opts.backtrack
             history.append({"objective": objective, "stationarity": stat, "violation": viol,

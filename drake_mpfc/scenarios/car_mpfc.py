@@ -32,6 +32,13 @@ class EndPenalty(enum.Enum):
     E1_E2 = "E1+E2"
 
 
+class Terminal(enum.Enum):
+    ZERO_PATH = "zero_path"
+    """E = P: x(t_k + T_p) = p(θ(t_k + T_p)) (Corollary 5.1)."""
+    NONE = "none"
+    """No terminal constraint (the end penalty alone)."""
+
+
 class Mode(enum.Enum):
     SQP = "sqp"
     """Iterate to convergence every sample."""
@@ -47,6 +54,7 @@ class Config:
     """Initial car state (x1, x2, x3) [m, m, rad]."""
     theta0: float | None = -30.0
     """θ(0); None: the minimum-distance initialisation (5.7)."""
+    terminal: Terminal = Terminal.ZERO_PATH
     end_penalty: EndPenalty = EndPenalty.E1
     eta1: float = 1900.0
     """E1(θ) = -η1 θ."""
@@ -96,7 +104,8 @@ def problem(config: Config) -> MPFCProblem:
         plant=CarModel(), path=car_path(), timing=FirstOrderTimingLaw(config.lam),
         Q=np.diag(config.q_hat), R=np.diag(config.r), horizon=config.horizon,
         intervals=config.intervals, u_offset=np.array(config.u_offset),
-        v_bounds=(0.0, config.v_max), terminal=ZeroPathTerminal(),
+        v_bounds=(0.0, config.v_max),
+        terminal=ZeroPathTerminal() if config.terminal is Terminal.ZERO_PATH else None,
         end_penalty=end_penalty(config))
 
 

@@ -1,4 +1,4 @@
-"""Tracking NMPC of the CSTR with time-varying terminal regions against a 2-DoF controller (Section 3.5.5).
+"""Tracking NMPC of the CSTR with time-varying terminal regions, and a 2-DoF controller (3.5.5).
 
 The Henson–Seborg CSTR (3.53) follows a set-point change of c_A from 0.6 to 0.45 mol/l in
 18 min (reference by system inversion, Fig. 3.4). Offline: the RDE (3.21) with Q(t) of
@@ -57,8 +57,10 @@ class Config:
 
     initial_states: tuple[tuple[float, float], ...] = INITIAL_STATES
     """The spread of initial states (c_A, T) at t = 0."""
-    c_A_start: float = 0.6
-    c_A_end: float = 0.45
+    concentration_start: float = 0.6
+    """c_A of the reference before the transition [mol/l] (steady, T = 344.4 K)."""
+    concentration_end: float = 0.45
+    """c_A after the transition [mol/l] (steady, T = 352.8 K)."""
     transition: float = 18.0
     """Length T of the reference's transition [min]."""
     q_f: tuple[tuple[float, float], tuple[float, float]] = ((60.7, -6.5), (-6.5, 2.5))
@@ -124,15 +126,20 @@ class Design:
 
 def model(config: Config) -> CstrModel:
     """The CSTR with the constraints of the Config."""
+    return _model(config.state_lower, config.state_upper, config.input_lower,
+                  config.input_upper)
+
+
+def _model(state_lower, state_upper, input_lower, input_upper) -> CstrModel:
     m = CstrModel()
-    m.state_bounds = Box(config.state_lower, config.state_upper)
-    m.input_bounds = Box([config.input_lower], [config.input_upper])
+    m.state_bounds = Box(state_lower, state_upper)
+    m.input_bounds = Box([input_lower], [input_upper])
     return m
 
 
 def design(config: Config) -> Design:
     """Reference, RDE, LP (3.39), shrinking (3.44), computed once per process and data."""
-    return _design(config.c_A_start, config.c_A_end, config.transition,
+    return _design(config.concentration_start, config.concentration_end, config.transition,
                    tuple(map(tuple, config.q_f)), config.r_f, tuple(config.state_lower),
                    tuple(config.state_upper), config.input_lower, config.input_upper,
                    config.design_dt)
@@ -141,9 +148,7 @@ def design(config: Config) -> Design:
 @functools.lru_cache(maxsize=4)
 def _design(c_A_start, c_A_end, transition, q_f, r_f, state_lower, state_upper, input_lower,
             input_upper, dt) -> Design:
-    m = model(Config(c_A_start=c_A_start, c_A_end=c_A_end, transition=transition, q_f=q_f,
-                     r_f=r_f, state_lower=state_lower, state_upper=state_upper,
-                     input_lower=input_lower, input_upper=input_upper, design_dt=dt))
+    m = _model(state_lower, state_upper, input_lower, input_upper)
     times = {}
     start = time.perf_counter()
     reference = cstr_reference(m, c_A_start, c_A_end, transition)
@@ -154,15 +159,30 @@ def _design(c_A_start, c_A_end, transition, q_f, r_f, state_lower, state_upper, 
     start = time.perf_counter()
     level_sets = design_level_sets(riccati)
     times["level_sets_s"] = time.perf_counter() - start
-    times["lp_s"] = level_sets.lp_info["solve_time"]
+    times["lp_clarabel_s"] = level_sets.lp_info["solve_time"]
     start = time.perf_counter()
     constant = compare_with_constant_level(level_sets)
     times["constant_level_s"] = time.perf_counter() - start
     return Design(m, reference, riccati, level_sets, constant, times)
 
 
+def tabulated_gain(riccati):
+    """t -> K(t) of (3.24) interpolated linearly on the design grid (constant after T);
+    cheaper than `RiccatiDesign.K_at` inside an integrator, O(δt²) away from it."""
+    t, K = riccati.t, riccati.K
+    flat = K.reshape(t.size, -1)
+
+    def gain(s: float) -> np.ndarray:
+        s = min(max(float(s), 0.0), float(t[-1]))
+        k = min(int(np.searchsorted(t, s, side="right")) - 1, t.size - 2)
+        a = (s - t[k]) / (t[k + 1] - t[k])
+        return ((1.0 - a) * flat[k] + a * flat[k + 1]).reshape(K.shape[1:])
+
+    return gain
+
+
 def two_dof_law(d: Design) -> TwoDofLaw:
-    return TwoDofLaw(d.reference, d.riccati.K_at, d.model.input_bounds)
+    return TwoDofLaw(d.reference, tabulated_gain(d.riccati), d.model.input_bounds)
 
 
 def problem(config: Config, d: Design | None = None) -> TrackingProblem:
@@ -220,12 +240,14 @@ def build(config: Config, x0=None, kind: Controller = Controller.NMPC) -> Handle
 def simulate_loop(config: Config, x0, kind: Controller, duration: float,
                   progress: bool = False) -> dict:
     """Simulate one loop; its signals on the δ grid (and the NMPC's per-sample records)."""
-    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
     h = build(config, x0, kind)
     bounds = design(config).model.state_bounds
     sim = Simulator(h.diagram)
-    sim.get_mutable_integrator().set_target_accuracy(1e-8)
+    # Fifth-order error-controlled steps of at most δ: the clipped 2-DoF input has kinks
+    # and the runaway of the 2-DoF loop is fast; accurate far below the 1e-4 error tested.
+    ResetIntegratorFromFlags(sim, "runge_kutta5", config.period).set_target_accuracy(1e-10)
     simulate(h.diagram, sim, duration, progress, label=f"cstr_tracking {kind.value} x0={x0}")
     ctx = sim.get_context()
     xs, us = h.state_log.FindLog(ctx), h.control_log.FindLog(ctx)
@@ -241,6 +263,7 @@ def simulate_loop(config: Config, x0, kind: Controller, duration: float,
             converged=np.array([dd.status.message == "converged" for dd in ds]),
             terminal_violation=np.array([h.controller.terminal_violation(dd) for dd in ds]),
             sample_u=np.array([dd.u for dd in ds]),
+            x_end=np.array([dd.x_pred[-1] for dd in ds]),
             prediction_state_violation=np.array([np.max(bounds.violation(dd.x_pred))
                                                  for dd in ds]))
     return out
@@ -365,7 +388,7 @@ def _stack_logs(d: Design, loops: dict) -> dict:
         logs[f"{kind.value}_u"] = np.stack([lp["u"][:n] for lp in loops[kind]], axis=1)
     ns = min(lp["sample_t"].size for lp in loops[Controller.NMPC])
     for key in ("sample_t", "solve_ms", "iterations", "success", "fallback",
-                "terminal_violation"):
+                "terminal_violation", "x_end", "sample_u"):
         logs[f"nmpc_{key}"] = np.stack([lp[key][:ns] for lp in loops[Controller.NMPC]], axis=1)
     return logs
 
@@ -402,6 +425,7 @@ def plot_all(config: Config, d: Design, logs: dict, out_dir) -> list:
     for a, y, label in zip(ax, (x_ref[:, 0], x_ref[:, 1], u_ref[:, 0]),
                            ("c_A,r [mol/l]", "T_r [K]", "T_C,r [K]")):
         a.plot(t_ref, y)
+        a.axvline(d.reference.T, color="k", ls=":", lw=0.8)  # end of the transition
         a.set_ylabel(label)
         a.grid(alpha=0.3)
     ax[-1].set_xlabel("t [min]")

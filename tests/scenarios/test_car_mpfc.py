@@ -97,6 +97,13 @@ def test_value_function_decreases_between_samples(which, request):
     assert np.all(np.diff(V) + F0[:-1] <= 1e-9 * V[0])
 
 
+def test_without_terminal_constraint_the_car_still_follows():
+    h, logs, metrics = closed_loop(terminal=car.Terminal.NONE, duration=10.0)
+    assert metrics["solver"]["failures"] == 0
+    assert metrics["final_path_error"] < 1e-2
+    assert metrics["min_theta_dot"] > 0
+
+
 def test_rti_mode_follows_the_path():
     h, logs, metrics = closed_loop(mode=car.Mode.RTI)
     assert metrics["solver"]["failures"] == 0

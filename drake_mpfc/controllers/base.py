@@ -71,8 +71,8 @@ class Decision:
 def usable(sol: OCPSolution) -> bool:
     """A solution whose first input may be applied: converged, stopped at the
     iteration limit (a real-time iteration) after QPs that solved, or with no merit
-    decrease left at a feasible point. The SQP status, KKT residual and constraint violation say how good
-    it is; only failed QPs and infeasibility are failures."""
+    decrease left at a feasible point. The SQP status, KKT residual and constraint
+    violation say how good it is; only failed QPs and infeasibility are failures."""
     return sol.success or sol.status == "max_iterations" or (
         sol.status == "line_search_failed" and sol.constraint_violation <= 1e-6)
 

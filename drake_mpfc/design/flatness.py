@@ -16,14 +16,14 @@
   v ∈ V; its `FeedforwardSolution` gives z(t), x(t), u(t) exactly between the grid points.
 
 Jet conventions: a flat map receives Y with Y[i][j] = y_i^(j) as numpy arrays or as
-`drake_mpfc.jets.Jet` objects (order 1, one direction per decision variable) and must use
-numpy ufuncs and arithmetic only, like a `FunctionPath` formula.
+`drake_mpfc.jets.Jet` objects (Taylor series in the decision variables, one direction per
+variable) and must use numpy ufuncs and arithmetic only, like a `FunctionPath` formula.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -83,20 +83,43 @@ def _value(a):
     return a.c[0, 0] if isinstance(a, Jet) else a
 
 
-def _split(comp, m: int, M: int, derivatives: bool):
-    """(value (M,), gradient (M, m) or None) of a component (jet, array or number)."""
+def _coefficients(comp, K: int, D: int, M: int) -> np.ndarray:
+    """Taylor coefficients (K+1, D, M) of a component (jet, array or number)."""
+    out = np.zeros((K + 1, D, M))
     if isinstance(comp, Jet):
-        return np.broadcast_to(comp.c[0, 0], (M,)), comp.c[1].T if derivatives else None
-    val = np.broadcast_to(np.asarray(comp, dtype=float), (M,))
-    return val, (np.zeros((M, m)) if derivatives else None)
+        out[: comp.c.shape[0]] = comp.c[: K + 1]
+    else:
+        out[0] = np.asarray(comp, dtype=float)
+    return out
 
 
-def _seed(value: np.ndarray, direction: int, m: int, slope=None) -> Jet:
-    """The order-1 jet of shape (m, M) with `value` and d/d(direction j) = slope (or 1)."""
-    c = np.zeros((2, m, value.size))
-    c[0] = value
-    c[1, direction] = 1.0 if slope is None else slope
-    return Jet(c)
+def _seed_jets(values, directions, order: int = 1) -> list:
+    """Jets q_i(ε) = values_i + directions[:, i] ε of the given order, shape (D, M).
+
+    values (M, m), directions (D, m): direction d of every jet is row d (the identity gives
+    gradients).
+    """
+    values = np.atleast_2d(values)
+    E = np.asarray(directions, dtype=float)
+    out = []
+    for i in range(values.shape[1]):
+        c = np.zeros((order + 1, E.shape[0], values.shape[0]))
+        c[0] = values[:, i]
+        if order >= 1:
+            c[1] = E[:, i][:, None]
+        out.append(Jet(c))
+    return out
+
+
+def _taylor_compose(d: np.ndarray, delta, K: int):
+    """f(θ0 + δ) = Σ_j f^(j)(θ0) δ^j / j! for the rows d[j] = f^(j)(θ0), δ a jet or 0."""
+    if not isinstance(delta, Jet) or K == 0:
+        return d[0]
+    out, power = d[0], 1.0
+    for j in range(1, K + 1):
+        power = power * delta
+        out = out + d[j] * power / math.factorial(j)
+    return out
 
 
 def output_derivatives(P, Z, order: int):
@@ -393,56 +416,69 @@ class PathProjection:
         return z
 
     def evaluate(self, z, v=None, derivatives: bool = True) -> ProjectedMaps:
-        """Φ(z), Ψ(z) (and margins) at the rows of z (M, n), with v (M,) if it enters Ψ.
-
-        θ is clipped to the path's domain (intermediate points of an interval may overshoot
-        its end by rounding).
-        """
+        """Φ(z), Ψ(z) (and margins) at the rows of z (M, n), with v (M,) if it enters Ψ;
+        with ``derivatives`` also their Jacobians with respect to (z, v)."""
         z = np.atleast_2d(np.asarray(z, dtype=float))
         if z.shape[-1] != self.n:
             raise ValueError(f"z must have shape (M, {self.n}), got {z.shape}")
-        M, k, n = z.shape[0], self.k_hat, self.n
+        M, n = z.shape[0], self.n
         v = np.zeros(M) if v is None else np.broadcast_to(np.asarray(v, dtype=float), (M,))
-        m = n + 1
-        theta = np.clip(z[:, 0], *self.domain)
-        d = self.path.derivatives(theta, k + 1)[..., self.components]  # (k+2, M, ny)
-        zv = np.column_stack([z, v])
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            if derivatives:
-                Z = [_seed(zv[:, j], j, m) for j in range(k + 1)]
-                P = [[_seed(d[r, :, i], 0, m, d[r + 1, :, i]) for r in range(k + 1)]
-                     for i in range(self.flat.ny)]
-            else:
-                Z = [zv[:, j] for j in range(k + 1)]
-                P = [[d[r, :, i] for r in range(k + 1)] for i in range(self.flat.ny)]
-            Z[0] = _seed(theta, 0, m) if derivatives else theta
-            Y = output_derivatives(P, Z, k)
-            w, res, slope = self._implicit(Y, derivatives, m)
-            xs = self.flat.state_on_path(P, Z, Y, w)
-            us = self.flat.input_on_path(P, Z, Y, w)
-            margins = self.flat.validity_on_path(P, Z, Y, w)
-        parts = [[_split(c, m, M, derivatives) for c in comps]
-                 for comps in (xs, us, [margins[name] for name in self.margin_names])]
-        values = [np.column_stack([a for a, _ in p]) if p else np.zeros((M, 0)) for p in parts]
-        grads = [(np.stack([g for _, g in p], axis=1) if p else np.zeros((M, 0, m)))
-                 if derivatives else None for p in parts]
+        if derivatives:
+            q = _seed_jets(np.column_stack([z, v]), np.eye(n + 1))
+            Z, vj = q[:n], q[n]
+        else:
+            Z, vj = [z[:, j] for j in range(n)], v
+        comps, res, slope = self.evaluate_jets(Z, vj)
+        K = 1 if derivatives else 0
+        parts = [np.stack([_coefficients(c, K, n + 1, M) for c in group], axis=-1)
+                 if group else np.zeros((K + 1, n + 1, M, 0)) for group in comps]
+        values = [p[0, 0] for p in parts]
+        grads = [np.moveaxis(p[1], 0, -1) if derivatives else None for p in parts]
         return ProjectedMaps(*values, *grads, res, slope)
 
-    def _implicit(self, Y, derivatives: bool, m: int):
-        """w from the implicit equation, as a jet through the implicit-function theorem."""
+    def evaluate_jets(self, Z, v=None):
+        """Φ, Ψ and the margins as Taylor series (jets) in the variables of Z and v.
+
+        Z[j] = θ^(j), j < n, and v = θ^(n): jets of one order K and shape (D, M) or arrays
+        (M,). The path enters as p^(r)(θ(ε)) by Taylor composition with p^(r+j), j <= K; θ is
+        expanded about its value clipped to the path's domain. Returns ((x components,
+        u components, margin components), implicit residual, ∂G/∂w or None).
+        """
+        k, n = self.k_hat, self.n
+        K = max((a.order for a in list(Z) + [v] if isinstance(a, Jet)), default=0)
+        theta = np.clip(_value(Z[0]), *self.domain)
+        d = self.path.derivatives(theta, k + K)[..., self.components]  # (k+K+1, M, ny)
+        delta = Z[0] - theta if isinstance(Z[0], Jet) else 0.0
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            P = [[_taylor_compose(d[r:, :, i], delta, K) for r in range(k + 1)]
+                 for i in range(self.flat.ny)]
+            Zf = list(Z) + ([0.0 if v is None else v] if n == k else [])
+            Y = output_derivatives(P, Zf, k)
+            w, res, slope = self._implicit(Y, K)
+            xs = self.flat.state_on_path(P, Zf, Y, w)
+            us = self.flat.input_on_path(P, Zf, Y, w)
+            margins = self.flat.validity_on_path(P, Zf, Y, w)
+        return (list(xs), list(us), [margins[name] for name in self.margin_names]), res, slope
+
+    def _implicit(self, Y, K: int):
+        """w of the implicit equation as a jet: G(w(ε), Y(ε)) = 0 order by order, each
+        order linear in its coefficient with slope ∂G/∂w (implicit-function theorem)."""
         eq = self.flat.implicit
         if eq is None:
             return None, None, None
         Yv = [[_value(a) for a in row] for row in Y]
         w = np.asarray(eq.solve(Yv), dtype=float)
         G_w = eq.residual(Jet(np.stack([w, np.ones_like(w)])), Yv).c[1]
-        if not derivatives:
-            return w, np.asarray(eq.residual(w, Yv)), G_w
-        G = eq.residual(_seed(w, 0, m, 0.0), Y)  # G(w, Y(q)) with w held: ∂G/∂q
-        c = np.empty((2, m, w.size))
+        G0 = np.asarray(_value(eq.residual(w, Yv)), dtype=float)
+        if K == 0:
+            return w, G0, G_w
+        shape = next(a.c.shape[1:] for row in Y for a in row if isinstance(a, Jet))
+        c = np.zeros((K + 1, *shape))
         c[0] = w
-        c[1] = -G.c[1] / G_w
-        return Jet(c), G.c[0, 0], G_w
+        for order in range(1, K + 1):
+            G = eq.residual(Jet(c.copy()), Y)
+            c[order] = -G.c[order] / G_w
+        return Jet(c), G0, G_w
 
     def check_path(self, num: int = 1001):
         """Raise `PathValidityError` at the first θ where the path at rest is invalid."""
@@ -645,33 +681,28 @@ def chain_flow(z, v, t):
     return zt, T[:, :, :n], T[:, :, n], dzt
 
 
-class _TimeScaledChain:
-    """Chain (4.57b) with its end time T as a state, over intervals of unit length in τ:
-    X = (z, T), U = (v, w), dz/dτ = (T/N)(A z + B v), dT/dτ = w. w moves T in the first
-    (set-up) interval only, so x_0 = (z0, T_guess) can be fixed and T stays free."""
+class _NormalisedChain:
+    """The chain (4.57b) in normalised variables over unit intervals (τ = t/h, h = T/N):
+    ζ_j = θ^(j) h^j, ν = v h^n, so dζ/dτ = A ζ + B ν for every h. The interval length h is a
+    state moved by w in a first set-up interval only (x_0 = (ζ0, h_guess) can stay fixed
+    while h is free). X = (ζ, h), U = (ν, w); linear, so RK4 is its exact flow."""
 
-    def __init__(self, n: int, intervals: int):
-        self.n, self.N = n, intervals
+    def __init__(self, n: int):
+        self.n = n
         self.nx, self.nu = n + 1, 2
+        A = np.zeros((n + 1, n + 1))
+        A[np.arange(n - 1), np.arange(1, n)] = 1.0
+        B = np.zeros((n + 1, 2))
+        B[n - 1, 0] = B[n, 1] = 1.0
+        self._A, self._B = A, B
 
     def f(self, x, u):
-        x, u = np.asarray(x, float), np.asarray(u, float)
-        s = x[..., self.n:self.n + 1] / self.N
-        dz = np.concatenate([x[..., 1:self.n], u[..., :1]], axis=-1) * s
-        return np.concatenate([dz, u[..., 1:2]], axis=-1)
+        return np.asarray(x, float) @ self._A.T + np.asarray(u, float) @ self._B.T
 
     def jacobians(self, x, u):
-        x, u = np.asarray(x, float), np.asarray(u, float)
-        n, lead = self.n, x.shape[:-1]
-        s = x[..., n] / self.N
-        A = np.zeros(lead + (n + 1, n + 1))
-        B = np.zeros(lead + (n + 1, 2))
-        idx = np.arange(n - 1)
-        A[..., idx, idx + 1] = s[..., None]
-        A[..., :n, n] = np.concatenate([x[..., 1:n], u[..., :1]], axis=-1) / self.N
-        B[..., n - 1, 0] = s
-        B[..., n, 1] = 1.0
-        return A, B
+        lead = np.asarray(x).shape[:-1]
+        return (np.broadcast_to(self._A, lead + self._A.shape),
+                np.broadcast_to(self._B, lead + self._B.shape))
 
 
 def _smoothstep(n: int) -> np.polynomial.Polynomial:
@@ -695,6 +726,13 @@ class FeedforwardSolution:
     ocp: OCPSolution
     initial_duration: float
     """T of the admissible slow motion the SQP started from (Theorem 4.3's construction)."""
+    stages: list = field(default_factory=list)
+    """Per SQP run (continuation, then refinement): weight, iterations, status, duration."""
+
+    @property
+    def iterations(self) -> int:
+        """SQP iterations over all stages."""
+        return int(sum(s["iterations"] for s in self.stages))
 
     @property
     def times(self) -> np.ndarray:
@@ -706,8 +744,7 @@ class FeedforwardSolution:
         N = self.v.size
         h = self.duration / N
         k = np.clip(np.floor(t / h).astype(int), 0, N - 1)
-        zt = chain_flow(self.z_nodes[k], self.v[k], t - k * h)[0]
-        return zt, self.v[k]
+        return chain_flow(self.z_nodes[k], self.v[k], t - k * h)[0], self.v[k]
 
     def evaluate(self, t):
         """(z(t), v(t), x(t) = Φ(z(t)), u(t) = Ψ(z(t))) (4.56)."""
@@ -716,26 +753,24 @@ class FeedforwardSolution:
         return z, v, maps.x, maps.u
 
     def fine_times(self, per_interval: int = 50) -> np.ndarray:
-        """A grid with ``per_interval`` points in each interval and both ends of each."""
+        """A grid with ``per_interval`` steps in each interval, the nodes included."""
         N = self.v.size
         s = np.linspace(0.0, 1.0, int(per_interval) + 1)
-        t = (np.arange(N)[:, None] + s[None, :]).reshape(-1) * self.duration / N
-        return np.unique(t)
+        return np.unique((np.arange(N)[:, None] + s[None, :]).reshape(-1) * self.duration / N)
 
     def check(self, per_interval: int = 50) -> dict:
         """Constraint violations on a fine grid between the OCP's nodes (absolute units)."""
         pb = self.problem
-        t = self.fine_times(per_interval)
-        z, v, x, u = self.evaluate(t)
+        z, v = self.path_state(self.fine_times(per_interval))
         maps = pb.projection.evaluate(z, v, derivatives=False)
-        end = np.abs(self.z_nodes[-1] - pb.end_state) / pb.state_scale[:pb.n]
         return {
-            "max_input_violation": float(np.max(pb.input_bounds.violation(u))),
-            "max_state_violation": float(np.max(pb.state_bounds.violation(x))),
+            "max_input_violation": float(np.max(pb.input_bounds.violation(maps.u))),
+            "max_state_violation": float(np.max(pb.state_bounds.violation(maps.x))),
             "min_domain_margin": float(np.min(maps.margins, initial=np.inf)),
-            "min_path_speed": float(np.min(z[:, 1])) if pb.n > 1 else float("nan"),
+            "min_path_speed": float(np.min(z[:, 1])) if pb.n > 1 else float(np.min(v)),
             "max_virtual_input_violation": float(np.max(pb.v_bounds.violation(v[:, None]))),
-            "end_state_error": float(np.max(end)),
+            "end_state_error": float(np.max(np.abs(self.z_nodes[-1] - pb.end_state)
+                                            / pb.z_scale)),
             "theta_range": (float(z[:, 0].min()), float(z[:, 0].max())),
         }
 
@@ -744,75 +779,85 @@ class FeedforwardSolution:
         from pydrake.trajectories import PiecewisePolynomial
 
         t = self.fine_times(per_interval)
-        u = self.evaluate(t)[3]
-        return PiecewisePolynomial.FirstOrderHold(t, u.T)
+        return PiecewisePolynomial.FirstOrderHold(t, self.evaluate(t)[3].T)
 
 
 class MinimumTimeFeedforward:
-    """The minimum-time OCP (4.57) (F = 0) along a path, on the SQP core.
+    """The minimum-time OCP (4.57) (F = 0) along a path, on the SQP core (Clarabel QPs).
 
-    Discretisation: the chain (4.57b) with v piecewise constant on N intervals of length T/N
-    (time scaling τ = t/T, T a state fixed after a set-up interval, `_TimeScaledChain`);
-    RK4 is exact for chains of length <= 4 (A nilpotent), so the nodes carry the exact flow.
-    Constraints: z(0) = (θ0, 0, ...), z(T) = (θ1, 0, ...) (4.57c,d, `TerminalEquality`),
-    θ ∈ [θ0, θ1], z2 >= 0 (4.57e), u = Ψ(z) ∈ U (4.57f) and x = Φ(z) ∈ X (4.57g) with the
-    domain margins >= ``margin`` as `NodeConstraint`s at the fractions ``constraint_points``
-    of every interval (exact intermediate z from `chain_flow`), v ∈ V (4.57h). Cost T plus
-    ``regularization`` Σ (v/v_scale)² (a Gauss–Newton term that keeps the QPs strictly
-    convex in v; its share of the optimum is reported). Jacobians are exact (jets, the
-    implicit-function theorem and the chain's flow), no finite differences.
+    Discretisation: v piecewise constant on N intervals of length h = T/N. In the normalised
+    variables ζ_j = θ^(j) h^j, ν = v h^n the chain (4.57b) is the unit-step integrator chain
+    for every h (`_NormalisedChain`, linear, RK4 exact), so the free end time T = N h enters
+    only the node constraints. Constraints: z(0) = (θ0, 0, ...), z(T) = (θ1, 0, ...)
+    (4.57c,d; `TerminalEquality`); θ ∈ [θ0, θ1] and z2 >= 0 (4.57e), linear in ζ; u = Ψ(z)
+    ∈ U (4.57f), x = Φ(z) ∈ X (4.57g), the domain margins >= ``margin`` and v = ν/h^n ∈ V
+    (4.57h) as one `NodeConstraint` at the fractions ``constraint_points`` of every interval
+    (exact intermediate z from the chain's flow). Every row is scaled to O(1), and rows that
+    other constraints already fix (at the rest points, and at σ = 1 where they repeat σ = 0 of
+    the next interval) are left out: active duplicates make the QP multipliers degenerate.
+    Cost T/T0 + ``regularization`` Σ (ν/ν_s)²: minimum time with a Gauss–Newton term that
+    gives the QPs curvature in v; it is lowered along ``continuation`` (each solve
+    warm-started from the last) to its final value, small enough not to move T visibly (see
+    `FeedforwardSolution.stages`). Jacobians are exact: jets through Φ and Ψ, the
+    implicit-function theorem, the chain's flow; no finite differences.
 
-    The SQP starts from the admissible slow motion of Theorem 4.3's proof: θ(t) = θ0 +
-    Δθ s(t/T0) with a smoothstep s, T0 found by doubling and bisection until all
-    constraints hold on a fine grid. Raises `PathConsistencyError` if the path is not
-    strongly steady-state consistent (and ``require_consistency``).
+    The SQP starts from the admissible slow motion of Theorem 4.3's proof: θ(t) = θ0 + Δθ
+    s(t/T0) with a smoothstep s, T0 found by doubling and bisection until every constraint
+    holds on a fine grid. Raises `PathConsistencyError` if the path is not steady-state
+    consistent as ``require_consistency`` asks: "strong" (Theorem 4.3's premise, default),
+    "weak" (the car, whose u1 = 0 at rest lies on the bound of U) or "none".
     """
 
     def __init__(self, projection: PathProjection, v_bounds, intervals: int = 60,
                  input_bounds: Box | None = None, state_bounds: Box | None = None,
-                 constraint_points=(0.0, 0.5, 1.0), regularization: float = 1e-6,
-                 margin: float = 1e-6, proximal: float = 1.0,
-                 options: SQPOptions | None = None,
-                 require_consistency: bool = True, consistency_num: int = 2001):
+                 constraint_points=(0.0, 0.5, 1.0), regularization: float = 1e-7,
+                 continuation=(1e-2, 1e-3, 1e-4, 1e-5), margin: float = 1e-6,
+                 options: SQPOptions | None = None, require_consistency: str = "strong",
+                 consistency_num: int = 2001):
         if not isinstance(projection, PathProjection):
             raise TypeError(f"projection must be a PathProjection, got {type(projection).__name__}")
         model = projection.flat.model
         self.projection, self.n, self.N = projection, projection.n, int(intervals)
         if self.N < 2:
             raise ValueError(f"intervals must be >= 2, got {intervals}")
+        if self.n < 2:
+            raise ValueError("the chain needs z2 = θ' (chain_length >= 2) for (4.57e)")
         if not isinstance(v_bounds, Box):
             v_bounds = Box(*np.reshape(np.asarray(v_bounds, dtype=float), (2, 1)))
+        if v_bounds.size != 1 or not np.all(np.isfinite(np.r_[v_bounds.lower, v_bounds.upper])) \
+                or not v_bounds.lower[0] < 0 < v_bounds.upper[0]:
+            raise ValueError(f"V must be a finite interval with 0 inside, got {v_bounds}")
         self.v_bounds = v_bounds
-        if self.v_bounds.size != 1 or not np.all(np.isfinite(self.v_bounds.lower)) or not (
-                self.v_bounds.lower[0] < 0 < self.v_bounds.upper[0]):
-            raise ValueError(f"V must be a finite interval containing 0 inside, got {v_bounds}")
         self.input_bounds = model.input_bounds if input_bounds is None else input_bounds
         self.state_bounds = model.state_bounds if state_bounds is None else state_bounds
         pts = np.asarray(constraint_points, dtype=float)
         if pts.ndim != 1 or pts.size < 1 or np.any((pts < 0) | (pts > 1)):
             raise ValueError(f"constraint_points must be fractions in [0, 1], got {pts}")
-        if not regularization >= 0:
-            raise ValueError(f"regularization must be >= 0, got {regularization}")
-        self.constraint_points, self.regularization = pts, float(regularization)
+        weights = [float(w) for w in continuation] + [float(regularization)]
+        if not all(w >= 0 for w in weights):
+            raise ValueError(f"regularization weights must be >= 0, got {weights}")
+        self.constraint_points, self.regularization = pts, weights[-1]
+        self.continuation = tuple(w for w in weights[:-1] if w > weights[-1])
         self.margin = float(margin)
-        if not proximal >= 0:
-            raise ValueError(f"proximal must be >= 0, got {proximal}")
-        self.proximal = float(proximal)
         self.consistency = steady_state_consistency(projection, self.state_bounds,
                                                     self.input_bounds, consistency_num)
-        if require_consistency and not self.consistency.strong:
+        if require_consistency not in ("strong", "weak", "none"):
+            raise ValueError(f"require_consistency must be 'strong', 'weak' or 'none', "
+                             f"got {require_consistency!r}")
+        if (require_consistency == "strong" and not self.consistency.strong) or (
+                require_consistency == "weak" and not self.consistency.weak):
             raise PathConsistencyError(self.consistency.summary(), self.consistency)
         theta0, theta1 = projection.domain
         self.start_state = projection.rest(theta0)[0]
         self.end_state = projection.rest(theta1)[0]
         self._rows = self._constraint_rows()
-        self.options = options or SQPOptions(max_iterations=300)
+        self.options = options or SQPOptions(max_iterations=100)
         self.initial_duration = self._admissible_duration()
         self._build(self.initial_duration)
 
     # ---------------------------------------------------------------- constraint rows
     def _constraint_rows(self):
-        """(kind, index, lower, upper, scale) of every constrained quantity."""
+        """(kind, index, lower, upper, scale) of every constrained quantity (kind u, x, m)."""
         ss = self.consistency
         rows = []
         for kind, box, values in (("u", self.input_bounds, ss.u), ("x", self.state_bounds, ss.x)):
@@ -821,42 +866,120 @@ class MinimumTimeFeedforward:
                 if not (np.isfinite(lo) or np.isfinite(up)):
                     continue
                 width = up - lo if np.isfinite(lo) and np.isfinite(up) else np.ptp(values[:, i])
-                scale = max(width, 1e-3 * np.max(np.abs(values[:, i])), 1e-9)
-                rows.append((kind, i, lo, up, scale))
+                rows.append((kind, i, lo, up, max(width, 1e-3 * np.max(np.abs(values[:, i])),
+                                                  1e-9)))
         for j in range(len(self.projection.margin_names)):
             rows.append(("m", j, self.margin, np.inf, 1.0))
         return rows
 
+    def _depends_on_v(self) -> np.ndarray:
+        """Which rows depend on v = θ^(n) directly (structurally: jets give exact zeros)."""
+        rng = np.random.default_rng(0)
+        theta = np.linspace(*self.projection.domain, 7)
+        z = self.projection.rest(theta)
+        z[:, 1:] = rng.uniform(0.0, 1e-3, z[:, 1:].shape) * self.z_scale[1:]
+        maps = self.projection.evaluate(z, rng.uniform(-1e-3, 1e-3, theta.size) * self._v_unit)
+        return np.any(self._rows_of(maps, True)[1][:, :, self.n] != 0.0, axis=0)
+
     def _rows_of(self, maps: ProjectedMaps, derivatives: bool):
         src = {"u": (maps.u, maps.u_q), "x": (maps.x, maps.x_q),
                "m": (maps.margins, maps.margins_q)}
-        val = np.column_stack([src[k][0][:, i] / s for k, i, _, _, s in self._rows])
+        M = maps.x.shape[0]
+        val = np.column_stack([src[k][0][:, i] / s for k, i, _, _, s in self._rows]
+                              + [np.zeros((M, 0))])
         if not derivatives:
             return val, None
-        jac = np.stack([src[k][1][:, i] / s for k, i, _, _, s in self._rows], axis=1)
-        return val, jac
+        jac = [src[k][1][:, i][:, None] / s for k, i, _, _, s in self._rows]
+        return val, np.concatenate(jac + [np.zeros((M, 0, self.n + 1))], axis=1)
+
+    def _bounds(self):
+        lo = [r[2] / r[4] for r in self._rows] + [self.v_bounds.lower[0] / self._v_unit]
+        up = [r[3] / r[4] for r in self._rows] + [self.v_bounds.upper[0] / self._v_unit]
+        return np.array(lo), np.array(up)
+
+    def _constraint_jets(self, X, U, directions, order: int):
+        """The scaled rows (u, x, margins at each σ; then v/|V|) as jets in (ζ, h, ν)."""
+        n, sig = self.n, self.constraint_points
+        S, M = sig.size, X.shape[0]
+        q = _seed_jets(np.repeat(np.column_stack([X[:, :n + 1], U[:, 0]]), S, 0), directions,
+                      order)
+        zeta, h, nu = q[:n], q[n], q[n + 1]
+        s = np.tile(sig, M)
+        fac = [s**k / math.factorial(k) for k in range(n + 1)]
+        z = []
+        for i in range(n):  # exact unit-step flow of the normalised chain, then z_i = ζ_i/h^i
+            zs = nu * fac[n - i]
+            for j in range(i, n):
+                zs = zs + zeta[j] * fac[j - i]
+            z.append(zs if i == 0 else zs * h ** (-i))
+        v = nu * h ** (-n)
+        (xs, us, ms), _, _ = self.projection.evaluate_jets(z, v)
+        src = {"u": us, "x": xs, "m": ms}
+        rows = [src[kind][i] / scale for kind, i, _, _, scale in self._rows]
+        return rows, v / self._v_unit
 
     def _node_constraint(self) -> NodeConstraint:
-        """All constrained quantities at the fractions σ of every motion interval, one block."""
-        n, N, sig = self.n, self.N, self.constraint_points
-        S = sig.size
+        """u, x, margins at the fractions σ of every motion interval and v ∈ V (4.57f-h)."""
+        n, S, R = self.n, self.constraint_points.size, len(self._rows)
+        m = n + 2  # variables (ζ, h, ν) of a node
+
+        lo, up = self._bounds()
+        safe = np.where(np.isfinite(lo[:-1]) & np.isfinite(up[:-1]), 0.5 * (lo[:-1] + up[:-1]),
+                        np.where(np.isfinite(lo[:-1]), lo[:-1] + 1.0, up[:-1] - 1.0))
+        # Rows that do not depend on ν are fixed at the start (x_0, ν_0 = 0) and, at σ = 1,
+        # equal those at σ = 0 of the next interval (or the end condition): masked there, since
+        # active duplicates make the QP's multipliers degenerate.
+        first = np.flatnonzero(self.constraint_points == 0.0)
+        last = np.flatnonzero(self.constraint_points == 1.0)
+        fixed = ~self._depends_on_v()
 
         def fun(X, U):
             M = X.shape[0]
-            z, T, v = (np.repeat(a, S, axis=0) for a in (X[:, :n], X[:, n], U[:, 0]))
-            s = np.tile(sig, M)
-            zt, dz, dv, dt = chain_flow(z, v, s * T / N)
-            c, J = self._rows_of(self.projection.evaluate(zt, v, derivatives=True), True)
-            Jz = J[:, :, :n]  # w.r.t. z(t); J[:, :, n] w.r.t. v
-            cx = np.concatenate([Jz @ dz, (Jz @ dt[:, :, None]) * (s / N)[:, None, None]], 2)
-            cu = np.stack([np.einsum("mri,mi->mr", Jz, dv) + J[:, :, n], np.zeros(c.shape)], 2)
-            r = c.shape[1]
-            return (c.reshape(M, S * r), cx.reshape(M, S * r, n + 1),
-                    cu.reshape(M, S * r, 2))
+            rows, vrow = self._constraint_jets(X, U, np.eye(m), 1)
+            C = np.stack([_coefficients(r, 1, m, M * S) for r in rows] +
+                         [_coefficients(vrow, 1, m, M * S)], axis=-1)  # (2, m, M S, R+1)
+            c = C[0, 0].reshape(M, S, R + 1)
+            G = np.moveaxis(C[1], 0, -1).reshape(M, S, R + 1, m)
+            mask = np.zeros((M, S, R), dtype=bool)
+            mask[:, last] = fixed
+            if M == self.N:
+                mask[0, first] = fixed
+            c[:, :, :R] = np.where(mask, safe, c[:, :, :R])
+            G[:, :, :R] = np.where(mask[..., None], 0.0, G[:, :, :R])
+            c = np.concatenate([c[:, :, :R].reshape(M, S * R), c[:, 0, R:]], 1)
+            G = np.concatenate([G[:, :, :R].reshape(M, S * R, m), G[:, 0, R:]], 1)
+            cu = np.concatenate([G[:, :, n + 1:], np.zeros(G.shape[:2] + (1,))], 2)
+            return c, G[:, :, :n + 1], cu
 
-        lo = np.tile([r[2] / r[4] for r in self._rows], S)
-        up = np.tile([r[3] / r[4] for r in self._rows], S)
-        return NodeConstraint(fun, lo, up, nodes=tuple(range(1, N + 1)))
+        return NodeConstraint(fun, np.r_[np.tile(lo[:-1], S), lo[-1]],
+                              np.r_[np.tile(up[:-1], S), up[-1]],
+                              nodes=tuple(range(1, self.N + 1)))
+
+    def _progress_constraints(self) -> list:
+        """θ ∈ [θ0, θ1] and z2 >= 0 (4.57e): linear in ζ (z2 = ζ2/h, h > 0). Not at the rest
+        nodes 1 and N+1, where x_0, ν_0 = 0 and the end condition imply them (active bounds
+        implied by other constraints make the QP's multipliers degenerate)."""
+        n, N = self.n, self.N
+        theta0, theta1 = self.projection.domain
+        rows = min(n, 2)
+        lo, up = np.r_[theta0, 0.0][:rows], np.r_[theta1, np.inf][:rows]
+        scale = np.r_[self._zeta_scale[:rows]]
+
+        def at(sigma):
+            def fun(X, U):
+                M = X.shape[0]
+                zs, dz, dnu, _ = chain_flow(X[:, :n], U[:, 0], np.full(M, sigma))
+                cx = np.concatenate([dz[:, :rows], np.zeros((M, rows, 1))], 2) / scale[:, None]
+                cu = np.stack([dnu[:, :rows], np.zeros((M, rows))], 2) / scale[:, None]
+                return zs[:, :rows] / scale, cx, cu
+            return fun
+
+        out = [NodeConstraint(at(0.0), lo / scale, up / scale, nodes=tuple(range(2, N + 1)))]
+        if n > 1:  # z2 = ζ2/h at rest at both ends; θ(t) between the nodes
+            out += [NodeConstraint(at(float(s)), lo / scale, up / scale,
+                                   nodes=tuple(range(1, N + 1)))
+                    for s in self.constraint_points if 0.0 < s < 1.0]
+        return out
 
     # ---------------------------------------------------------------- initial guess
     def _profile(self, T: float, t):
@@ -865,10 +988,9 @@ class MinimumTimeFeedforward:
         s = _smoothstep(self.n)
         tau = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
         out = [theta0 + (theta1 - theta0) * s(tau)]
-        d = s
         for j in range(1, self.n + 1):
-            d = d.deriv()
-            out.append((theta1 - theta0) * d(tau) / T**j)
+            s = s.deriv()
+            out.append((theta1 - theta0) * s(tau) / T**j)
         return np.column_stack(out)
 
     def _admissible(self, T: float, num: int = 2001) -> bool:
@@ -876,8 +998,8 @@ class MinimumTimeFeedforward:
         v = zz[:, self.n]
         if np.any(self.v_bounds.violation(v[:, None]) > 0):
             return False
-        maps = self.projection.evaluate(zz[:, :self.n], v, derivatives=False)
-        c = self._rows_of(maps, False)[0]
+        c = self._rows_of(self.projection.evaluate(zz[:, :self.n], v, derivatives=False),
+                          False)[0]
         lo = np.array([r[2] / r[4] for r in self._rows])
         up = np.array([r[3] / r[4] for r in self._rows])
         return bool(np.all(np.isfinite(c)) and np.all((c >= lo) & (c <= up)))
@@ -904,79 +1026,121 @@ class MinimumTimeFeedforward:
     def _build(self, T_ref: float):
         n, N = self.n, self.N
         theta0, theta1 = self.projection.domain
-        dth = theta1 - theta0
-        self.state_scale = np.array([dth / T_ref**j for j in range(n)] + [T_ref])
-        v_scale = dth / T_ref**n
+        zz = self._profile(T_ref, np.linspace(0.0, T_ref, 401))
+        peaks = np.maximum(np.max(np.abs(zz), axis=0), 1e-12 * (1 + np.abs(zz).max()))
+        peaks[0] = max(theta1 - theta0, 1e-12 * abs(theta1))
+        h_ref = T_ref / N
+        self.z_scale = peaks[:n]
+        self._v_unit = max(-self.v_bounds.lower[0], self.v_bounds.upper[0])
+        zeta_scale = peaks[:n] * h_ref ** np.arange(n)
+        self._zeta_scale = zeta_scale
+        nu_scale = peaks[n] * h_ref**n
         self.T_ref = T_ref
-        reg = self.regularization
 
         def residual(x, u, p):
             M = x.shape[0]
-            r = u[:, :1] / v_scale
             ru = np.zeros((M, 1, 2))
-            ru[:, 0, 0] = 1.0 / v_scale
-            return r, np.zeros((M, 1, n + 1)), ru
+            ru[:, 0, 0] = 1.0 / nu_scale
+            return u[:, :1] / nu_scale, np.zeros((M, 1, n + 1)), ru
 
-        D = np.r_[self.state_scale, v_scale, T_ref]
-        prox = self.proximal / (2.0 * D * D)  # scaled Hessian proximal * I (h = 1)
-
-        def curvature(x, u, p, lam):
-            M = x.shape[0]
-            return (np.broadcast_to(np.diag(prox[:n + 1]), (M, n + 1, n + 1)),
-                    np.zeros((M, n + 1, 2)), np.broadcast_to(np.diag(prox[n + 1:]), (M, 2, 2)))
-
-        def terminal_cost(x):
+        def terminal_cost(x):  # T / T0 = N h / T0
             g = np.zeros(n + 1)
-            g[n] = 1.0 / T_ref
-            return x[n] / T_ref, g, np.zeros((n + 1, n + 1))
+            g[n] = N / T_ref
+            return N * x[n] / T_ref, g, np.zeros((n + 1, n + 1))
 
-        scale = self.state_scale[:n]
-
-        def end_condition(x):  # (4.57d), scaled
+        def end_condition(x):  # (4.57d): ζ_N = (θ1, 0, ..., 0), scaled
             G = np.zeros((n, n + 1))
-            G[:, :n] = np.diag(1.0 / scale)
-            return (x[:n] - self.end_state) / scale, G
+            G[:, :n] = np.diag(1.0 / zeta_scale)
+            return (x[:n] - self.end_state) / zeta_scale, G
 
-        lower = np.r_[theta0, (0.0 if n > 1 else []), np.full(max(n - 2, 0), -np.inf),
-                      1e-3 * T_ref]
-        upper = np.r_[theta1, np.full(n - 1, np.inf), 1e3 * T_ref]
-        setup = NodeConstraint(lambda x, u: (u[:, :1], np.zeros((len(x), 1, n + 1)),
-                                             np.tile([[[1.0, 0.0]]], (len(x), 1, 1))),
-                               [0.0], [0.0], nodes=(0,))
-        frozen = NodeConstraint(lambda x, u: (u[:, 1:], np.zeros((len(x), 1, n + 1)),
-                                              np.tile([[[0.0, 1.0]]], (len(x), 1, 1))),
-                                [0.0], [0.0], nodes=tuple(range(1, N + 1)))
-        constraints = [setup, frozen, self._node_constraint()]
+        lower = np.r_[np.full(n, -np.inf), 1e-4 * h_ref]
+        upper = np.r_[np.full(n, np.inf), 1e4 * h_ref]
+        def fixed(j, scale):  # u_j / scale = 0, a well-scaled row
+            row = np.zeros((1, 1, 2))
+            row[0, 0, j] = 1.0 / scale
+            return lambda x, u: (u[:, j:j + 1] / scale, np.zeros((len(x), 1, n + 1)),
+                                 np.broadcast_to(row, (len(x), 1, 2)))
+
+        setup = NodeConstraint(fixed(0, nu_scale), [0.0], [0.0], nodes=(0,))  # rest: ν_0 = 0
+        frozen = NodeConstraint(fixed(1, h_ref), [0.0], [0.0], nodes=tuple(range(1, N + 1)))
         self.ocp = OCP(
-            dynamics=_TimeScaledChain(n, N), horizon=float(N + 1), intervals=N + 1,
-            stage_cost=ResidualCost(residual, 1, [reg], curvature),
-            input_bounds=Box([self.v_bounds.lower[0], -np.inf], [self.v_bounds.upper[0], np.inf]),
-            state_bounds=Box(lower, upper), soft_state_bounds=False,
-            terminal_cost=TerminalCost(terminal_cost), constraints=constraints,
+            dynamics=_NormalisedChain(n), horizon=float(N + 1), intervals=N + 1,
+            stage_cost=ResidualCost(residual, 1, [self.regularization]),
+            input_bounds=Box.unbounded(2), state_bounds=Box(lower, upper),
+            soft_state_bounds=False, terminal_cost=TerminalCost(terminal_cost),
+            constraints=[setup, frozen, self._node_constraint()] + self._progress_constraints(),
             terminal_sets=[TerminalEquality(end_condition, n)],
-            state_scale=self.state_scale, input_scale=np.array([v_scale, T_ref]))
+            state_scale=np.r_[zeta_scale, h_ref], input_scale=np.array([nu_scale, h_ref]))
         self.solver = SQPSolver(self.ocp, self.options)
 
+    def _normalise(self, z, v, h):
+        """(ζ, ν) of (z, v) for the interval length h."""
+        return z * h ** np.arange(self.n), v * h**self.n
+
     def initial_guess(self, T: float | None = None):
-        """(x0, X guess (N+2, n+1), U guess (N+1, 2)) from the slow admissible motion."""
+        """(x0, X (N+2, n+1), U (N+1, 2)) of the slow admissible motion of duration T."""
         T = self.initial_duration if T is None else float(T)
         n, N = self.n, self.N
-        t = np.linspace(0.0, T, N + 1)
-        zz = self._profile(T, t)
+        h = T / N
+        zz = self._profile(T, np.linspace(0.0, T, N + 1))
         X = np.zeros((N + 2, n + 1))
         X[0, :n] = self.start_state
-        X[1:, :n] = zz[:, :n]
-        X[:, n] = T
+        X[1:, :n], _ = self._normalise(zz[:, :n], 0.0, h)
+        X[:, n] = h
         U = np.zeros((N + 1, 2))
-        U[1:, 0] = np.diff(zz[:, n - 1]) / (T / N)  # interval means of θ^(n)
+        U[1:, 0] = np.diff(X[1:, n - 1])  # interval means of θ^(n), normalised
         return X[0].copy(), X, U
 
-    def solve(self, initial_duration: float | None = None,
-              max_iterations: int | None = None) -> FeedforwardSolution:
-        """Solve (4.57) from the slow admissible motion (or one of the given duration)."""
-        x0, X, U = self.initial_guess(initial_duration)
-        sol = self.solver.solve(x0, X, U, max_iterations=max_iterations)
-        T = float(sol.x[-1, self.n])
-        return FeedforwardSolution(self, T, sol.x[1:, :self.n].copy(), sol.u[1:, 0].copy(), sol,
-                                   float(x0[self.n]))
+    def row_violations(self, solution: FeedforwardSolution, per_interval: int = 50):
+        """Largest violation of each constrained row (scaled) on a fine grid of ``solution``."""
+        z, v = solution.path_state(solution.fine_times(per_interval))
+        c = self._rows_of(self.projection.evaluate(z, v, derivatives=False), False)[0]
+        lo, up = self._bounds()
+        return np.max(np.maximum(np.maximum(lo[:-1] - c, c - up[:-1]), 0.0), axis=0)
 
+    def _set_backoff(self, backoff: np.ndarray):
+        """Tighten the rows of the motion constraint by ``backoff`` (scaled units)."""
+        S = self.constraint_points.size
+        lo, up = self._bounds()
+        c = self.ocp.constraints[2]
+        c.lower[:] = np.r_[np.tile(lo[:-1] + backoff, S), lo[-1]]
+        c.upper[:] = np.r_[np.tile(up[:-1] - backoff, S), up[-1]]
+        self.backoff = backoff
+
+    def solve(self, initial_duration: float | None = None, max_iterations: int | None = None,
+              refine: int = 3, per_interval: int = 50) -> FeedforwardSolution:
+        """Solve (4.57) from the slow admissible motion through the continuation in the
+        regularisation weight. Then, up to ``refine`` times, rows violated between the grid
+        points (fine grid of ``per_interval`` steps) are tightened by 1.5 times their
+        violation and the OCP is solved again, warm-started: the result satisfies the
+        constraints on the fine grid, not only at the constraint points."""
+        x0, X, U = self.initial_guess(initial_duration)
+        self._set_backoff(np.zeros(len(self._rows)))
+        weights = self.ocp.stage_cost.weights
+        stages = []
+        schedule = list(self.continuation) + [self.regularization]
+        for w in schedule:
+            weights[...] = w
+            sol = self.solver.solve(x0, X, U, max_iterations=max_iterations)
+            stages.append({"weight": w, "iterations": sol.iterations, "status": sol.status,
+                           "duration": float(sol.x[-1, self.n] * self.N)})
+            if np.all(np.isfinite(sol.x)) and sol.constraint_violation < 1e-3:
+                X, U = sol.x, sol.u
+        result = self._solution(sol, x0, stages)
+        for _ in range(int(refine)):
+            viol = self.row_violations(result, per_interval)
+            if np.all(viol <= 1e-10):
+                break
+            self._set_backoff(self.backoff + 1.5 * viol + 1e-10 * (viol > 0))
+            sol = self.solver.solve(x0, sol.x, sol.u, max_iterations=max_iterations)
+            stages.append({"weight": schedule[-1], "iterations": sol.iterations,
+                           "status": sol.status, "duration": float(sol.x[-1, self.n] * self.N),
+                           "backoff": float(np.max(self.backoff))})
+            result = self._solution(sol, x0, stages)
+        return result
+
+    def _solution(self, sol: OCPSolution, x0, stages) -> FeedforwardSolution:
+        n, N = self.n, self.N
+        h = float(sol.x[-1, n])
+        return FeedforwardSolution(self, N * h, sol.x[1:, :n] * h ** -np.arange(n),
+                                   sol.u[1:, 0] * h**-n, sol, float(x0[n] * N), list(stages))

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_mpfc.plants.base import Box, PlantModel, PlantSystem
+from drake_mpfc.plants.base import Box, PlantModel, PlantSystem, check_parameters
 
 
 @dataclass(frozen=True)
@@ -27,10 +27,8 @@ class CarParameters:
     """Largest steering angle ũ2 [rad], below π/2."""
 
     def __post_init__(self):
-        if not (np.isfinite(self.u1_max) and self.u1_max > 0):
-            raise ValueError(f"CarParameters.u1_max must be positive and finite, "
-                             f"got {self.u1_max}")
-        if not (0 < self.u2_max < np.pi / 2):
+        check_parameters(self, positive=("u1_max", "u2_max"))
+        if not self.u2_max < np.pi / 2:
             raise ValueError(f"CarParameters.u2_max must lie in (0, π/2), got {self.u2_max}")
 
 
@@ -45,11 +43,10 @@ class CarModel(PlantModel):
     ny = 3
     state_names = ("x1", "x2", "x3")
     input_names = ("u1", "u2")
+    parameters_type = CarParameters
 
     def __init__(self, params: CarParameters | None = None):
-        self.params = CarParameters() if params is None else params
-        if not isinstance(self.params, CarParameters):
-            raise TypeError(f"params must be CarParameters, got {type(self.params).__name__}")
+        super().__init__(params)
         self.state_bounds = Box.unbounded(3)
         self.input_bounds = Box([0.0, -self.params.u2_max],
                                 [self.params.u1_max, self.params.u2_max])
@@ -91,7 +88,4 @@ class Car(PlantSystem):
     ``control`` is (u1, u2); ``state`` and ``output`` are (x1, x2, x3).
     """
 
-    def __init__(self, model: CarModel | None = None, x0=None):
-        super().__init__(CarModel() if model is None else model, x0)
-
-
+    model_type = CarModel

@@ -13,11 +13,11 @@ c_A is a flat output: c_A, c_A' give k and hence T, and T' then gives T_C
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from drake_mpfc.plants.base import Box, PlantModel, PlantSystem
+from drake_mpfc.plants.base import Box, PlantModel, PlantSystem, check_parameters
 
 
 @dataclass(frozen=True)
@@ -46,12 +46,8 @@ class CstrParameters:
     """Heat transfer coefficient times area [J/(min K)]."""
 
     def __post_init__(self):
-        for field in fields(self):
-            value = getattr(self, field.name)
-            if not np.isfinite(value):
-                raise ValueError(f"CstrParameters.{field.name} must be finite, got {value}")
-            if field.name != "Delta_H" and value <= 0:
-                raise ValueError(f"CstrParameters.{field.name} must be positive, got {value}")
+        check_parameters(self, positive=("q", "V", "c_f", "T_f", "rho", "C_p", "E_over_R",
+                                         "k0", "UA"))
 
 
 class CstrModel(PlantModel):
@@ -65,11 +61,10 @@ class CstrModel(PlantModel):
     ny = 2
     state_names = ("c_A", "T")
     input_names = ("T_C",)
+    parameters_type = CstrParameters
 
     def __init__(self, params: CstrParameters | None = None):
-        self.params = CstrParameters() if params is None else params
-        if not isinstance(self.params, CstrParameters):
-            raise TypeError(f"params must be CstrParameters, got {type(self.params).__name__}")
+        super().__init__(params)
         self.state_bounds = Box([0.1, 300.0], [0.9, 400.0])
         self.input_bounds = Box([270.0], [350.0])
 
@@ -180,11 +175,10 @@ class Cstr(PlantSystem):
     initial state is the steady state at c_A = 0.6 mol/l.
     """
 
-    def __init__(self, model: CstrModel | None = None, x0=None):
-        model = CstrModel() if model is None else model
-        if x0 is None:
-            T, _ = model.steady_state(0.6)
-            x0 = [0.6, float(T)]
-        super().__init__(model, x0)
+    model_type = CstrModel
 
-
+    @staticmethod
+    def default_state(model: CstrModel) -> np.ndarray:
+        """The steady state at c_A = 0.6 mol/l (Table 3.1)."""
+        T, _ = model.steady_state(0.6)
+        return np.array([0.6, float(T)])

@@ -16,7 +16,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_mpfc.plants.base import Box, PlantModel, PlantSystem, check_last_axis
+from drake_mpfc.plants.base import (
+    Box,
+    PlantModel,
+    PlantSystem,
+    check_parameters,
+    selection_output,
+    selection_output_jacobian,
+)
 
 
 @dataclass(frozen=True)
@@ -35,15 +42,9 @@ class ShipParameters:
     """Largest rudder angle [rad]."""
 
     def __post_init__(self):
-        for name in ("w", "tau", "u_max"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"ShipParameters.{name} must be positive and finite, "
-                                 f"got {value}")
-        if not np.isfinite(self.L):
-            raise ValueError(f"ShipParameters.L must be finite, got {self.L}")
-        if not (np.isfinite(self.K) and self.K != 0):
-            raise ValueError(f"ShipParameters.K must be finite and nonzero, got {self.K}")
+        check_parameters(self, positive=("w", "tau", "u_max"))
+        if self.K == 0:
+            raise ValueError("ShipParameters.K must be nonzero")
 
 
 class ShipModel(PlantModel):
@@ -57,11 +58,10 @@ class ShipModel(PlantModel):
     ny = 2
     state_names = ("x1", "x2", "x3", "x4")
     input_names = ("u",)
+    parameters_type = ShipParameters
 
     def __init__(self, params: ShipParameters | None = None):
-        self.params = ShipParameters() if params is None else params
-        if not isinstance(self.params, ShipParameters):
-            raise TypeError(f"params must be ShipParameters, got {type(self.params).__name__}")
+        super().__init__(params)
         self.state_bounds = Box.unbounded(4)
         self.input_bounds = Box([-self.params.u_max], [self.params.u_max])
 
@@ -97,16 +97,11 @@ class ShipModel(PlantModel):
 
     def h(self, x) -> np.ndarray:
         """Output y = (x1, x2), shape (..., 2)."""
-        x = check_last_axis(x, self.nx, "x")
-        return x[..., :2].copy()
+        return selection_output(x, (0, 1), self.nx)
 
     def output_jacobian(self, x) -> np.ndarray:
         """∂h/∂x = [I 0], shape (..., 2, 4)."""
-        x = check_last_axis(x, self.nx, "x")
-        C = np.zeros(x.shape[:-1] + (2, 4))
-        C[..., 0, 0] = 1.0
-        C[..., 1, 1] = 1.0
-        return C
+        return selection_output_jacobian(x, (0, 1), self.nx)
 
 
 class Ship(PlantSystem):
@@ -125,7 +120,4 @@ class Ship(PlantSystem):
     the position (x1, x2).
     """
 
-    def __init__(self, model: ShipModel | None = None, x0=None):
-        super().__init__(ShipModel() if model is None else model, x0)
-
-
+    model_type = ShipModel

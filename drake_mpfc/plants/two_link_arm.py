@@ -32,8 +32,7 @@ Bounds (5.22): |u|_inf <= 4000 N m, |q'|_inf <= 1.5 pi rad/s; q is unbounded.
 from __future__ import annotations
 
 import math
-import numbers
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
@@ -43,7 +42,15 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 
-from drake_mpfc.plants.base import Box, PlantModel, broadcast_pair, check_last_axis
+from drake_mpfc.plants.base import (
+    Box,
+    PlantModel,
+    broadcast_pair,
+    check_last_axis,
+    check_parameters,
+    selection_output,
+    selection_output_jacobian,
+)
 
 PACKAGE_NAME = "drake_mpfc"
 """The ROS package name under which `ConfigureParser` registers the robot descriptions."""
@@ -84,17 +91,7 @@ class TwoLinkArmParams:
     """Bound q'_bar of (5.22b): |q'_i| <= q'_bar [rad/s]."""
 
     def __post_init__(self):
-        for field in fields(self):
-            value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
-                raise TypeError(f"TwoLinkArmParams.{field.name} must be a real number, "
-                                f"got {type(value).__name__}")
-            if not math.isfinite(value):
-                raise ValueError(f"TwoLinkArmParams.{field.name} must be finite, got {value}")
-        for name in ("a1", "a2", "b5", "torque_limit", "joint_speed_limit"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"TwoLinkArmParams.{name} must be positive, "
-                                 f"got {getattr(self, name)}")
+        check_parameters(self, positive=("a1", "a2", "b5", "torque_limit", "joint_speed_limit"))
         # B(q) is positive definite for all q iff it is at cos q2 = +-1: its diagonal
         # is affine and its determinant concave in cos q2.
         for c in (-1.0, 1.0):
@@ -119,11 +116,10 @@ class TwoLinkArmModel(PlantModel):
     ny = 2
     state_names = ("q1", "q2", "q1_dot", "q2_dot")
     input_names = ("u1", "u2")
+    parameters_type = TwoLinkArmParams
 
     def __init__(self, params: TwoLinkArmParams | None = None):
-        self.params = TwoLinkArmParams() if params is None else params
-        if not isinstance(self.params, TwoLinkArmParams):
-            raise TypeError(f"params must be TwoLinkArmParams, got {type(self.params).__name__}")
+        super().__init__(params)
         w, t = self.params.joint_speed_limit, self.params.torque_limit
         self.state_bounds = Box([-np.inf, -np.inf, -w, -w], [np.inf, np.inf, w, w])  # (5.22b)
         self.input_bounds = Box([-t, -t], [t, t])  # (5.22a)
@@ -232,16 +228,11 @@ class TwoLinkArmModel(PlantModel):
 
     def h(self, x) -> np.ndarray:
         """y = q (5.21b), shape (..., 2): the path (5.23) is stated in joint space."""
-        x = check_last_axis(x, self.nx, "x")
-        return x[..., :2].copy()
+        return selection_output(x, (0, 1), self.nx)
 
     def output_jacobian(self, x) -> np.ndarray:
         """dy/dx = [I 0], shape (..., 2, 4)."""
-        x = check_last_axis(x, self.nx, "x")
-        C = np.zeros(x.shape[:-1] + (2, 4))
-        C[..., 0, 0] = 1.0
-        C[..., 1, 1] = 1.0
-        return C
+        return selection_output_jacobian(x, (0, 1), self.nx)
 
     def tool_position(self, q) -> np.ndarray:
         """Tool position y_ca (5.21g, link lengths a1, a2), shape (..., 2).
@@ -343,8 +334,6 @@ def AddTwoLinkArm(builder, time_step: float = 0.0, meshcat=None) -> TwoLinkArmHa
 
 
 # -------------------------------------------------------------------- array helpers
-
-
 
 
 def _mat2(m11, m12, m21, m22) -> np.ndarray:

@@ -22,11 +22,11 @@ c_In = 5.1 mol/l, k20 = 9.043e9 l/(mol h) and δ = 0.3522 l K/kJ.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from drake_mpfc.plants.base import Box, PlantModel, PlantSystem, check_last_axis
+from drake_mpfc.plants.base import Box, PlantModel, PlantSystem, check_last_axis, check_parameters
 
 
 @dataclass(frozen=True)
@@ -59,14 +59,8 @@ class VanDeVusseParameters:
     """Reaction enthalpy of 2A -> D [kJ/mol] (Table 4.1 labels it H_AB a second time)."""
 
     def __post_init__(self):
-        for field in fields(self):
-            value = getattr(self, field.name)
-            if not np.isfinite(value):
-                raise ValueError(f"VanDeVusseParameters.{field.name} must be finite, "
-                                 f"got {value}")
-            if not field.name.startswith("H_") and field.name != "T_in" and value <= 0:
-                raise ValueError(f"VanDeVusseParameters.{field.name} must be positive, "
-                                 f"got {value}")
+        check_parameters(self, positive=("alpha", "delta", "c_in", "k10", "k20", "E1", "E2",
+                                         "T0"))
 
 
 class VanDeVusseModel(PlantModel):
@@ -82,12 +76,10 @@ class VanDeVusseModel(PlantModel):
     ny = 2
     state_names = ("c_A", "c_B", "T")
     input_names = ("u1", "u2")
+    parameters_type = VanDeVusseParameters
 
     def __init__(self, params: VanDeVusseParameters | None = None):
-        self.params = VanDeVusseParameters() if params is None else params
-        if not isinstance(self.params, VanDeVusseParameters):
-            raise TypeError("params must be VanDeVusseParameters, "
-                            f"got {type(self.params).__name__}")
+        super().__init__(params)
         self.state_bounds = Box([2.0, -np.inf, -np.inf], [10.0, np.inf, np.inf])
         self.input_bounds = Box([0.0, 106.2], [np.inf, 115.0])
 
@@ -204,10 +196,9 @@ class VanDeVusse(PlantSystem):
     y_SP1 = (110 °C, 2.2) where P1 starts.
     """
 
-    def __init__(self, model: VanDeVusseModel | None = None, x0=None):
-        model = VanDeVusseModel() if model is None else model
-        if x0 is None:
-            x0, _ = model.steady_state([110.0, 2.2])
-        super().__init__(model, x0)
+    model_type = VanDeVusseModel
 
-
+    @staticmethod
+    def default_state(model: VanDeVusseModel) -> np.ndarray:
+        """The steady state at the set point y_SP1 = (110 °C, 2.2)."""
+        return model.steady_state([110.0, 2.2])[0]

@@ -4,64 +4,25 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
-from scipy.integrate import solve_ivp
 
 from drake_mpfc.plants.cstr import Cstr, CstrModel, CstrParameters
+from drake_mpfc.testing import (
+    check_model_jacobians,
+    check_vectorised,
+    random_points,
+    simulate_against_solve_ivp,
+)
 
 MODEL = CstrModel()
 
 
-def central_differences(fun, w, rel=1e-6):
-    """∂fun/∂w by central differences along the last axis of w (vectorised fun)."""
-    w = np.asarray(w, dtype=float)
-    step = rel * np.maximum(1.0, np.abs(w))
-    columns = []
-    for j in range(w.shape[-1]):
-        dw = np.zeros_like(w)
-        dw[..., j] = step[..., j]
-        columns.append((fun(w + dw) - fun(w - dw)) / (2.0 * step[..., j, None]))
-    return np.stack(columns, axis=-1)
-
-
-def assert_jacobian_close(J, J_fd, rtol=1e-6):
-    scale = np.max(np.abs(J), axis=(-2, -1), keepdims=True)
-    assert np.all(np.abs(J - J_fd) <= rtol * (np.abs(J) + scale)), np.max(np.abs(J - J_fd))
-
-
-def samples(box, n, rng):
-    return rng.uniform(box.lower, box.upper, size=(n, box.size))
-
-
 def test_jacobians_match_finite_differences():
-    rng = np.random.default_rng(0)
-    x = samples(MODEL.state_bounds, 200, rng)
-    u = samples(MODEL.input_bounds, 200, rng)
-    A, B = MODEL.jacobians(x, u)
-    assert A.shape == (200, 2, 2) and B.shape == (200, 2, 1)
-    assert_jacobian_close(A, central_differences(lambda xx: MODEL.f(xx, u), x))
-    assert_jacobian_close(B, central_differences(lambda uu: MODEL.f(x, uu), u))
-    C = MODEL.output_jacobian(x)
-    assert_jacobian_close(C, central_differences(MODEL.h, x))
+    check_model_jacobians(MODEL, *random_points(MODEL, 200, 0))
 
 
 def test_vectorised_equals_per_sample():
-    rng = np.random.default_rng(1)
-    x = samples(MODEL.state_bounds, 12, rng).reshape(3, 4, 2)
-    u = samples(MODEL.input_bounds, 12, rng).reshape(3, 4, 1)
-    f = MODEL.f(x, u)
-    A, B = MODEL.jacobians(x, u)
-    assert f.shape == (3, 4, 2) and A.shape == (3, 4, 2, 2) and B.shape == (3, 4, 2, 1)
-    for i in np.ndindex(3, 4):
-        np.testing.assert_array_equal(f[i], MODEL.f(x[i], u[i]))
-        A_i, B_i = MODEL.jacobians(x[i], u[i])
-        np.testing.assert_array_equal(A[i], A_i)
-        np.testing.assert_array_equal(B[i], B_i)
-    # One input broadcast against many states.
-    u_all = np.broadcast_to(u[0, 0], u.shape)
-    np.testing.assert_array_equal(MODEL.f(x, u[0, 0]), MODEL.f(x, u_all))
+    x, u = random_points(MODEL, 12, 1)
+    check_vectorised(MODEL, x.reshape(3, 4, 2), u.reshape(3, 4, 1))
 
 
 def test_right_hand_side_at_a_point():
@@ -111,25 +72,10 @@ def test_flat_inverse_refuses_unreachable_trajectories():
 
 
 def test_simulation_agrees_with_solve_ivp():
-    x0 = np.array([0.55, 350.0])
-    T_C = 305.0
-    builder = DiagramBuilder()
-    plant = builder.AddSystem(Cstr(x0=x0))
-    source = builder.AddSystem(ConstantVectorSource([T_C]))
-    builder.Connect(source.get_output_port(), plant.get_control_input_port())
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    ResetIntegratorFromFlags(simulator, "runge_kutta5", 0.01)
-    simulator.get_mutable_integrator().set_target_accuracy(1e-12)
-    t_final = 0.5  # min
-    simulator.AdvanceTo(t_final)
-    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
-    x_drake = plant.get_state_output_port().Eval(plant_context)
-    y_drake = plant.get_output_port_y().Eval(plant_context)
-    reference = solve_ivp(lambda t, x: MODEL.f(x, [T_C]), (0.0, t_final), x0,
-                          method="DOP853", rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(x_drake, reference.y[:, -1], rtol=1e-6)
-    np.testing.assert_array_equal(y_drake, x_drake)
+    x0, T_C = np.array([0.55, 350.0]), 305.0
+    run = simulate_against_solve_ivp(lambda builder: builder.AddSystem(Cstr()), MODEL, x0,
+                                     [T_C], 0.5, max_step=0.01)  # 0.5 min
+    np.testing.assert_array_equal(run.y, run.x)
 
 
 def test_default_initial_state_is_the_first_set_point():

@@ -10,10 +10,7 @@ from pydrake.geometry import Meshcat
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
-from scipy.integrate import solve_ivp
 
 from drake_mpfc.plants.two_link_arm import (
     TWO_LINK_ARM_URL,
@@ -23,6 +20,12 @@ from drake_mpfc.plants.two_link_arm import (
     TwoLinkArmParams,
     two_link_arm_urdf_path,
     wrap_to_branch,
+)
+from drake_mpfc.testing import (
+    check_model_jacobians,
+    check_vectorised,
+    random_points,
+    simulate_against_solve_ivp,
 )
 
 # The URDF's gravity coefficient g2 = m2 l2 g = 25 * 9.81 = 245.25; Table 5.1 rounds it
@@ -38,11 +41,11 @@ def _plant() -> MultibodyPlant:
     return plant
 
 
-def _random_states(rng, n):
-    q = rng.uniform(-2 * np.pi, 2 * np.pi, (n, 2))
-    qd = rng.uniform(-1.5 * np.pi, 1.5 * np.pi, (n, 2))
-    u = rng.uniform(-4000, 4000, (n, 2))
-    return np.concatenate([q, qd], axis=1), u
+def _random_states(seed, n):
+    """q in [-2 pi, 2 pi]^2, q' and u inside the bounds (5.22)."""
+    w = MODEL.params.joint_speed_limit
+    box = ([-2 * np.pi, -2 * np.pi, -w, -w], [2 * np.pi, 2 * np.pi, w, w])
+    return random_points(MODEL, n, seed, state_box=box)
 
 
 def test_urdf_alone_gives_the_welded_two_dof_arm():
@@ -79,7 +82,7 @@ def test_package_url_resolves_through_configure_parser():
 def test_mass_matrix_bias_and_gravity_match_the_plant():
     plant = _plant()
     context = plant.CreateDefaultContext()
-    x, _ = _random_states(np.random.default_rng(0), 200)
+    x, _ = _random_states(0, 200)
     M = MODEL.mass_matrix(x[:, :2])
     C = MODEL.coriolis(x[:, :2], x[:, 2:])
     g = MODEL.gravity(x[:, :2])
@@ -96,7 +99,7 @@ def test_mass_matrix_bias_and_gravity_match_the_plant():
 
 def test_coriolis_matrix_is_consistent_with_the_mass_matrix():
     # B'(q) - 2 C(q, q') is skew-symmetric for the corrected (5.21e).
-    x, _ = _random_states(np.random.default_rng(1), 50)
+    x, _ = _random_states(1, 50)
     p = MODEL.params
     s2, q2d = np.sin(x[:, 1]), x[:, 3]
     dB = np.zeros((50, 2, 2))
@@ -109,7 +112,7 @@ def test_coriolis_matrix_is_consistent_with_the_mass_matrix():
 def test_f_matches_the_plant_forward_dynamics():
     plant = _plant()
     context = plant.CreateDefaultContext()
-    x, u = _random_states(np.random.default_rng(2), 50)
+    x, u = _random_states(2, 50)
     xdot = EXACT.f(x, u)
     for k in range(x.shape[0]):
         plant.SetPositionsAndVelocities(context, x[k])
@@ -124,36 +127,20 @@ def test_f_matches_the_plant_forward_dynamics():
 
 
 def test_jacobians_match_central_differences():
-    x, u = _random_states(np.random.default_rng(3), 20)
-    A, B = MODEL.jacobians(x, u)
-    assert A.shape == (20, 4, 4) and B.shape == (20, 4, 2)
-    eps = 1e-6
-    for i in range(4):
-        dx = np.zeros(4)
-        dx[i] = eps
-        fd = (MODEL.f(x + dx, u) - MODEL.f(x - dx, u)) / (2 * eps)
-        np.testing.assert_allclose(A[:, :, i], fd, rtol=1e-6, atol=1e-5)
-    for j in range(2):
-        du = np.zeros(2)
-        du[j] = eps
-        fd = (MODEL.f(x, u + du) - MODEL.f(x, u - du)) / (2 * eps)
-        np.testing.assert_allclose(B[:, :, j], fd, rtol=1e-6, atol=1e-9)
+    x, u = _random_states(3, 20)
+    # rtol 1e-8 of each Jacobian's largest entry (below 14 for A, 0.009 for B): within the
+    # former atol 1e-5 (A) and 1e-9 (B).
+    check_model_jacobians(MODEL, x, u, rtol=1e-8)
     C = MODEL.output_jacobian(x)
     np.testing.assert_array_equal(C, np.broadcast_to(np.eye(2, 4), (20, 2, 4)))
     np.testing.assert_array_equal(MODEL.h(x), x[:, :2])
 
 
 def test_vectorised_over_leading_axes():
-    x, u = _random_states(np.random.default_rng(4), 6)
+    x, u = _random_states(4, 6)
     X, U = x.reshape(2, 3, 4), u.reshape(2, 3, 2)
-    np.testing.assert_allclose(MODEL.f(X, U).reshape(6, 4), MODEL.f(x, u), rtol=0, atol=0)
-    A, B = MODEL.jacobians(X, U)
-    assert A.shape == (2, 3, 4, 4) and B.shape == (2, 3, 4, 2)
-    A0, B0 = MODEL.jacobians(x[4], u[4])
-    np.testing.assert_allclose(A[1, 1], A0, rtol=1e-15, atol=0)
-    np.testing.assert_allclose(B[1, 1], B0, rtol=1e-15, atol=0)
-    # u broadcasts against a batch of states.
-    np.testing.assert_allclose(MODEL.f(x, u[0])[2], MODEL.f(x[2], u[0]))
+    check_vectorised(MODEL, X, U)
+    np.testing.assert_array_equal(MODEL.f(X, U).reshape(6, 4), MODEL.f(x, u))
     assert MODEL.tool_position(X[..., :2]).shape == (2, 3, 2)
     np.testing.assert_allclose(
         MODEL.inverse_dynamics(x[:, :2], x[:, 2:], MODEL.f(x, u)[:, 2:]), u, atol=1e-9)
@@ -234,25 +221,15 @@ def test_params_validation():
 
 
 def test_continuous_plant_simulation_matches_the_model():
-    builder = DiagramBuilder()
-    arm = AddTwoLinkArm(builder, time_step=0.0)
-    assert arm.plant.time_step() == 0.0 and arm.visualizer is None
-    u = np.array([900.0, -150.0])
-    source = builder.AddSystem(ConstantVectorSource(u))
-    builder.Connect(source.get_output_port(), arm.plant.get_actuation_input_port())
-    diagram = builder.Build()
+    def add_plant(builder):
+        arm = AddTwoLinkArm(builder, time_step=0.0)
+        assert arm.plant.time_step() == 0.0 and arm.visualizer is None
+        return arm.plant
+
     x0 = np.array([-5.86, 2.43 - 2 * np.pi, 0.5, -0.3])
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    arm.plant.SetPositionsAndVelocities(arm.plant.GetMyMutableContextFromRoot(context), x0)
-    simulator.get_mutable_integrator().set_target_accuracy(1e-9)
-    t_final = 0.5
-    simulator.AdvanceTo(t_final)
-    x_plant = arm.plant.GetPositionsAndVelocities(arm.plant.GetMyContextFromRoot(context))
-    solution = solve_ivp(lambda t, x: EXACT.f(x, u), (0.0, t_final), x0, method="DOP853",
-                         rtol=1e-11, atol=1e-11)
-    np.testing.assert_allclose(x_plant, solution.y[:, -1], rtol=0, atol=1e-6)
-    assert np.max(np.abs(x_plant - x0)) > 0.1  # it moved
+    run = simulate_against_solve_ivp(add_plant, EXACT, x0, [900.0, -150.0], 0.5,
+                                     input_port="actuation", rtol=0.0, atol=1e-6)
+    assert np.max(np.abs(run.x - x0)) > 0.1  # it moved
 
 
 def test_add_two_link_arm_with_headless_meshcat():

@@ -4,39 +4,20 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
-from scipy.integrate import solve_ivp
 
 from drake_mpfc.plants.van_de_vusse import VanDeVusse, VanDeVusseModel, VanDeVusseParameters
+from drake_mpfc.testing import (
+    check_model_jacobians,
+    check_vectorised,
+    random_points,
+    simulate_against_solve_ivp,
+)
 
 MODEL = VanDeVusseModel()
 C_IN = MODEL.params.c_in
-
-
-def central_differences(fun, w, rel=1e-6):
-    """∂fun/∂w by central differences along the last axis of w (vectorised fun)."""
-    w = np.asarray(w, dtype=float)
-    step = rel * np.maximum(1.0, np.abs(w))
-    columns = []
-    for j in range(w.shape[-1]):
-        dw = np.zeros_like(w)
-        dw[..., j] = step[..., j]
-        columns.append((fun(w + dw) - fun(w - dw)) / (2.0 * step[..., j, None]))
-    return np.stack(columns, axis=-1)
-
-
-def assert_jacobian_close(J, J_fd, rtol=1e-6):
-    scale = np.max(np.abs(J), axis=(-2, -1), keepdims=True)
-    assert np.all(np.abs(J - J_fd) <= rtol * (np.abs(J) + scale)), np.max(np.abs(J - J_fd))
-
-
-def random_points(n, rng):
-    """States and inputs inside the bounds (c_B, T and u1 are bounded only physically)."""
-    x = rng.uniform([2.0, 0.3, 90.0], [10.0, 3.0, 130.0], size=(n, 3))
-    u = rng.uniform([0.0, 106.2], [40.0, 115.0], size=(n, 2))
-    return x, u
+# States and inputs inside the bounds (c_B, T and u1 are bounded only physically).
+STATES = ([2.0, 0.3, 90.0], [10.0, 3.0, 130.0])
+INPUTS = ([0.0, 106.2], [40.0, 115.0])
 
 
 def p2(T):
@@ -45,34 +26,19 @@ def p2(T):
 
 
 def test_jacobians_match_finite_differences():
-    x, u = random_points(200, np.random.default_rng(0))
-    A, B = MODEL.jacobians(x, u)
-    assert A.shape == (200, 3, 3) and B.shape == (200, 3, 2)
-    assert_jacobian_close(A, central_differences(lambda xx: MODEL.f(xx, u), x))
-    assert_jacobian_close(B, central_differences(lambda uu: MODEL.f(x, uu), u))
+    check_model_jacobians(MODEL, *random_points(MODEL, 200, 0, STATES, INPUTS))
 
 
-def test_output_and_its_jacobian():
-    x, _ = random_points(200, np.random.default_rng(1))
+def test_flat_output():
+    x, _ = random_points(MODEL, 200, 1, STATES, INPUTS)
     y = MODEL.h(x)
     np.testing.assert_array_equal(y[:, 0], x[:, 2])
     np.testing.assert_allclose(y[:, 1], (C_IN - x[:, 0]) / x[:, 1], rtol=1e-15)
-    C = MODEL.output_jacobian(x)
-    assert C.shape == (200, 2, 3)
-    assert_jacobian_close(C, central_differences(MODEL.h, x))
 
 
 def test_vectorised_equals_per_sample():
-    x, u = random_points(10, np.random.default_rng(2))
-    x, u = x.reshape(2, 5, 3), u.reshape(2, 5, 2)
-    f, (A, B), y, C = MODEL.f(x, u), MODEL.jacobians(x, u), MODEL.h(x), MODEL.output_jacobian(x)
-    for i in np.ndindex(2, 5):
-        np.testing.assert_array_equal(f[i], MODEL.f(x[i], u[i]))
-        A_i, B_i = MODEL.jacobians(x[i], u[i])
-        np.testing.assert_array_equal(A[i], A_i)
-        np.testing.assert_array_equal(B[i], B_i)
-        np.testing.assert_array_equal(y[i], MODEL.h(x[i]))
-        np.testing.assert_array_equal(C[i], MODEL.output_jacobian(x[i]))
+    x, u = random_points(MODEL, 10, 2, STATES, INPUTS)
+    check_vectorised(MODEL, x.reshape(2, 5, 3), u.reshape(2, 5, 2))
 
 
 def test_rate_constants():
@@ -126,23 +92,10 @@ def test_steady_state_refuses_unreachable_outputs():
 
 def test_simulation_agrees_with_solve_ivp():
     x0, _ = MODEL.steady_state([110.0, 2.2])
-    u = np.array([15.0, 108.0])
-    builder = DiagramBuilder()
-    plant = builder.AddSystem(VanDeVusse(x0=x0))
-    source = builder.AddSystem(ConstantVectorSource(u))
-    builder.Connect(source.get_output_port(), plant.get_control_input_port())
-    simulator = Simulator(builder.Build())
-    ResetIntegratorFromFlags(simulator, "runge_kutta5", 1e-3)
-    simulator.get_mutable_integrator().set_target_accuracy(1e-12)
-    t_final = 0.05  # h
-    simulator.AdvanceTo(t_final)
-    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
-    x_drake = plant.get_state_output_port().Eval(plant_context)
-    reference = solve_ivp(lambda t, x: MODEL.f(x, u), (0.0, t_final), x0,
-                          method="DOP853", rtol=1e-12, atol=1e-12)
-    assert np.max(np.abs(reference.y[:, -1] - x0)) > 1e-2  # it moved
-    np.testing.assert_allclose(x_drake, reference.y[:, -1], rtol=1e-6)
-    np.testing.assert_allclose(plant.get_output_port_y().Eval(plant_context), MODEL.h(x_drake))
+    run = simulate_against_solve_ivp(lambda builder: builder.AddSystem(VanDeVusse()), MODEL,
+                                     x0, [15.0, 108.0], 0.05, max_step=1e-3)  # 0.05 h
+    assert np.max(np.abs(run.x_reference - x0)) > 1e-2  # it moved
+    np.testing.assert_allclose(run.y, MODEL.h(run.x))
 
 
 def test_default_initial_state_is_the_first_set_point():

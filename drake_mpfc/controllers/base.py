@@ -110,12 +110,19 @@ class SampledDataController(LeafSystem):
         # t_0 by an initialisation event (so outputs hold u(t_0) from the start), then k δ.
         self.DeclareInitializationUnrestrictedUpdateEvent(self._on_sample)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.period, self.period, self._on_sample)
-        state = {self.abstract_state_ticket(self._decision_index)}
+        # The zero-order hold: at t_k, after the solve, and at every input interval h
+        # inside [t_k, t_k + δ) (see `set_input_interval`) the held value is latched
+        # from the decision's predicted input (discrete updates follow unrestricted ones).
+        self._held = self.DeclareDiscreteState(nu + nv)
+        self.DeclareInitializationDiscreteUpdateEvent(self._latch)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, self.period, self._latch)
+        held = {self.discrete_state_ticket(self._held)}
         self._control = self.DeclareVectorOutputPort(
-            "control", nu, lambda c, o: o.SetFromVector(self._held(c)[0]), state)
+            "control", nu, lambda c, o: o.SetFromVector(self._held_value(c)[:nu]), held)
         self._virtual_input = (self.DeclareVectorOutputPort(
-            "virtual_input", nv, lambda c, o: o.SetFromVector(self._held(c)[1]), state)
-            if nv else None)
+            "virtual_input", nv, lambda c, o: o.SetFromVector(self._held_value(c)[nu:]),
+            held) if nv else None)
+        state = {self.abstract_state_ticket(self._decision_index)}
         self._predicted = self.DeclareAbstractOutputPort(
             "predicted_trajectory", lambda: AbstractValue.Make(_NO_DECISION),
             lambda c, o: o.set_value(self.decision(c) or _NO_DECISION), state)
@@ -213,11 +220,19 @@ class SampledDataController(LeafSystem):
                                        previous, None, str(err), 0.0)
         state.get_mutable_abstract_state(int(self._decision_index)).set_value(decision)
 
-    def _held(self, context):
+    def _held_value(self, context):
+        return context.get_discrete_state(self._held).get_value()
+
+    def _latch(self, context, state):
         d = self.decision(context)
-        if d is None:
-            return np.zeros(self.nu), np.zeros(self.nv)
-        return d.u, d.v
+        if d is not None:
+            state.get_mutable_vector(self._held).SetFromVector(d.input_at(context.get_time()))
+
+    def set_input_interval(self, h: float):
+        """Inputs piecewise constant on h < δ: apply the prediction piece by piece over
+        [t_k, t_k + δ), as the sampled-data scheme assumes, not its first piece for δ."""
+        if 0 < h < self.period * (1 - 1e-9):
+            self.DeclarePeriodicDiscreteUpdateEvent(h, h, self._latch)
 
     # hooks -------------------------------------------------------------------
     def _solve(self, t, x, z, previous) -> Decision:  # pragma: no cover - abstract

@@ -18,8 +18,10 @@ class DecisionLogger(LeafSystem):
     @endsystem
 
     Connect ``predicted_trajectory`` of a `SampledDataController`; ``decisions`` lists
-    what was recorded, in time order (one entry per sample time). Publishing happens
-    after the controller's update at the same time, so entry k is the decision of t_k.
+    what was recorded, in time order, one entry per sample (``Decision.t`` says when it
+    was made). Drake publishes at t_k before handling that instant's updates, so the
+    decision of t_k is recorded at the initialisation (k = 0) or at t_{k+1}: a run
+    ending at t_end holds the decisions of the samples before t_end.
     """
 
     def __init__(self, period: float):

@@ -332,6 +332,7 @@ class MPFC(SampledDataController):
         self.ocp, self.residual = build_mpfc_ocp(problem)
         self.solver = SQPSolver(self.ocp, options)
         self.prediction_grid = (self.ocp.intervals, self.ocp.step)
+        self.set_input_interval(self.ocp.step)
         self.first_iterations = int(first_iterations)
         self._theta = self.DeclareVectorOutputPort(
             "path_parameter", 1, lambda c, o: o.SetFromVector(self._z_now(c)[:1]),

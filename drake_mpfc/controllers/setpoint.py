@@ -82,6 +82,7 @@ class SetPointNMPC(SampledDataController):
                        state_scale=state_scale, input_scale=input_scale)
         self.solver = SQPSolver(self.ocp, options)
         self.prediction_grid = (self.ocp.intervals, self.ocp.step)
+        self.set_input_interval(self.ocp.step)
 
     def _solve(self, t, x, z, previous):
         if previous is not None:

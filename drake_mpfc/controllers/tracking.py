@@ -256,6 +256,7 @@ class TrackingNMPC(SampledDataController):
                        n_params=problem.ne + m.nu)
         self.solver = SQPSolver(self.ocp, options)
         self.prediction_grid = (self.ocp.intervals, self.ocp.step)
+        self.set_input_interval(self.ocp.step)
         self.first_iterations = int(first_iterations)
         self._node_offsets = self.ocp.times[:-1]
         self._reference = self.DeclareVectorOutputPort(

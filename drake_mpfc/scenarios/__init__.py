@@ -28,6 +28,7 @@ SCENARIOS: dict[str, str] = {
     "car_mpfc": "drake_mpfc.scenarios.car_mpfc",
     "cstr_tracking": "drake_mpfc.scenarios.cstr_tracking",
     "robot_mpfc": "drake_mpfc.scenarios.robot_mpfc",
+    "ship_followability": "drake_mpfc.scenarios.ship_followability",
     "ship_mpfc": "drake_mpfc.scenarios.ship_mpfc",
     "vdv_feedforward": "drake_mpfc.scenarios.vdv_feedforward",
 }

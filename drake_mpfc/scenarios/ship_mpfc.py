@@ -1,0 +1,429 @@
+"""Output MPFC of the ship (4.6), one rudder for two position outputs (Section 5.2.3).
+
+The ship follows the path (4.48), p(θ) = (θ, c1 sin(c2 θ)), with the timing law θ'' = v,
+the cost ||(e, e')||²_Q of Remark 5.2 and no weight on u, v, θ: on the zero-path-error
+manifold the forward motion fixes the inputs, the exact path-following inputs u_P, v_P
+of (4.47) (Section 4.3.2), so there is nothing to choose and nothing to penalise. There
+is no terminal constraint and no end penalty. θ' >= 1.5 enforces forward motion.
+
+The OCP's inputs are piecewise constant on δt = T_p / N = 20 s and the controller
+samples every δ = 60 s, so the optimal open-loop input is applied over [t_k, t_k + δ)
+piece by piece (the controller's hold, `SampledDataController.set_input_interval`), as
+in the sampled-data scheme (5.19); holding only its first piece for 60 s would apply an
+input the prediction never saw.
+
+Expected (Figs. 5.9-5.11): e -> 0 from every initial condition, also from headings with
+δ(x3, θ) < 0 (4.40), where the transverse normal form (4.45) is not defined; u, v ->
+u_P, v_P along the loop's own (θ, x3), and (θ, x3) -> the forward limit cycle of the
+zero dynamics (4.45a). The internal dynamics are unstable; only the manifold is.
+
+What piecewise-constant inputs allow: u_P and v_P vary continuously (u_P by 0.6 rad within
+about 100 s in the path's tight turns), inputs constant on 20 s pieces cannot keep e ≡ 0.
+With the thesis's δt = 20 s the error at the sampling instants falls to a few cm, between
+them it stays below ≈ 0.75 m (the turns); with ``intervals=100`` (δt = 5 s) it stays
+below 1 cm. The stage cost is summed at the 20 s nodes, so between nodes the error is
+not seen by the OCP (the along-path error zig-zags through zero at the nodes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from drake_mpfc.controllers.decision_log import DecisionLogger
+from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem
+from drake_mpfc.design.followability import ShipPathFollowing
+from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.paths import ship_path
+from drake_mpfc.plants.base import Box
+from drake_mpfc.plants.ship import Ship, ShipModel
+from drake_mpfc.timing import IntegratorChainTimingLaw, TimingLawSystem
+
+from .base import Result, simulate
+from .path_following import LoopHandles, collect_logs, path_following_metrics
+
+THESIS_SECTION = "5.2.3"
+
+C1, C2 = -1e3, -1.5e-3
+"""The path (4.48)."""
+PATH_PERIOD = 2 * np.pi / abs(C2)
+"""Period of p' in θ, ≈ 4189 m."""
+
+INITIAL_CONDITIONS = (
+    (500.0, 300.0, 4.0, 0.0),
+    (300.0, 800.0, 0.0, 0.0),
+    (1500.0, 200.0, 2.5, 0.0),
+    (1000.0, 1400.0, -0.5, 0.0),
+    (3000.0, -700.0, -2.5, 0.01),
+)
+"""(x1, x2, x3, x4) [m, m, rad, rad/s]: 230-400 m off the path; the first, third and
+fifth head away from the path's direction, δ(x3, θ(0)) < 0, as in Fig. 5.11."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """The thesis's settings of 5.2.3 (EXAMPLES.md); scaling and solver settings are ours."""
+
+    x0: tuple[float, float, float, float] = INITIAL_CONDITIONS[0]
+    """Initial ship state (x1, x2, x3, x4) [m, m, rad, rad/s]."""
+    theta0: float | None = None
+    """θ(0); None: the closest point (5.7)."""
+    theta_dot0: float | None = None
+    """θ'(0); None: p(θ) starts at the ship's speed, |p'(θ(0))| θ'(0) = |y'(0)| (at least
+    ``theta_dot_min``)."""
+    horizon: float = 500.0
+    """T_p [s]."""
+    period: float = 60.0
+    """δ [s]."""
+    intervals: int = 25
+    """OCP intervals: inputs piecewise constant on T_p / 25 = 20 s."""
+    substeps: int = 4
+    """RK4 steps per interval (5 s)."""
+    q: tuple[float, float, float, float] = (1.0, 1.0, 0.25, 0.25)
+    """Q on (e, e'); the weights on θ and on (u, v) are zero."""
+    v_bound: float = 0.2
+    """V = [-0.2, 0.2]."""
+    theta_dot_min: float = 1.5
+    """θ' >= 1.5 (forward motion)."""
+    path_end: float = 3e4
+    """θ1 of the path's domain [0, θ1] [m]; θ must stay inside over the run and a horizon."""
+    state_scale: tuple[float, ...] = (100.0, 100.0, 1.0, 0.01, 100.0, 1.0)
+    """Solver scaling of (x1, x2, x3, x4, θ, θ')."""
+    input_scale: tuple[float, float] = (0.1, 0.01)
+    """Solver scaling of (u, v)."""
+    soft_penalty: float = 1e8
+    """Exact penalty on violations of θ' >= 1.5 (and of the domain) per scaled unit; above
+    the constraint's multiplier while the ship is far from the path (cost ~ 1e9)."""
+    max_iterations: int = 50
+    first_iterations: int = 200
+    """SQP iterations at the first (cold-started) sample."""
+    duration: float = 1800.0
+    """Simulated time [s]: about three periods of the path at ≈ 10 m/s."""
+    log_period: float = 1.0
+    """Logging period of the signals [s]."""
+    integrator: str = "runge_kutta5"
+    """The simulator's integrator (a name for Drake's ResetIntegratorFromFlags)."""
+    accuracy: float = 1e-9
+    """Target accuracy of the error-controlled integrator."""
+    max_step: float = 10.0
+    """Largest integration step [s]."""
+    window: float = 600.0
+    """The closing window of the run [s] (≈ one period of the path) over which the
+    deviations from u_P, v_P and from the limit cycle are reported."""
+
+    def __post_init__(self):
+        if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
+            raise ValueError(f"x0 must be 4 finite numbers, got {self.x0}")
+        if self.duration <= 0 or self.period <= 0 or self.horizon < self.period:
+            raise ValueError("need duration > 0 and 0 < period <= horizon")
+        step = self.horizon / self.intervals
+        if abs(self.period / step - round(self.period / step)) > 1e-9:
+            raise ValueError(f"δ = {self.period} must be a multiple of the input step "
+                             f"T_p / intervals = {step}")
+        if not (self.v_bound > 0 and self.theta_dot_min >= 0 and self.log_period > 0
+                and self.max_step > 0 and 0 < self.window < self.duration):
+            raise ValueError("need v_bound > 0, theta_dot_min >= 0, log_period > 0, "
+                             "max_step > 0 and 0 < window < duration")
+        if self.theta0 is not None and not 0.0 <= self.theta0 <= self.path_end:
+            raise ValueError(f"theta0 must lie in [0, {self.path_end}], got {self.theta0}")
+
+
+def path(config: Config):
+    return ship_path(C1, C2, 0.0, config.path_end)
+
+
+def problem(config: Config) -> MPFCProblem:
+    pth = path(config)
+    return MPFCProblem(
+        plant=ShipModel(), path=pth, timing=IntegratorChainTimingLaw(2),
+        Q=np.diag([*config.q, 0.0]), R=np.zeros((2, 2)), input_weight_semidefinite=True,
+        horizon=config.horizon, intervals=config.intervals, substeps=config.substeps,
+        error_derivative=True, v_bounds=(-config.v_bound, config.v_bound),
+        z_bounds=Box([pth.domain[0], config.theta_dot_min], [pth.domain[1], np.inf]),
+        state_scale=config.state_scale, input_scale=config.input_scale,
+        soft_penalty=config.soft_penalty)
+
+
+def controller(config: Config) -> MPFC:
+    return MPFC(problem(config), config.period, SQPOptions(max_iterations=config.max_iterations),
+                first_iterations=config.first_iterations)
+
+
+def initial_path_state(config: Config, pb: MPFCProblem) -> np.ndarray:
+    """z(0) = (θ(0), θ'(0)): θ(0) by (5.7), θ'(0) = |y'(0)| / |p'(θ(0))|.
+
+    The reference point starts at the ship's speed, whatever its heading; a slower start
+    from a heading away from the path (the θ' minimising ||e'(0)|| is then 1.5) leads the
+    cold-started SQP of the first sample to a worse local solution.
+    """
+    x0 = np.asarray(config.x0, dtype=float)
+    C = pb.output_constant_jacobian
+    theta0 = (pb.path.closest_parameter(C @ x0) if config.theta0 is None
+              else float(config.theta0))
+    if config.theta_dot0 is not None:
+        return np.array([theta0, float(config.theta_dot0)])
+    speed = np.linalg.norm(pb.path.derivatives(theta0, 1)[1])
+    y_dot = C @ pb.plant.f(x0, pb.u_offset)  # y' does not depend on u (r = (2, 2))
+    return np.array([theta0, max(config.theta_dot_min, float(np.linalg.norm(y_dot) / speed))])
+
+
+@dataclass
+class Handles:
+    diagram: object
+    plant: Ship
+    loop: LoopHandles
+    z0: np.ndarray
+
+
+def build(config: Config) -> Handles:
+    """Ship + timing law + MPFC + loggers: the closed loop of (5.17)."""
+    builder = DiagramBuilder()
+    ship = builder.AddNamedSystem("ship", Ship(x0=config.x0))
+    ctrl = builder.AddNamedSystem("mpfc", controller(config))
+    z0 = initial_path_state(config, ctrl.problem)
+    timing = builder.AddNamedSystem("timing_law", TimingLawSystem(ctrl.problem.timing, z0))
+    builder.Connect(ship.get_state_output_port(), ctrl.get_estimated_state_input_port())
+    builder.Connect(timing.get_z_output_port(), ctrl.get_path_state_input_port())
+    builder.Connect(ctrl.get_control_output_port(), ship.get_control_input_port())
+    builder.Connect(ctrl.get_virtual_input_output_port(), timing.get_v_input_port())
+    decisions = builder.AddNamedSystem("decision_log", DecisionLogger(config.period))
+    builder.Connect(ctrl.get_predicted_trajectory_output_port(),
+                    decisions.get_decision_input_port())
+    ports = (ship.get_state_output_port(), timing.get_z_output_port(),
+             ctrl.get_control_output_port(), ctrl.get_virtual_input_output_port())
+    logs = [LogVectorOutput(p, builder, config.log_period) for p in ports]
+    for log, name in zip(logs, ("state_log", "path_state_log", "control_log", "v_log")):
+        log.set_name(name)
+    diagram = builder.Build()
+    diagram.set_name("ship_mpfc")
+    return Handles(diagram, ship, LoopHandles(ctrl, timing, *logs, decisions), z0)
+
+
+def analysis(config: Config) -> ShipPathFollowing:
+    """Section 4.3.2 for this path: δ (4.40), zero dynamics (4.45a), u_P, v_P (4.47)."""
+    return ShipPathFollowing(ShipModel().params, path=path(config), period=PATH_PERIOD)
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def cycle_heading(spf: ShipPathFollowing, cycle: np.ndarray, theta) -> np.ndarray:
+    """x3 on the forward limit cycle at θ (``cycle`` from ``spf.limit_cycle(1, 0.0)``)."""
+    return np.interp(np.mod(theta, spf.period), cycle[:, 0], cycle[:, 1])
+
+
+def _settling_time(t, err, level):
+    """First time after which err stays below level (None if it never does)."""
+    above = np.flatnonzero(err >= level)
+    if above.size == 0:
+        return float(t[0])
+    return float(t[above[-1] + 1]) if above[-1] + 1 < t.size else None
+
+
+def path_error(x, z, config: Config) -> np.ndarray:
+    """|e| = |h(x) - p(θ)| (5.26b) along logged states x (n, 4) and z (n, 2)."""
+    pth = path(config)
+    return np.linalg.norm(x[..., :2] - pth(np.clip(z[..., 0], *pth.domain)), axis=-1)
+
+
+def convergence(logs: dict, config: Config, spf: ShipPathFollowing | None = None,
+                cycle: np.ndarray | None = None) -> dict:
+    """What Section 5.2.3 reports, from one run's logs.
+
+    The path error on the logging grid (continuous time) and at the sampling instants
+    t_k: the times after which it stays below 1 m and 0.1 m, its largest value over the
+    closing ``window``. Over that window: the largest |u - u_P| and |v - v_P| along the
+    loop's own (θ, x3), (4.47), pointwise and against u_P, v_P averaged over each input
+    piece (the inputs are constant on T_p / N, u_P is not), the largest heading
+    distance to the forward limit cycle of (4.45a), and the largest distance of (θ, x3) to
+    the solution of the zero dynamics (4.45a) from the loop's (θ, x3) at the window's
+    start (on e = 0 the internal dynamics are the zero dynamics).
+    """
+    spf = analysis(config) if spf is None else spf
+    cycle = spf.limit_cycle(1, 0.0, num=4001) if cycle is None else cycle
+    t, x, z = logs["t"], logs["x"], logs["z"]
+    e = path_error(x, z, config)
+    ts, es = logs["sample_t"], path_error(logs["sample_x"], logs["sample_z"], config)
+    last, last_s = t >= t[-1] - config.window, ts >= t[-1] - config.window
+    out = {
+        "delta0": float(spf.delta(x[0, 2], z[0, 0])),
+        "t_below_1m": _settling_time(t, e, 1.0),
+        "t_below_0.1m": _settling_time(t, e, 0.1),
+        "sample_t_below_0.1m": _settling_time(ts, es, 0.1),
+        "max_error_window": float(np.max(e[last])),
+        "max_sample_error_window": float(np.max(es[last_s])),
+        "final_sample_error": float(es[-1]),
+    }
+    eta = np.stack([z[last, 0], x[last, 2]], -1)
+    if np.min(spf.delta(eta[:, 1], eta[:, 0])) <= 0:
+        return out  # not on the forward branch: (4.47) is not defined there
+    u_p, v_p = spf.exact_inputs(eta)
+    # A log at t shows the piece held on (t - dt, t]: at a piece's start t_j the loggers
+    # publish before the hold's update (Drake handles updates at the start of a step).
+    du, dv = logs["u"][last, 0] - u_p, logs["v"][last, 0] - v_p
+    piece = np.ceil(t[last] / (config.horizon / config.intervals) - 1e-9).astype(int)
+    piece -= piece[0]
+    counts = np.bincount(piece)
+    full = counts[piece] == counts.max()  # pieces cut by the window's ends left out
+
+    def piece_mean(a):
+        return (np.bincount(piece, a) / np.maximum(counts, 1))[piece][full]
+
+    out |= {
+        "u_deviation_max": float(np.max(np.abs(du))),
+        "v_deviation_max": float(np.max(np.abs(dv))),
+        "u_deviation_piece_mean_max": float(np.max(np.abs(piece_mean(du)))),
+        "v_deviation_piece_mean_max": float(np.max(np.abs(piece_mean(dv)))),
+        "u_P_range": [float(u_p.min()), float(u_p.max())],
+        "v_P_range": [float(v_p.min()), float(v_p.max())],
+        "cycle_heading_deviation_max": float(np.max(np.abs(
+            _wrap(eta[:, 1] - cycle_heading(spf, cycle, eta[:, 0]))))),
+    }
+    tw = t[last]
+    _, eta_zd = spf.simulate_zero_dynamics(eta[0], tw[-1] - tw[0], num=tw.size)
+    if eta_zd.shape[0] == tw.size:
+        out["zero_dynamics_theta_deviation_max"] = float(np.max(np.abs(eta_zd[:, 0]
+                                                                       - eta[:, 0])))
+        out["zero_dynamics_heading_deviation_max"] = float(np.max(np.abs(
+            _wrap(eta_zd[:, 1] - eta[:, 1]))))
+    return out
+
+
+def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
+    """One closed loop from ``config.x0``; with ``out_dir``: Figs. 5.9-5.11 and the diagram."""
+    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+
+    h = build(config)
+    duration = config.duration if duration is None else float(duration)
+    theta_reach = h.z0[0] + ShipModel().params.w * (duration + config.horizon)
+    if theta_reach > config.path_end:
+        # |p'| >= 1 for (4.48): on the path θ' <= w, so θ stays below θ(0) + w (t + T_p).
+        raise ValueError(f"θ may reach {theta_reach:.0f} m beyond the path's domain "
+                         f"[0, {config.path_end:g}]: raise path_end or shorten the run")
+    sim = Simulator(h.diagram)
+    ResetIntegratorFromFlags(sim, config.integrator, config.max_step)
+    sim.get_mutable_integrator().set_target_accuracy(config.accuracy)
+    simulate(h.diagram, sim, duration, progress, label="ship_mpfc")
+    logs = collect_logs(h.loop, sim.get_context())
+    metrics = path_following_metrics("ship_mpfc", h.loop.controller, logs)
+    metrics["theta0"], metrics["theta_dot0"] = float(h.z0[0]), float(h.z0[1])
+    metrics["max_applied_abs_u"] = float(np.max(np.abs(logs["u"])))
+    metrics["max_applied_abs_v"] = float(np.max(np.abs(logs["v"])))
+    metrics |= convergence(logs, config)
+    result = Result(metrics, logs, h.diagram)
+    if out_dir is not None:
+        from drake_mpfc.viz.diagram import render_diagram
+
+        render_diagram(h.diagram, f"{out_dir}/diagram.svg")
+        result.figures = plot_runs({"x0": logs}, config, out_dir)
+    return result
+
+
+def plot_runs(runs: dict, config: Config, out_dir, input_runs=None) -> list:
+    """Figs. 5.9 (plane, heading arrows), 5.10 (u, v over θ against u_P, v_P along the
+    loop's own (θ, x3)) and 5.11 ((θ, x3) with the nominal solution and δ = 0)."""
+    from drake_mpfc.viz.plots import pyplot, save
+
+    plt = pyplot()
+    spf, pth = analysis(config), path(config)
+    theta_max = max(float(lg["z"][:, 0].max()) for lg in runs.values())
+    th = np.linspace(0.0, theta_max, 1500)
+    paths = []
+    # Fig. 5.9: the whole run, and its first part enlarged
+    fig, axes = plt.subplots(2, 1, figsize=(11, 7), gridspec_kw={"height_ratios": [1, 1.6]})
+    zoom = 1.1 * PATH_PERIOD
+    for ax, th_end in zip(axes, (theta_max, zoom)):
+        ts = th[th <= th_end]
+        ax.plot(*pth(ts).T, "k--", lw=1, label="path p(θ)")
+        for i, (label, lg) in enumerate(runs.items()):
+            x = lg["x"][lg["x"][:, 0] <= th_end + 500.0]
+            ax.plot(x[:, 0], x[:, 1], f"C{i}", lw=1.2, label=label)
+            if ax is axes[1]:  # headings every 30 s over the first 4 min
+                k = np.searchsorted(lg["t"], np.arange(0.0, 240.0, 30.0))
+                ax.quiver(x[k, 0], x[k, 1], np.cos(x[k, 2]), np.sin(x[k, 2]), color="k",
+                          width=0.0025, scale=35, zorder=3)
+        ax.set_xlabel("x1 [m]")
+        ax.set_ylabel("x2 [m]")
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7, loc="upper right", ncols=2)
+    paths.append(save(fig, out_dir, "ship_fig_5_9"))
+    # Fig. 5.10
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    nominal = spf.nominal_solution(t_final=1.2 * theta_max / 5.0, num=4001)
+    for i, (label, lg) in enumerate((input_runs or runs).items()):
+        theta, x3 = lg["z"][:, 0], lg["x"][:, 2]
+        ax[0].step(theta, lg["u"][:, 0], f"C{i}", where="pre", lw=1, label=f"u, {label}")
+        ax[1].step(theta, lg["v"][:, 0], f"C{i}", where="pre", lw=1, label=f"v, {label}")
+        # (4.47) holds on e = 0 (and needs δ ≠ 0): drawn where the ship is within 5 m
+        ok = (path_error(lg["x"], lg["z"], config) < 5.0) & (spf.delta(x3, theta) > 0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u_p, v_p = spf.exact_inputs(np.stack([theta[ok], x3[ok]], -1))
+        ax[0].plot(theta[ok], u_p, "r.", ms=1.5, label="u_P (4.47) on the loop's (θ, x3)"
+                   if i == 0 else None)
+        ax[1].plot(theta[ok], v_p, "r.", ms=1.5, label="v_P (4.47) on the loop's (θ, x3)"
+                   if i == 0 else None)
+    inside = nominal.eta[:, 0] <= theta_max
+    ax[0].plot(nominal.eta[inside, 0], nominal.u[inside], "k:", lw=0.8, label="nominal u_P")
+    ax[1].plot(nominal.eta[inside, 0], nominal.v[inside], "k:", lw=0.8, label="nominal v_P")
+    u_max = ShipModel().params.u_max
+    for a, b, name in ((ax[0], u_max, "u [rad]"), (ax[1], config.v_bound, "v [m/s²]")):
+        a.axhline(b, color="k", ls="--", lw=0.8)
+        a.axhline(-b, color="k", ls="--", lw=0.8)
+        a.set_ylim(-1.3 * b, 1.3 * b)
+        a.set_xlabel("θ")
+        a.set_ylabel(name)
+        a.legend(fontsize=7)
+        a.grid(alpha=0.3)
+    paths.append(save(fig, out_dir, "ship_fig_5_10"))
+    # Fig. 5.11: each run's x3 on the 2π-branch it ends on (that of the nominal solution)
+    cycle = spf.limit_cycle(1, 0.0, num=4001)
+    fig, ax = plt.subplots(figsize=(11, 4.2))
+    shifted = []
+    for lg in runs.values():
+        theta, x3 = lg["z"][:, 0], lg["x"][:, 2]
+        branch = np.round((x3[-1] - cycle_heading(spf, cycle, theta[-1])) / (2 * np.pi))
+        shifted.append((theta, x3 - 2 * np.pi * branch))
+    lo = min(-np.pi, *(float(x.min()) for _, x in shifted)) - 0.2
+    hi = max(1.5 * np.pi, *(float(x.max()) for _, x in shifted)) + 0.2
+    phi = spf.tangent_angle(th)
+    first = True
+    for k in range(-3, 4):
+        for off in (np.pi / 2, -np.pi / 2):
+            c = phi + off + 2 * np.pi * k
+            if np.any((c > lo) & (c < hi)):
+                ax.plot(th, c, "k-.", lw=0.8, label="δ(x3, θ) = 0" if first else None)
+                first = False
+    ax.plot(nominal.eta[inside, 0], nominal.eta[inside, 1], "r", lw=2,
+            label="nominal zero dynamics (4.45a)")
+    for i, (theta, x3) in enumerate(shifted):
+        ax.plot(theta, x3, "C0", lw=1, label="MPFC" if i == 0 else None)
+        ax.plot(theta[0], x3[0], "C0o", ms=4)
+    ax.set_ylim(lo, hi)
+    ax.set_xlabel("θ")
+    ax.set_ylabel("x3 [rad]")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)
+    paths.append(save(fig, out_dir, "ship_fig_5_11"))
+    return paths
+
+
+def run_all(config: Config = Config(), initial_conditions=INITIAL_CONDITIONS,
+            duration=None) -> dict:
+    """`run` from each initial condition: {"IC k": Result}."""
+    from dataclasses import replace
+
+    return {f"IC {k + 1}": run(replace(config, x0=tuple(x0)), duration=duration, progress=False)
+            for k, x0 in enumerate(initial_conditions)}
+
+
+def figures(out_dir) -> list:
+    """Figs. 5.9-5.11 from all `INITIAL_CONDITIONS`; Fig. 5.10 shows IC 1 and IC 4."""
+    config = Config()
+    runs = {k: r.logs for k, r in run_all(config).items()}
+    return plot_runs(runs, config, out_dir,
+                     input_runs={k: runs[k] for k in ("IC 1", "IC 4")})

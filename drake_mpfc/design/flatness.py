@@ -775,7 +775,9 @@ class FeedforwardSolution:
         }
 
     def input_trajectory(self, per_interval: int = 50):
-        """u(t) = Ψ(z(t)) sampled on the fine grid, as a first-order-hold PiecewisePolynomial."""
+        """u(t) = Ψ(z(t)) sampled on the fine grid, as a first-order-hold PiecewisePolynomial.
+
+        Where u jumps (v enters Ψ, chain_length = k̂) the hold ramps over one sample."""
         from pydrake.trajectories import PiecewisePolynomial
 
         t = self.fine_times(per_interval)
@@ -795,10 +797,10 @@ class MinimumTimeFeedforward:
     (exact intermediate z from the chain's flow). Every row is scaled to O(1), and rows that
     other constraints already fix (at the rest points, and at σ = 1 where they repeat σ = 0 of
     the next interval) are left out: active duplicates make the QP multipliers degenerate.
-    Cost T/T0 + ``regularization`` Σ (ν/ν_s)²: minimum time with a Gauss–Newton term that
+    Cost T/T0 + ``regularization`` Σ (v/max|V|)²: minimum time with a Gauss–Newton term that
     gives the QPs curvature in v; it is lowered along ``continuation`` (each solve
-    warm-started from the last) to its final value, small enough not to move T visibly (see
-    `FeedforwardSolution.stages`). Jacobians are exact: jets through Φ and Ψ, the
+    warm-started from the last) to its final value, whose share of the cost is below N times
+    that value (see `FeedforwardSolution.stages`). Jacobians are exact: jets through Φ and Ψ, the
     implicit-function theorem, the chain's flow; no finite differences.
 
     The SQP starts from the admissible slow motion of Theorem 4.3's proof: θ(t) = θ0 + Δθ
@@ -810,8 +812,8 @@ class MinimumTimeFeedforward:
 
     def __init__(self, projection: PathProjection, v_bounds, intervals: int = 60,
                  input_bounds: Box | None = None, state_bounds: Box | None = None,
-                 constraint_points=(0.0, 0.5, 1.0), regularization: float = 1e-7,
-                 continuation=(1e-2, 1e-3, 1e-4, 1e-5), margin: float = 1e-6,
+                 constraint_points=(0.0, 0.5, 1.0), regularization: float = 1e-6,
+                 continuation=(1e-1, 1e-2, 1e-3, 1e-4), margin: float = 1e-6,
                  options: SQPOptions | None = None, require_consistency: str = "strong",
                  consistency_num: int = 2001):
         if not isinstance(projection, PathProjection):
@@ -851,7 +853,10 @@ class MinimumTimeFeedforward:
         self.start_state = projection.rest(theta0)[0]
         self.end_state = projection.rest(theta1)[0]
         self._rows = self._constraint_rows()
-        self.options = options or SQPOptions(max_iterations=100)
+        # Gauss–Newton Hessian: the chain is linear, and the node constraints' curvature
+        # (central differences of their Jacobians in the core's "exact" mode) leaves the
+        # iterates unchanged here at twice the cost.
+        self.options = options or SQPOptions(max_iterations=100, hessian="gauss_newton")
         self.initial_duration = self._admissible_duration()
         self._build(self.initial_duration)
 
@@ -1034,14 +1039,15 @@ class MinimumTimeFeedforward:
         self._v_unit = max(-self.v_bounds.lower[0], self.v_bounds.upper[0])
         zeta_scale = peaks[:n] * h_ref ** np.arange(n)
         self._zeta_scale = zeta_scale
-        nu_scale = peaks[n] * h_ref**n
         self.T_ref = T_ref
+
+        nu_bound = self._v_unit * h_ref**n  # ν at |v| = max |V|: scale of ν and of its cost
 
         def residual(x, u, p):
             M = x.shape[0]
             ru = np.zeros((M, 1, 2))
-            ru[:, 0, 0] = 1.0 / nu_scale
-            return u[:, :1] / nu_scale, np.zeros((M, 1, n + 1)), ru
+            ru[:, 0, 0] = 1.0 / nu_bound
+            return u[:, :1] / nu_bound, np.zeros((M, 1, n + 1)), ru
 
         def terminal_cost(x):  # T / T0 = N h / T0
             g = np.zeros(n + 1)
@@ -1055,13 +1061,14 @@ class MinimumTimeFeedforward:
 
         lower = np.r_[np.full(n, -np.inf), 1e-4 * h_ref]
         upper = np.r_[np.full(n, np.inf), 1e4 * h_ref]
+
         def fixed(j, scale):  # u_j / scale = 0, a well-scaled row
             row = np.zeros((1, 1, 2))
             row[0, 0, j] = 1.0 / scale
             return lambda x, u: (u[:, j:j + 1] / scale, np.zeros((len(x), 1, n + 1)),
                                  np.broadcast_to(row, (len(x), 1, 2)))
 
-        setup = NodeConstraint(fixed(0, nu_scale), [0.0], [0.0], nodes=(0,))  # rest: ν_0 = 0
+        setup = NodeConstraint(fixed(0, nu_bound), [0.0], [0.0], nodes=(0,))  # rest: ν_0 = 0
         frozen = NodeConstraint(fixed(1, h_ref), [0.0], [0.0], nodes=tuple(range(1, N + 1)))
         self.ocp = OCP(
             dynamics=_NormalisedChain(n), horizon=float(N + 1), intervals=N + 1,
@@ -1070,7 +1077,7 @@ class MinimumTimeFeedforward:
             soft_state_bounds=False, terminal_cost=TerminalCost(terminal_cost),
             constraints=[setup, frozen, self._node_constraint()] + self._progress_constraints(),
             terminal_sets=[TerminalEquality(end_condition, n)],
-            state_scale=np.r_[zeta_scale, h_ref], input_scale=np.array([nu_scale, h_ref]))
+            state_scale=np.r_[zeta_scale, h_ref], input_scale=np.array([nu_bound, h_ref]))
         self.solver = SQPSolver(self.ocp, self.options)
 
     def _normalise(self, z, v, h):

@@ -29,6 +29,7 @@ import time
 from importlib.metadata import version
 from pathlib import Path
 
+import common
 import numpy as np
 
 from drake_mpfc.design.level_sets import (
@@ -177,18 +178,8 @@ def markdown(info, args, times, modes) -> str:
 
 
 def write_section(text, path=RESULTS):
-    """Replace this script's section of RESULTS.md (read-modify-write, others kept)."""
-    if path.exists():
-        old = path.read_text()
-        if START in old and END in old:
-            head, rest = old.split(START, 1)
-            new = head + text + rest.split(END, 1)[1]
-        else:
-            new = old.rstrip("\n") + "\n\n" + text + "\n"
-    else:
-        new = ("# Benchmark results\n\nEach section is written by the script it names, "
-               "from a run on the machine it states.\n\n" + text + "\n")
-    path.write_text(new)
+    """Replace this script's section of RESULTS.md (others kept)."""
+    common.write_section("cstr_tracking", text.replace(START, "").replace(END, ""), path)
 
 
 def main(argv=None):

@@ -27,12 +27,11 @@ import argparse
 import datetime
 import importlib.util
 import os
-import platform
 import sys
 import time
-from importlib.metadata import version
 from pathlib import Path
 
+import common
 import numpy as np
 
 from drake_mpfc.ocp.shooting import rk4
@@ -168,19 +167,7 @@ def scaling(peer_module, region, intervals, repeats, sqp_options, tol):
 
 
 def machine():
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import casadi
-
-    return dict(nproc=len(os.sched_getaffinity(0)), cpu=cpu, python=platform.python_version(),
-                load=os.getloadavg()[0],
-                drake=version("drake"), casadi=casadi.__version__, numpy=np.__version__)
+    return common.machine()
 
 
 def _fmt(v, digits=1):
@@ -247,17 +234,8 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
 
 
 def write_section(text, path=RESULTS):
-    if path.exists():
-        old = path.read_text()
-        if START in old and END in old:
-            head, rest = old.split(START, 1)
-            new = head + text + rest.split(END, 1)[1]
-        else:
-            new = old.rstrip("\n") + "\n\n" + text + "\n"
-    else:
-        new = ("# Benchmark results\n\nEach section is written by the script it names, "
-               "from a run on the machine it states.\n\n" + text + "\n")
-    path.write_text(new)
+    """Replace this script's section of RESULTS.md (others kept)."""
+    common.write_section("robot_mpfc", text.replace(START, "").replace(END, ""), path)
 
 
 def main(argv=None):

@@ -20,12 +20,11 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import time
 from dataclasses import replace
-from importlib.metadata import version
 from pathlib import Path
 
+import common
 import numpy as np
 
 from drake_mpfc.scenarios import ship_mpfc as ship
@@ -58,16 +57,7 @@ def run_all(grid: dict, duration: float, window: float):
 
 
 def machine():
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return dict(nproc=len(os.sched_getaffinity(0)), cpu=cpu, python=platform.python_version(),
-                load=os.getloadavg()[0], drake=version("drake"), numpy=np.__version__)
+    return common.machine()
 
 
 def _fmt(v, spec):
@@ -131,18 +121,8 @@ def markdown(info, args, tables):
 
 
 def write_section(text, path=RESULTS):
-    """Replace this script's section of RESULTS.md (read just before writing)."""
-    if path.exists():
-        old = path.read_text()
-        if START in old and END in old:
-            head, rest = old.split(START, 1)
-            new = head + text + rest.split(END, 1)[1]
-        else:
-            new = old.rstrip("\n") + "\n\n" + text + "\n"
-    else:
-        new = ("# Benchmark results\n\nEach section is written by the script it names, "
-               "from a run on the machine it states.\n\n" + text + "\n")
-    path.write_text(new)
+    """Replace this script's section of RESULTS.md (others kept)."""
+    common.write_section("ship_mpfc", text.replace(START, "").replace(END, ""), path)
 
 
 def main(argv=None):

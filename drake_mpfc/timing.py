@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_mpfc.plants.base import Box
+from drake_mpfc.plants.base import Box, check_vector
 
 
 def _as_last_axis(w, n: int, name: str) -> np.ndarray:
@@ -81,22 +81,11 @@ class TimingLaw:
 
     def check_state(self, z, name: str = "z") -> np.ndarray:
         """Return z as a finite float vector of size nz, or raise a clear ValueError."""
-        z = np.asarray(z, dtype=float).reshape(-1)
-        if z.size != self.nz:
-            raise ValueError(f"{name} must have {self.nz} entries {self.state_names}, "
-                             f"got {z.size}")
-        if not np.all(np.isfinite(z)):
-            raise ValueError(f"{name} must be finite, got {z.tolist()}")
-        return z
+        return check_vector(z, self.nz, name, self.state_names)
 
     def check_input(self, v, name: str = "v") -> np.ndarray:
         """Return v as a finite float vector of size 1, or raise a clear ValueError."""
-        v = np.asarray(v, dtype=float).reshape(-1)
-        if v.size != self.nv:
-            raise ValueError(f"{name} must have {self.nv} entry, got {v.size}")
-        if not np.all(np.isfinite(v)):
-            raise ValueError(f"{name} must be finite, got {v.tolist()}")
-        return v
+        return check_vector(v, self.nv, name)
 
     def state_bounds(self, theta0: float, theta1: float = 0.0) -> Box:
         """The set Z of (4.13) consistent with the path's domain, as a box.

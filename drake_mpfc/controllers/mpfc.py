@@ -89,6 +89,11 @@ class MPFCProblem:
     terminal: object | None = None
     end_penalty: object | None = None
     periodic_states: tuple[int, ...] = ()
+    hard_path_state_bounds: bool = False
+    """Impose z in Z as hard constraints (the plant's state bounds stay soft). Only where
+    the sampling period equals the OCP's interval: with δ < h the grid moves by δ and a
+    plan that stopped exactly at a bound of Z on the old grid may have no successor on
+    the new one (θ <= 0 with θ' >= 0 at the end of the path)."""
     state_bounds: Box | None = None
     """Bounds on x used in the OCP (default: the plant's), e.g. tightened by a margin."""
     terminal_law: object | None = None
@@ -291,6 +296,7 @@ def build_mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), horizon=pb.horizon,
               intervals=pb.intervals, substeps=pb.substeps, stage_cost=cost,
               input_bounds=input_bounds, state_bounds=state_bounds,
+              soft_state_bounds=tuple([True] * nx + [not pb.hard_path_state_bounds] * nz),
               soft_penalty=pb.soft_penalty, terminal_cost=terminal_cost, terminal_sets=sets,
               state_scale=pb.state_scale, input_scale=pb.input_scale)
     return ocp, residual

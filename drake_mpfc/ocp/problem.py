@@ -108,7 +108,8 @@ class OCP:
     stage_cost: ResidualCost
     input_bounds: Box
     state_bounds: Box | None = None
-    soft_state_bounds: bool = True
+    soft_state_bounds: bool | tuple[bool, ...] = True
+    """Per state (or for all): bound with an exact L1 penalty (soft) or hard."""
     soft_penalty: float = 1e4
     terminal_cost: TerminalCost | None = None
     constraints: list[NodeConstraint] = field(default_factory=list)
@@ -132,6 +133,9 @@ class OCP:
             self.state_bounds = Box.unbounded(nx)
         if self.state_bounds.size != nx:
             raise ValueError(f"state_bounds has {self.state_bounds.size} entries, dynamics nx={nx}")
+        soft = np.asarray(self.soft_state_bounds, dtype=bool)
+        if soft.ndim > 1 or soft.size not in (1, nx):
+            raise ValueError(f"soft_state_bounds must be a bool or {nx} bools")
         if not self.soft_penalty > 0:
             raise ValueError("soft_penalty must be positive")
         self.state_scale = self._scale(self.state_scale, nx, "state_scale")

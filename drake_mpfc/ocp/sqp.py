@@ -117,8 +117,11 @@ class SQPSolver:
         self.nx, self.nu, self.N = nx, nu, N
         self.Dx, self.Du = o.state_scale, o.input_scale
         lo, up = o.state_bounds.lower, o.state_bounds.upper
-        self._bounded = np.flatnonzero(np.isfinite(lo) | np.isfinite(up))
-        nsoft = N * self._bounded.size if o.soft_state_bounds else 0
+        bounded = np.isfinite(lo) | np.isfinite(up)
+        soft_mask = np.broadcast_to(np.asarray(o.soft_state_bounds, dtype=bool), (nx,))
+        self._soft = np.flatnonzero(bounded & soft_mask)   # exact L1 penalty
+        self._hard = np.flatnonzero(bounded & ~soft_mask)  # bounding box
+        nsoft = N * self._soft.size
         self.n_s, self.n_q = (N + 1) * nx, N * nu
         nw = self.n_s + self.n_q + nsoft
         prog = MathematicalProgram()
@@ -165,9 +168,9 @@ class SQPSolver:
         self._input_box = prog.AddBoundingBoxConstraint(
             np.full(self.n_q, -np.inf), np.full(self.n_q, np.inf), dq.reshape(-1))
         # State bounds at nodes 1..N (not at the measured node 0).
-        b = self._bounded
-        self._state_box = self._soft_rows = self._slack_cost = None
-        if b.size and o.soft_state_bounds:
+        b = self._soft
+        self._state_box = self._soft_rows = None
+        if b.size:
             nb = N * b.size
             E = sp.csc_matrix((np.ones(nb), (np.arange(nb), (np.arange(1, N + 1)[:, None] * nx
                                                                + b[None, :]).reshape(-1))),
@@ -178,11 +181,11 @@ class SQPSolver:
                 A, np.full(2 * nb, -np.inf), np.full(2 * nb, np.inf),
                 np.concatenate([w[: self.n_s], sigma]))
             prog.AddBoundingBoxConstraint(0.0, np.inf, sigma)
-            self._slack_cost = prog.AddLinearCost(np.full(nb, o.soft_penalty), 0.0, sigma)
-        elif b.size:
+            prog.AddLinearCost(np.full(nb, o.soft_penalty), 0.0, sigma)
+        if self._hard.size:
             self._state_box = prog.AddBoundingBoxConstraint(
-                np.full(N * b.size, -np.inf), np.full(N * b.size, np.inf),
-                ds[1:, b].reshape(-1))
+                np.full(N * self._hard.size, -np.inf), np.full(N * self._hard.size, np.inf),
+                ds[1:, self._hard].reshape(-1))
         # Nonlinear node constraints: one linear constraint per description.
         self._node_constraints = []
         for c in o.constraints:
@@ -259,16 +262,12 @@ class SQPSolver:
         ib = o.input_bounds
         hard.append((np.maximum(ib.lower - q, 0) + np.maximum(q - ib.upper, 0)).reshape(-1)
                     / np.tile(self.Du, self.N))
-        soft = 0.0
-        b = self._bounded
-        if b.size:
-            lo, up = o.state_bounds.lower[b], o.state_bounds.upper[b]
-            xs = s[1:, b]
-            v = (np.maximum(lo - xs, 0) + np.maximum(xs - up, 0)) / self.Dx[b]
-            if o.soft_state_bounds:
-                soft = float(np.sum(v))
-            else:
-                hard.append(v.reshape(-1))
+        def box_violation(b):
+            lo, up, xs = o.state_bounds.lower[b], o.state_bounds.upper[b], s[1:, b]
+            return (np.maximum(lo - xs, 0) + np.maximum(xs - up, 0)) / self.Dx[b]
+
+        soft = float(np.sum(box_violation(self._soft)))
+        hard.append(box_violation(self._hard).reshape(-1))
         for c, nodes, _ in self._node_constraints:
             val = c.fun(s[nodes], q[nodes])[0]
             hard.append((np.maximum(c.lower - val, 0) + np.maximum(val - c.upper, 0)).reshape(-1))
@@ -315,15 +314,16 @@ class SQPSolver:
         ib = o.input_bounds
         self._input_box.evaluator().set_bounds(((ib.lower - q) / Du).reshape(-1),
                                                ((ib.upper - q) / Du).reshape(-1))
-        b = self._bounded
-        if b.size:
-            lo = ((o.state_bounds.lower[b] - s[1:, b]) / Dx[b]).reshape(-1)
-            up = ((o.state_bounds.upper[b] - s[1:, b]) / Dx[b]).reshape(-1)
-            if self._soft_rows is not None:
-                inf = np.full(lo.size, np.inf)
-                self._soft_rows.evaluator().set_bounds(np.r_[lo, -inf], np.r_[inf, up])
-            else:
-                self._state_box.evaluator().set_bounds(lo, up)
+        def box_bounds(b):
+            return (((o.state_bounds.lower[b] - s[1:, b]) / Dx[b]).reshape(-1),
+                    ((o.state_bounds.upper[b] - s[1:, b]) / Dx[b]).reshape(-1))
+
+        if self._soft_rows is not None:
+            lo, up = box_bounds(self._soft)
+            inf = np.full(lo.size, np.inf)
+            self._soft_rows.evaluator().set_bounds(np.r_[lo, -inf], np.r_[inf, up])
+        if self._state_box is not None:
+            self._state_box.evaluator().set_bounds(*box_bounds(self._hard))
         for c, nodes, binding in self._node_constraints:
             val, cx, cu = c.fun(s[nodes], q[nodes])
             blocks = np.concatenate([cx * Dx[None, None, :], cu * Du[None, None, :]], axis=2)

@@ -1,0 +1,57 @@
+"""Per-sample compute time of the car's state-space MPFC (Section 5.1.4) in closed loop.
+
+The scenario ``car_mpfc`` with the thesis's settings (T_p = 1 s, δ = 0.05 s, 20 intervals,
+inputs piecewise constant on δ, RK4) runs from x(0) = (-30, 1, 0) with the full SQP and
+with the real-time iteration (one QP per sample after a converged first sample). The
+first sample (a cold start) is reported apart. Writes the section ``car_mpfc`` of
+benchmarks/RESULTS.md.
+
+    python benchmarks/car_mpfc.py [--duration 14] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from common import machine, machine_line, stats_ms, write_section
+
+from drake_mpfc.scenarios import car_mpfc as car
+
+
+def closed_loop(mode: car.Mode, duration: float) -> dict:
+    result = car.run(car.Config(mode=mode, duration=duration), progress=False)
+    logs, m = result.logs, result.metrics
+    median, p99 = stats_ms(logs["solve_ms"][1:] / 1e3)
+    return dict(mode=mode.value, samples=m["solver"]["samples"], median=median, p99=p99,
+                first=float(logs["solve_ms"][0]), iterations=float(np.mean(logs["iterations"])),
+                failures=m["solver"]["failures"], end=m["path_end_time"],
+                error=m["final_path_error"])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=14.0)
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args(argv)
+    info = machine()
+    rows = [closed_loop(mode, args.duration) for mode in (car.Mode.SQP, car.Mode.RTI)]
+    lines = ["## car_mpfc (benchmarks/car_mpfc.py)", "", machine_line(info) + ".", "",
+             f"Closed loop over {args.duration:g} s from x(0) = (-30, 1, 0), E1, thesis grid "
+             "(N = 20, h = δ = 0.05 s). Per-sample controller time after the first sample.",
+             "", "| mode | samples | median [ms] | p99 [ms] | first sample [ms] | iterations "
+             "(mean) | failures | θ > -0.01 at [s] | final path error |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['mode']} | {r['samples']} | {r['median']:.1f} | {r['p99']:.1f} | "
+                     f"{r['first']:.0f} | {r['iterations']:.2f} | {r['failures']} | "
+                     f"{r['end']} | {r['error']:.1e} |")
+    lines += ["", "Target: median below δ/10 = 5 ms."]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        print(f"wrote {write_section('car_mpfc', text)}")
+
+
+if __name__ == "__main__":
+    main()

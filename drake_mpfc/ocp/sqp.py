@@ -52,10 +52,12 @@ class SQPOptions:
     """Added to the scaled Hessian's diagonal, keeps every QP strictly convex."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
-    hessian: str = "exact"
-    """"gauss_newton": J^T W J plus the residuals' curvature; "exact": also the
-    curvature of the shooting constraints, sum_i lambda_i Hess(Phi_i) with the last QP's
-    multipliers (central differences of the exact sensitivities, all nodes at once)."""
+    hessian: str = "gauss_newton"
+    """"gauss_newton": J^T W J plus the residuals' curvature (the default: cheapest, and
+    the fewest iterations in the MPFC closed loops measured); "exact": also the curvature
+    of the shooting and node constraints with the last QP's multipliers (central
+    differences of the exact sensitivities, all nodes at once), for problems whose
+    constraint curvature matters (see tests/ocp/test_ocp_description.py)."""
     elastic_penalty: float = 1e3
     """Initial weight of the terminal sets' elastic slacks; grows x10 while they are used."""
     elastic_penalty_max: float = 1e9

@@ -92,11 +92,16 @@ def test_nonlinear_node_constraint_and_polytope_hold_at_the_solution():
     assert sol.kkt_residual <= 1e-6
 
 
-def test_soft_state_bounds_hold_when_feasible():
+def test_soft_state_bounds_hold_with_the_newton_type_hessian():
+    """A turn against a soft bound: Gauss–Newton ignores the curvature of the shooting
+    constraints (the car's cos, sin of the heading) and crawls; with it, SQP converges."""
     ocp = make(state_bounds=Box([-np.inf, -0.5, -np.inf], [np.inf, np.inf, np.inf]))
-    sol = SQPSolver(ocp, SQPOptions(max_iterations=200)).solve([-5.0, 1.0, -1.2])
-    assert sol.success
+    x0 = [-5.0, 1.0, -1.2]
+    sol = SQPSolver(ocp, SQPOptions(max_iterations=200, hessian="exact")).solve(x0)
+    assert sol.success and sol.iterations <= 30
     assert np.all(sol.x[1:, 1] >= -0.5 - 1e-7)
+    crawl = SQPSolver(ocp, SQPOptions(max_iterations=30)).solve(x0)
+    assert not crawl.success
 
 
 def test_rk4_sensitivities_match_finite_differences():

@@ -15,13 +15,18 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem, ZeroPathTerminal
-from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.paths import car_path
 from drake_mpfc.plants.car import Car, CarModel
 from drake_mpfc.timing import FirstOrderTimingLaw
 
 from .base import Result, simulate
-from .path_following import add_path_following_loop, collect_logs, path_following_metrics
+from .path_following import (
+    Mode,
+    add_path_following_loop,
+    collect_logs,
+    mpfc_controller,
+    path_following_metrics,
+)
 
 THESIS_SECTION = "5.1.4"
 
@@ -37,13 +42,6 @@ class Terminal(enum.Enum):
     """E = P: x(t_k + T_p) = p(θ(t_k + T_p)) (Corollary 5.1)."""
     NONE = "none"
     """No terminal constraint (the end penalty alone)."""
-
-
-class Mode(enum.Enum):
-    SQP = "sqp"
-    """Iterate to convergence every sample."""
-    RTI = "rti"
-    """One SQP iteration (one QP) per sample, after a converged first sample."""
 
 
 @dataclass(frozen=True)
@@ -110,8 +108,7 @@ def problem(config: Config) -> MPFCProblem:
 
 
 def controller(config: Config) -> MPFC:
-    iterations = 1 if config.mode is Mode.RTI else config.max_iterations
-    return MPFC(problem(config), config.period, SQPOptions(max_iterations=iterations))
+    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
 
 
 @dataclass

@@ -6,6 +6,7 @@ both; loggers for the plant state, the path state, u and v, and the decisions.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,10 +14,27 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from drake_mpfc.controllers.decision_log import DecisionLogger
-from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem
+from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.timing import TimingLawSystem
 
 from .base import solver_summary
+
+
+class Mode(enum.Enum):
+    """How the controller solves each sample's OCP."""
+
+    SQP = "sqp"
+    """Iterate to convergence every sample."""
+    RTI = "rti"
+    """One SQP iteration (one QP) per sample, after a converged first sample."""
+
+
+def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode,
+                    max_iterations: int) -> MPFC:
+    """The MPFC of a scenario: full SQP or real-time iteration."""
+    iterations = 1 if mode is Mode.RTI else max_iterations
+    return MPFC(problem, period, SQPOptions(max_iterations=iterations))
 
 
 @dataclass

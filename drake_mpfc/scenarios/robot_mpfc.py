@@ -8,7 +8,6 @@ the terminal region (5.25): (e, e')ᵀ P_ξ (e, e') <= c², z in E_z.
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,14 +15,19 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
 from drake_mpfc.design.terminal_regions import robot_terminal_region
-from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.paths import robot_path
 from drake_mpfc.plants.base import Box
 from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmParams
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, simulate
-from .path_following import add_path_following_loop, collect_logs, path_following_metrics
+from .path_following import (
+    Mode,
+    add_path_following_loop,
+    collect_logs,
+    mpfc_controller,
+    path_following_metrics,
+)
 
 THESIS_SECTION = "5.2.2"
 
@@ -31,13 +35,6 @@ THESIS_SECTION = "5.2.2"
 # sheet rounds to 245.3); the prediction model uses the plant's value.
 PLANT_PARAMS = TwoLinkArmParams(g2=245.25)
 _speeds = np.array([0.0, 0.0, 1.0, 1.0])
-
-
-class Mode(enum.Enum):
-    SQP = "sqp"
-    """Iterate to convergence every sample."""
-    RTI = "rti"
-    """One QP per sample (real-time iteration), after a converged first sample."""
 
 
 @dataclass(frozen=True)
@@ -103,8 +100,7 @@ def problem(config: Config) -> MPFCProblem:
 
 
 def controller(config: Config) -> MPFC:
-    iterations = 1 if config.mode is Mode.RTI else config.max_iterations
-    return MPFC(problem(config), config.period, SQPOptions(max_iterations=iterations))
+    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
 
 
 @dataclass

@@ -108,7 +108,10 @@ def problem(config: Config) -> MPFCProblem:
 
 
 def controller(config: Config) -> MPFC:
-    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
+    # The Newton-type Hessian: far from the path (heading off by 1 rad) the curvature of
+    # the car's kinematics decides whether the first samples converge.
+    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
+                           hessian="exact")
 
 
 @dataclass

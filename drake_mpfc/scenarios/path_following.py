@@ -30,11 +30,11 @@ class Mode(enum.Enum):
     """One SQP iteration (one QP) per sample, after a converged first sample."""
 
 
-def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode,
-                    max_iterations: int) -> MPFC:
+def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode, max_iterations: int,
+                    hessian: str = "gauss_newton") -> MPFC:
     """The MPFC of a scenario: full SQP or real-time iteration."""
     iterations = 1 if mode is Mode.RTI else max_iterations
-    return MPFC(problem, period, SQPOptions(max_iterations=iterations))
+    return MPFC(problem, period, SQPOptions(max_iterations=iterations, hessian=hessian))
 
 
 @dataclass

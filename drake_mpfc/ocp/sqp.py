@@ -330,7 +330,7 @@ class SQPSolver:
             val, cx, cu = c.fun(s[nodes], q[nodes])
             blocks = np.concatenate([cx * Dx[None, None, :], cu * Du[None, None, :]], axis=2)
             binding.evaluator().UpdateCoefficients(
-                sp.block_diag(list(blocks), format="csc"),
+                sp.block_diag([sp.csc_matrix(b) for b in blocks], format="csc"),
                 (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
         for ts, binding, e, cost in self._terminal:
             cost.evaluator().UpdateCoefficients(np.full(e.size, self._rho_e), 0.0)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost, _check_psd
+from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost, check_psd
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 from drake_mpfc.ocp.shooting import simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
@@ -111,8 +111,8 @@ class MPFCProblem:
         if self.error_derivative and not isinstance(self.timing, IntegratorChainTimingLaw):
             raise ValueError("e' in the cost needs θ' as a state: an integrator-chain timing law")
         ne = pl.ny * (2 if self.error_derivative else 1)
-        self.Q = _check_psd(self.Q, "Q", ne + 1)
-        self.R = _check_psd(self.R, "R", pl.nu + 1)
+        self.Q = check_psd(self.Q, "Q", ne + 1)
+        self.R = check_psd(self.R, "R", pl.nu + 1)
         if np.linalg.eigvalsh(self.Q[:ne, :ne]).min() <= 0:
             raise ValueError("Q must be positive definite on the path error")
         if (not self.input_weight_semidefinite

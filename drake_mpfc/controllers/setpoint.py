@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost, _check_psd
+from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost, check_psd
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 
@@ -54,15 +54,15 @@ class SetPointNMPC(SampledDataController):
         defect = np.abs(model.f(x_s, u_s)).max()
         if defect > 1e-6 * (1 + np.abs(x_s).max()):
             raise ValueError(f"(x_s, u_s) is not a steady state: |f(x_s, u_s)| = {defect:.3g}")
-        Q = _check_psd(Q, "Q", model.nx)
-        R = _check_psd(R, "R", model.nu)
+        Q = check_psd(Q, "Q", model.nx)
+        R = check_psd(R, "R", model.nu)
         if np.linalg.eigvalsh(R).min() <= 0:
             raise ValueError("R must be positive definite")
         if period > horizon:
             raise ValueError(f"period δ = {period} must not exceed the horizon T_p = {horizon}")
         tcost, sets = None, []
         if P is not None:
-            P = _check_psd(P, "P", model.nx)
+            P = check_psd(P, "P", model.nx)
             tcost = TerminalCost(lambda x: ((x - x_s) @ P @ (x - x_s), 2 * P @ (x - x_s), 2 * P))
         if terminal == "equality":
             sets.append(TerminalEquality(lambda x: (x - x_s, np.eye(model.nx)), model.nx))

@@ -34,7 +34,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_mpfc.design.penalties import quadratic_tracking_end_penalty
-from drake_mpfc.ocp.problem import OCP, ResidualCost, _check_psd
+from drake_mpfc.ocp.problem import OCP, ResidualCost, check_psd
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 from drake_mpfc.plants.base import Box, PlantModel
@@ -123,8 +123,8 @@ class TrackingProblem:
         for name in ("state", "input"):
             if not callable(getattr(self.reference, name, None)):
                 raise TypeError(f"reference must have a vectorised {name}(t) method")
-        self.Q = _check_psd(self.Q, "Q", self.ne)
-        self.R = _check_psd(self.R, "R", m.nu)
+        self.Q = check_psd(self.Q, "Q", self.ne)
+        self.R = check_psd(self.R, "R", m.nu)
         if np.linalg.eigvalsh(self.Q).min() <= 0 or np.linalg.eigvalsh(self.R).min() <= 0:
             raise ValueError("Q_F and R_F must be positive definite (Assumption 3.3)")
         if not (np.isfinite(self.horizon) and self.horizon > 0):

@@ -27,7 +27,7 @@ from drake_mpfc.plants.base import Box
 from .sets import TerminalSet
 
 
-def _check_psd(W, name: str, n: int) -> np.ndarray:
+def check_psd(W, name: str, n: int) -> np.ndarray:
     W = np.asarray(W, dtype=float)
     if W.ndim == 1:
         W = np.diag(W)
@@ -60,7 +60,7 @@ class ResidualCost:
     curvature: Callable | None = None
 
     def __post_init__(self):
-        self.weights = _check_psd(self.weights, "stage cost weights", self.size)
+        self.weights = check_psd(self.weights, "stage cost weights", self.size)
 
 
 @dataclass

@@ -11,10 +11,13 @@ erratum) with δ = 5 ms on the OCP grid N = 30, T_p = 0.75 s (h = 25 ms):
   the previous solution shifted by δ (states interpolated, inputs held), once with
   primal values only and once with Ipopt's ``warm_start_init_point`` (multipliers too).
 
+All three use the MPFC's OCP grid fixed in time (nodes at multiples of h, the first
+interval ending at the next one).
+
 The plant is the augmented model (5.21) + θ'' = v integrated by RK4 with 5 substeps
 per sample. Reported: per-sample compute time (median, p99, max; the first sample
 apart), iterations, the time θ first exceeds -0.01, for our SQP the split between
-Clarabel's Solve and the rest, and the per-iteration time for N = 15, 30, 60, 120
+Clarabel's Solve and the rest, and the per-iteration time for N = 15, 30, 60, 120, 240
 (T_p fixed). The numbers go into benchmarks/RESULTS.md between the markers
 ``<!-- robot_mpfc:start -->`` and ``<!-- robot_mpfc:end -->``; other sections are kept.
 
@@ -54,13 +57,13 @@ def load_peer():
     return module
 
 
-def shift(x, u, h, dt):
-    """The prediction (x (N+1, n), u (N, m)) on a grid of step h, shifted by dt."""
+def shift(x, u, grid, new_grid, dt):
+    """The prediction (x (N+1, n), u (N, m)) with nodes at ``grid``, moved by dt onto
+    the nodes ``new_grid`` (states interpolated, inputs held; as `Decision.shifted`)."""
     N = u.shape[0]
-    grid = h * np.arange(N + 1)
-    tau = dt + grid
+    tau = dt + new_grid
     xs = np.stack([np.interp(tau, grid, x[:, i]) for i in range(x.shape[1])], axis=1)
-    k = np.clip(np.floor(tau[:-1] / h + 1e-9).astype(int), 0, N - 1)
+    k = np.clip(np.searchsorted(grid, tau[:-1] + 1e-12, side="right") - 1, 0, N - 1)
     return xs, u[k]
 
 
@@ -118,17 +121,18 @@ def run_ipopt(name, rp, peer_module, steps, tol, dual_warm_start):
                                       warm_start_init_point=dual_warm_start)
     offset = ctrl.branch_offset(rp.x0, rp.z0)
     loop = Loop(name, ctrl.ocp.dynamics, np.r_[rp.x0, rp.z0], steps)
-    h = ctrl.ocp.step
-    x_pred = u_pred = None
+    x_pred = u_pred = grid = None
     for k in range(steps):
         t0 = time.perf_counter()
         xa = np.r_[loop.xa[:4] + offset, loop.xa[4:]]
+        h, new_grid = ctrl.grid(k * PERIOD, 0.0)  # the same grid, fixed in time, as ours
         if x_pred is None:
-            xg, ug = ctrl._cold_start(xa)
+            xg, ug = ctrl._cold_start(xa, h)
         else:
-            xg, ug = shift(x_pred, u_pred, h, PERIOD)
+            xg, ug = shift(x_pred, u_pred, grid, new_grid, PERIOD)
             xg[0] = xa
-        d = peer.solve(xa, xg, ug)
+        d = peer.solve(xa, xg, ug, steps=h)
+        grid = new_grid
         if d["success"]:
             x_pred, u_pred = d["x"], d["u"]
         else:  # the shifted previous prediction (or the rollout) as the fallback
@@ -151,7 +155,8 @@ def scaling(peer_module, region, intervals, repeats, sqp_options, tol):
         ours, theirs = [], []
         for _ in range(repeats):
             s = ctrl.solver.solve(xa0, xg, ug)
-            ours.append((s.solve_time, s.qp_time, s.iterations, s.objective, s.success))
+            ours.append((s.solve_time, s.qp_time, s.iterations, s.objective, s.success,
+                         s.qp_iterations))
             d = peer.solve(xa0, xg, ug)
             theirs.append((d["solve_time"], d["iterations"], d["penalty_objective"],
                            d["success"]))
@@ -160,6 +165,7 @@ def scaling(peer_module, region, intervals, repeats, sqp_options, tol):
         rows.append(dict(N=N, sqp_iterations=int(it), sqp_ms=1e3 * np.median(o[:, 0]) / it,
                          qp_ms=1e3 * np.median(o[:, 1]) / it,
                          rest_ms=1e3 * np.median(o[:, 0] - o[:, 1]) / it,
+                         ipm_per_it=o[0, 5] / it, ipm_ms=1e3 * np.median(o[:, 1]) / o[0, 5],
                          sqp_objective=o[0, 3], sqp_success=bool(o[0, 4]),
                          ipopt_iterations=int(t[0, 1]), ipopt_ms=1e3 * np.median(t[:, 0]) / t[0, 1],
                          ipopt_objective=t[0, 2], ipopt_success=bool(t[0, 3])))
@@ -193,8 +199,10 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
         "x(0) = (-5.86, 2.43 - 2π, 0, 0), z(0) = (-5.3, 0); N = 30, T_p = 0.75 s, one RK4 "
         f"step per interval; plant: the augmented model, RK4 with {PLANT_SUBSTEPS} substeps "
         f"per sample. Our SQP: relative stationarity {sqp_tol:g}, at most 200 iterations; "
-        f"Ipopt: tol = constr_viol_tol = {ipopt_tol:g}, exact Hessian, warm start by the "
-        "previous solution shifted by δ. Compute time is the wall time of the whole "
+        f"Ipopt: tol = constr_viol_tol = {ipopt_tol:g}, exact Hessian. Both on the OCP grid "
+        "fixed in time (nodes at multiples of h = 25 ms, the first interval ending at the "
+        "next one), warm-started by the previous solution shifted by δ onto it; our RTI "
+        "takes the full step. Compute time is the wall time of the whole "
         "controller call per sample; statistics over samples 2.., the first sample (a "
         "cold start from the rollout under (ũ, 0)) apart; Ipopt's first sample includes "
         "Opti's construction of the solver.",
@@ -218,15 +226,18 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
                          f"| {100 * (1 - s['clarabel_share']):.0f} % |")
     lines += ["", "Per-iteration time of a cold-started solve at the initial state against the "
               "number of intervals N (T_p = 0.75 s fixed; median of "
-              f"{args.repeats} solves):", "",
+              f"{args.repeats} solves); Clarabel's share split into its interior-point "
+              "iterations per QP and the time of one of them:", "",
               "| N | SQP iterations | SQP [ms/it] | Clarabel [ms/it] | rest [ms/it] "
+              "| Clarabel IPM its/QP | Clarabel [ms/IPM it] "
               "| Ipopt iterations | Ipopt [ms/it] | objective SQP | objective Ipopt |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         flag = lambda ok: "" if ok else " (failed)"  # noqa: E731
         lines.append(
             f"| {r['N']} | {r['sqp_iterations']}{flag(r['sqp_success'])} | {r['sqp_ms']:.1f} "
             f"| {r['qp_ms']:.1f} | {r['rest_ms']:.1f} "
+            f"| {r['ipm_per_it']:.1f} | {r['ipm_ms']:.3f} "
             f"| {r['ipopt_iterations']}{flag(r['ipopt_success'])} | {r['ipopt_ms']:.1f} "
             f"| {r['sqp_objective']:.6f} | {r['ipopt_objective']:.6f} |")
     lines += ["", END]
@@ -275,7 +286,8 @@ def main(argv=None):
               f"{s['theta_final']:.4f}, Clarabel share {s['clarabel_share']} "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
         loops.append(lp)
-    rows = scaling(peer, rp.region, (15, 30, 60, 120), args.repeats, sqp, args.ipopt_tolerance)
+    rows = scaling(peer, rp.region, (15, 30, 60, 120, 240), args.repeats, sqp,
+                   args.ipopt_tolerance)
     for r in rows:
         print({k: (round(v, 6) if isinstance(v, float) else v) for k, v in r.items()})
     text = markdown(machine() | {"load_start": load_start}, args, loops, rows,

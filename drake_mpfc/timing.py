@@ -149,12 +149,17 @@ class LinearTimingLaw(TimingLaw):
         return z @ self._A.T + v @ self._B.T
 
     def jacobians(self, z, v) -> tuple[np.ndarray, np.ndarray]:
+        return self.linearize(z, v)[1:]
+
+    def linearize(self, z, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f, A, B) broadcast over the leading axes of z and v."""
         z = _as_last_axis(z, self.nz, "z")
         v = _as_last_axis(v, 1, "v")
-        lead = np.broadcast_shapes(z.shape[:-1], v.shape[:-1])
+        f = z @ self._A.T + v @ self._B.T
+        lead = f.shape[:-1]
         A = np.broadcast_to(self._A, lead + self._A.shape).copy()
         B = np.broadcast_to(self._B, lead + self._B.shape).copy()
-        return A, B
+        return f, A, B
 
     def discretize(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact zero-order-hold discretisation z+ = Ad z + Bd v over a step h > 0."""

@@ -4,11 +4,12 @@ The discretised OCP of Section 5.2.2, written directly with `casadi.Opti` (not d
 from the package's OCP object), for checking our SQP's optimum and comparing compute
 times. Augmented state xa = (q1, q2, q1', q2', θ, θ'), input ua = (u1, u2, v):
 
-    min   sum_{k=0}^{N-1} h r_k^T W r_k + ρ sum_{k=1}^{N} sum_j s_{k,j}
+    min   sum_{k=0}^{N-1} h_k r_k^T W r_k + ρ sum_{k=1}^{N} sum_j s_{k,j}
     s.t.  xa_0 = measured state (angles on the path's 2π-branch)
-          xa_{k+1} = RK4(xa_k, ua_k, h)       one classical step, ua held    (5.21), (5.24b)
+          xa_{k+1} = RK4(xa_k, ua_k, h_k)     one classical step, ua held    (5.21), (5.24b)
           |u_i,k| <= 4000, v_k in [-50, 50],  k = 0..N-1                      (5.22a)
-          lb_j - s_{k,j} <= xa_{k,j} <= ub_j + s_{k,j},  s >= 0,  k = 1..N    (5.22b), Z
+          -1.5π - s_{k,i} <= q_i,k' <= 1.5π + s_{k,i},  s >= 0,  k = 1..N     (5.22b)
+          θ_k in [-5.3, 0], θ_k' >= 0,  k = 1..N                              Z (4.13)
           ξ_N^T P_ξ ξ_N <= c^2,  A_z z_N <= b_z                              (5.25)
 
 with B(q) q'' + C(q, q') q' + g(q) = u (5.21a, consistent Coriolis matrix, EXAMPLES.md
@@ -16,8 +17,10 @@ erratum on (5.21e)), θ'' = v, h = T_p / N, r = (e, e', θ, u - ũ, v), e = q - 
 e' = q' - p'(θ) θ', ξ = (e, e'), p(θ) = (θ - π/3, 5 cos(0.6 (θ - π/3))) (5.23),
 ũ = g(p(0)) (EXAMPLES.md erratum: computed, not the printed numbers),
 W = diag(Q, R), Q = diag(1e5, 1e5, 10, 10, 5), R = diag(1e-6, 1e-6, 1e-4), ρ = 1e4.
-The soft bounds are |q_i'| <= 1.5π, θ in [-5.3, 0], θ' >= 0, with one slack per node
-and bounded component (exact L1 penalty); there is no terminal cost.
+The joint-speed bounds are soft, with one slack per node and joint (exact L1 penalty);
+Z is hard; there is no terminal cost. The interval lengths h_k are a parameter
+(default T_p / N): our MPFC keeps its nodes fixed in time, so between two grid instants
+the first interval is shorter.
 
 `robot_problem()` builds the same problem on our side (`MPFCProblem`) for the tests and
 benchmarks that compare the two.
@@ -75,7 +78,8 @@ def robot_problem(intervals: int = 30, horizon: float = 0.75, region=None) -> Ro
         Q=np.diag(Q_WEIGHTS), R=np.diag(R_WEIGHTS), horizon=horizon, intervals=intervals,
         u_offset=model.gravity(path(0.0)), error_derivative=True, v_bounds=(-50.0, 50.0),
         terminal=EllipsoidTerminal(region.P_xi, region.c, region.A_z, region.b_z),
-        periodic_states=(0, 1), state_scale=[1, 1, 1, 1, 1, 1], input_scale=[1000, 1000, 10])
+        periodic_states=(0, 1), state_scale=[1, 1, 1, 1, 1, 1], input_scale=[1000, 1000, 10],
+        hard_path_state_bounds=True)
     return RobotProblem(pb, params, region, X0.copy(), Z0.copy())
 
 
@@ -96,14 +100,15 @@ def _robot_dynamics(p: TwoLinkArmParams):
     return f, gravity
 
 
-def _rk4(f, h: float):
+def _rk4(f):
     x = ca.SX.sym("x", 6)
     u = ca.SX.sym("u", 3)
+    h = ca.SX.sym("h")
     k1 = f(x, u)
     k2 = f(x + h / 2 * k1, u)
     k3 = f(x + h / 2 * k2, u)
     k4 = f(x + h * k3, u)
-    return ca.Function("F", [x, u], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    return ca.Function("F", [x, u, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
 def _path_error():
@@ -138,42 +143,44 @@ class RobotIpoptMPFC:
                  warm_start_init_point: bool = False, ipopt_options: dict | None = None):
         self.params = params or TwoLinkArmParams(g2=G2)
         N = self.N = int(intervals)
-        h = self.h = horizon / N
+        self.h = horizon / N
         f, gravity = _robot_dynamics(self.params)
-        F = _rk4(f, h).map(N)
+        F = _rk4(f).map(N)
         xi, path = _path_error()
         self.u_tilde = np.array(gravity(ca.vertcat(path(0.0), 0, 0, 0, 0))).reshape(-1)
         w = self.params.joint_speed_limit
         ub_u = self.params.torque_limit
-        self.soft_components = np.array([2, 3, 4, 5])
-        self.lb = np.array([-w, -w, -5.3, 0.0])
-        self.ub = np.array([w, w, 0.0, np.inf])
+        self.soft_components = np.array([2, 3])
+        self.lb = np.array([-w, -w])
+        self.ub = np.array([w, w])
 
         opti = self.opti = ca.Opti()
         X = self.X = opti.variable(6, N + 1)
         U = self.U = opti.variable(3, N)
-        S = self.S = opti.variable(4, N)
+        S = self.S = opti.variable(2, N)
         x0 = self.x0 = opti.parameter(6)
+        H = self.H = opti.parameter(1, N)
 
-        # Stage cost h sum_k r_k^T W r_k (no terminal cost) and the L1 penalty.
+        # Stage cost sum_k h_k r_k^T W r_k (no terminal cost) and the L1 penalty.
         Xk = X[:, :N]
         E = xi.map(N)(Xk)
         ut = ca.repmat(ca.DM(self.u_tilde), 1, N)
         R = ca.vertcat(E, Xk[4, :], U[0:2, :] - ut, U[2, :])
         Wd = ca.repmat(ca.DM(Q_WEIGHTS + R_WEIGHTS), 1, N)
-        self.stage_cost = h * ca.dot(Wd * R, R)
+        self.stage_cost = ca.dot(H, ca.sum1(Wd * R * R))
         opti.minimize(self.stage_cost + 1e4 * ca.sum1(ca.sum2(S)))
 
         opti.subject_to(X[:, 0] == x0)
-        opti.subject_to(X[:, 1:] == F(Xk, U))
+        opti.subject_to(X[:, 1:] == F(Xk, U, H))
         opti.subject_to(opti.bounded(-ub_u, ca.vec(U[0:2, :]), ub_u))
         opti.subject_to(opti.bounded(-50, U[2, :], 50))
         opti.subject_to(ca.vec(S) >= 0)
         Xs = X[self.soft_components.tolist(), 1:]
-        for j in range(4):
+        for j in range(2):
             opti.subject_to(Xs[j, :] + S[j, :] >= self.lb[j])
-            if np.isfinite(self.ub[j]):
-                opti.subject_to(Xs[j, :] - S[j, :] <= self.ub[j])
+            opti.subject_to(Xs[j, :] - S[j, :] <= self.ub[j])
+        opti.subject_to(opti.bounded(-5.3, X[4, 1:], 0.0))
+        opti.subject_to(X[5, 1:] >= 0.0)
         xiN = xi(X[:, N])
         self.P_xi, self.c = np.asarray(P_xi, float), float(c)
         self.A_z, self.b_z = np.asarray(A_z, float), np.asarray(b_z, float).reshape(-1)
@@ -192,7 +199,7 @@ class RobotIpoptMPFC:
         self.warm_start_init_point = warm_start_init_point
         self._lam_g = None
         self._dynamics = F
-        self._stage = ca.Function("J", [X, U], [self.stage_cost])
+        self._stage = ca.Function("J", [X, U, H], [self.stage_cost])
         self._xi = xi
 
     def slack_guess(self, x):
@@ -200,9 +207,15 @@ class RobotIpoptMPFC:
         xs = np.asarray(x)[1:, self.soft_components]
         return np.maximum(np.maximum(self.lb - xs, xs - self.ub), 0.0).T
 
-    def solve(self, xa0, x_guess=None, u_guess=None, lam_g_guess=None) -> dict:
-        """Solve from xa0 (6,); guesses (N+1, 6) and (N, 3), default xa0 and (ũ, 0)."""
+    def steps(self, steps=None) -> np.ndarray:
+        """The interval lengths h_k (default all T_p / N)."""
+        return np.full(self.N, self.h) if steps is None else np.asarray(steps, float).reshape(-1)
+
+    def solve(self, xa0, x_guess=None, u_guess=None, lam_g_guess=None, steps=None) -> dict:
+        """Solve from xa0 (6,); guesses (N+1, 6) and (N, 3), default xa0 and (ũ, 0);
+        ``steps``: the interval lengths (default uniform)."""
         opti, N = self.opti, self.N
+        opti.set_value(self.H, self.steps(steps))
         xa0 = np.asarray(xa0, float).reshape(6)
         x = np.tile(xa0, (N + 1, 1)) if x_guess is None else np.asarray(x_guess, float)
         u = (np.tile(np.r_[self.u_tilde, 0.0], (N, 1)) if u_guess is None
@@ -220,28 +233,32 @@ class RobotIpoptMPFC:
         stats = opti.stats()
         self._lam_g = np.array(sol.value(opti.lam_g)).reshape(-1)
         x, u = np.array(sol.value(self.X)).T, np.array(sol.value(self.U)).reshape(3, N).T
-        return dict(x=x, u=u, s=np.array(sol.value(self.S)).reshape(4, N).T,
+        return dict(x=x, u=u, s=np.array(sol.value(self.S)).reshape(2, N).T,
                     objective=float(sol.value(opti.f)),
-                    penalty_objective=self.evaluate(x, u)["objective"],
+                    penalty_objective=self.evaluate(x, u, steps)["objective"],
                     success=bool(stats["success"]),
                     status=stats["return_status"], iterations=int(stats["iter_count"]),
                     solve_time=elapsed, ipopt_time=float(stats.get("t_wall_total", np.nan)),
                     lam_g=self._lam_g)
 
-    def evaluate(self, x, u) -> dict:
+    def evaluate(self, x, u, steps=None) -> dict:
         """Exact-penalty objective and constraint violations of a trajectory (N+1, 6), (N, 3).
 
         ``objective`` = h sum r^T W r + ρ sum(soft violation); the violations are
-        ``defect`` max |xa_{k+1} - RK4(xa_k, ua_k)|, ``input`` (box), ``ellipsoid``
-        ξ_N^T P ξ_N - c^2 and ``polytope`` max(A_z z_N - b_z), positive parts.
+        ``defect`` max |xa_{k+1} - RK4(xa_k, ua_k)|, ``input`` (box), ``path_state``
+        (Z at nodes 1..N), ``ellipsoid`` ξ_N^T P ξ_N - c^2 and ``polytope``
+        max(A_z z_N - b_z), positive parts.
         """
+        H = self.steps(steps)[None, :]
+        z_out = np.r_[-5.3 - x[1:, 4], x[1:, 4], -x[1:, 5]]
         x, u = np.asarray(x, float), np.asarray(u, float)
         soft = float(self.slack_guess(x).sum())
         ub = np.r_[self.params.torque_limit, self.params.torque_limit, 50.0]
         xi = np.array(self._xi(x[-1])).reshape(-1)
         return dict(
-            objective=float(self._stage(x.T, u.T)) + 1e4 * soft, soft_violation=soft,
-            defect=float(np.abs(np.array(self._dynamics(x[:-1].T, u.T)).T - x[1:]).max()),
+            objective=float(self._stage(x.T, u.T, H)) + 1e4 * soft, soft_violation=soft,
+            defect=float(np.abs(np.array(self._dynamics(x[:-1].T, u.T, H)).T - x[1:]).max()),
             input=float(np.maximum(np.abs(u) - ub, 0.0).max()),
+            path_state=float(np.max(np.maximum(z_out, 0.0))),
             ellipsoid=max(float(xi @ self.P_xi @ xi) - self.c ** 2, 0.0),
             polytope=max(float((self.A_z @ x[-1, 4:] - self.b_z).max()), 0.0))

@@ -32,8 +32,9 @@ class Decision:
     """One sample's decision: inputs to hold and the prediction behind them.
 
     ``x_pred`` (N+1, n) and ``u_pred`` (N, m) are the predicted (augmented) states and
-    inputs on the OCP grid starting at ``t``; ``u`` and ``v`` are the first real and
-    virtual inputs; ``solution`` is the raw OCP solution (None for a fallback).
+    inputs on the OCP grid starting at ``t``: nodes at t + ``offsets`` (default
+    k * ``step``); ``u`` and ``v`` are the first real and virtual inputs;
+    ``solution`` is the raw OCP solution (None for a fallback).
     """
 
     t: float
@@ -46,26 +47,39 @@ class Decision:
     solution: OCPSolution | None = None
     memory: dict = field(default_factory=dict)
     """What a controller carries from sample to sample besides the prediction."""
+    offsets: np.ndarray | None = None
+    """Node times relative to t, (N+1,), for a non-uniform grid."""
 
-    def shifted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Warm start at time t: the prediction shifted by t - self.t.
+    @property
+    def grid(self) -> np.ndarray:
+        """Node times relative to t."""
+        if self.offsets is not None:
+            return self.offsets
+        return self.step * np.arange(self.u_pred.shape[0] + 1)
+
+    def _interval(self, tau):
+        """Index of the interval holding each time tau (relative to t), clipped to 0..N-1."""
+        grid = self.grid
+        k = np.searchsorted(grid, np.asarray(tau) + 1e-9 * self.step, side="right") - 1
+        return np.clip(k, 0, grid.size - 2)
+
+    def shifted(self, t: float, offsets=None) -> tuple[np.ndarray, np.ndarray]:
+        """Warm start at time t on the grid t + ``offsets`` (default: this grid's
+        spacing): the prediction shifted by t - self.t.
 
         States are interpolated on the grid, inputs taken piecewise constant; beyond
         the horizon the last state and input are held (DESIGN: shift by δ, not by
         one interval, when δ is shorter than the OCP's interval).
         """
-        N = self.u_pred.shape[0]
-        tau = (t - self.t) + self.step * np.arange(N + 1)
-        grid = self.step * np.arange(N + 1)
+        grid = self.grid
+        tau = (t - self.t) + (grid if offsets is None else np.asarray(offsets, dtype=float))
         x = np.stack([np.interp(tau, grid, self.x_pred[:, i])
                       for i in range(self.x_pred.shape[1])], axis=1)
-        k = np.clip(np.floor(tau[:-1] / self.step + 1e-9).astype(int), 0, N - 1)
-        return x, self.u_pred[k]
+        return x, self.u_pred[self._interval(tau[:-1])]
 
     def input_at(self, t: float) -> np.ndarray:
         """The predicted (real and virtual) input at time t (held after the horizon)."""
-        k = int(np.clip(np.floor((t - self.t) / self.step + 1e-9), 0, self.u_pred.shape[0] - 1))
-        return self.u_pred[k]
+        return self.u_pred[int(self._interval(t - self.t))]
 
 
 def usable(sol: OCPSolution) -> bool:
@@ -180,7 +194,7 @@ class SampledDataController(LeafSystem):
     def _fall_back(self, t, x, z, previous, failed, message, elapsed) -> Decision:
         iterations = failed.status.iterations if failed is not None else 0
         kkt = failed.status.kkt_residual if failed is not None else float("nan")
-        horizon = previous.step * previous.u_pred.shape[0] if previous is not None else 0.0
+        horizon = previous.grid[-1] if previous is not None else 0.0
         if previous is not None and t - previous.memory.get("solved_at", previous.t) < horizon:
             x_pred, u_pred = previous.shifted(t)
             status = SolverStatus(False, True, iterations, kkt, elapsed,

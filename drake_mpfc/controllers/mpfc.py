@@ -24,7 +24,7 @@ import numpy as np
 
 from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost, check_psd
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
-from drake_mpfc.ocp.shooting import simulate
+from drake_mpfc.ocp.shooting import linearize, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 from drake_mpfc.paths import Path
 from drake_mpfc.plants.base import Box, PlantModel
@@ -90,10 +90,12 @@ class MPFCProblem:
     end_penalty: object | None = None
     periodic_states: tuple[int, ...] = ()
     hard_path_state_bounds: bool = False
-    """Impose z in Z as hard constraints (the plant's state bounds stay soft). Only where
-    the sampling period equals the OCP's interval: with δ < h the grid moves by δ and a
-    plan that stopped exactly at a bound of Z on the old grid may have no successor on
-    the new one (θ <= 0 with θ' >= 0 at the end of the path)."""
+    """Impose z in Z as hard constraints (the plant's state bounds stay soft): fewer QP
+    variables, and θ' >= 0, θ <= θ1 exactly at the nodes. The timing law is linear, so
+    the QP stays feasible wherever the previous plan is a plan on the new grid: with
+    δ = h, or with δ < h on the MPFC's grid fixed in time. A grid shifted by δ < h may
+    have no successor for a plan that stopped exactly at a bound of Z (θ <= 0 with
+    θ' >= 0 at the end of the path)."""
     state_bounds: Box | None = None
     """Bounds on x used in the OCP (default: the plant's), e.g. tightened by a margin."""
     terminal_law: object | None = None
@@ -192,34 +194,48 @@ class PathErrorResidual:
             P = ext
         return P
 
-    def errors(self, xa, ua=None, order=1):
-        """e, (e'), their Jacobians w.r.t. (x, z, u, v), and the path derivatives."""
+    def errors(self, xa, ua=None, order=1, fx=None):
+        """e, (e'), and the path derivatives up to ``order`` + 1 (+ 2 with e').
+
+        ``fx``: f(x, u) where the caller has it already (e' = C f - p'(θ) θ').
+        """
         pb, nx = self.pb, self.pb.nx
         x, z = xa[:, :nx], xa[:, nx:]
-        th = z[:, 0]
-        P = self.path_derivatives(th, order + (2 if pb.error_derivative else 1))
+        P = self.path_derivatives(z[:, 0], order + (2 if pb.error_derivative else 1))
         e = x @ self.C.T - P[0]
         if not pb.error_derivative:
             return e, None, P
-        u = ua[:, : pb.plant.nu]
-        fx = pb.plant.f(x, u)
+        if fx is None:
+            fx = pb.plant.f(x, ua[:, : pb.plant.nu])
         e_dot = fx @ self.C.T - P[1] * z[:, 1:2]
         return e, e_dot, P
+
+    def _stack(self, xa, ua, e, e_dot):
+        nx, nu = self.pb.nx, self.pb.plant.nu
+        parts = [e] + ([e_dot] if e_dot is not None else [])
+        return np.concatenate(parts + [xa[:, nx:nx + 1], ua[:, :nu] - self.pb.u_offset,
+                                       ua[:, nu:]], 1)
+
+    def value(self, xa, ua, params):
+        """r alone (the line search's merit function)."""
+        e, e_dot, _ = self.errors(xa, ua, order=0)
+        return self._stack(xa, ua, e, e_dot)
 
     def __call__(self, xa, ua, params):
         pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
         nu = pb.plant.nu
         n = xa.shape[0]
-        e, e_dot, P = self.errors(xa, ua, order=0)
-        parts = [e] + ([e_dot] if e_dot is not None else [])
-        r = np.concatenate(parts + [xa[:, nx:nx + 1], ua[:, :nu] - pb.u_offset, ua[:, nu:]], 1)
+        fx = A = B = None
+        if pb.error_derivative:  # f, A, B in one evaluation (one B(q)^-1)
+            fx, A, B = linearize(pb.plant, xa[:, :nx], ua[:, :nu])
+        e, e_dot, P = self.errors(xa, ua, order=0, fx=fx)
+        r = self._stack(xa, ua, e, e_dot)
         rx = np.zeros((n, self.size, nx + nz))
         ru = np.zeros((n, self.size, nu + 1))
         rx[:, :ny, :nx] = self.C
         rx[:, :ny, nx] = -P[1]
         row = ny
         if e_dot is not None:
-            A, B = pb.plant.jacobians(xa[:, :nx], ua[:, :nu])
             rx[:, ny:2 * ny, :nx] = self.C @ A
             rx[:, ny:2 * ny, nx] = -P[2] * xa[:, nx + 1:nx + 2]
             rx[:, ny:2 * ny, nx + 1] = -P[1]
@@ -251,7 +267,8 @@ def build_mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     W = np.zeros((residual.size, residual.size))
     nq = pb.Q.shape[0]
     W[:nq, :nq], W[nq:, nq:] = pb.Q, pb.R
-    cost = ResidualCost(residual, residual.size, W, curvature=residual.curvature)
+    cost = ResidualCost(residual, residual.size, W, curvature=residual.curvature,
+                        value=residual.value)
     nx, nz = pb.nx, pb.nz
     sets = []
     if isinstance(pb.terminal, ZeroPathTerminal):
@@ -326,10 +343,18 @@ class MPFC(SampledDataController):
 
     ``options.max_iterations = 1`` gives a real-time iteration; the first sample then
     still runs ``first_iterations`` SQP iterations.
+
+    ``fixed_grid`` (default: when the OCP's interval h is a multiple k > 1 of δ):
+    the OCP's nodes stay at the instants t_0 + j h while the samples move by δ, so the
+    first interval is shortened to the next such instant and the horizon shrinks by up
+    to h - δ. The previous prediction then remains a feasible plan on the new grid
+    (its inputs are constant between the same instants). Shifting a uniform grid by δ
+    instead asks each piece of v to do what two pieces did: at the end of the path a
+    plan that stops exactly at θ = 0 has no successor with θ' >= 0, θ <= 0.
     """
 
     def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
-                 first_iterations: int = 200):
+                 first_iterations: int = 200, fixed_grid: bool | None = None):
         pl = problem.plant
         super().__init__(period, pl.nx, pl.nu, nz=problem.nz, nv=1)
         if period > problem.horizon:
@@ -340,6 +365,12 @@ class MPFC(SampledDataController):
         self.prediction_grid = (self.ocp.intervals, self.ocp.step)
         self.set_input_interval(self.ocp.step)
         self.first_iterations = int(first_iterations)
+        ratio = self.ocp.step / period
+        multiple = ratio > 1 + 1e-9 and abs(ratio - round(ratio)) < 1e-9 * ratio
+        if fixed_grid and not multiple:
+            raise ValueError(f"fixed_grid needs an OCP interval h = {self.ocp.step:g} that is "
+                             f"a multiple (> 1) of the period δ = {period:g}")
+        self.fixed_grid = multiple if fixed_grid is None else bool(fixed_grid)
         self._theta = self.DeclareVectorOutputPort(
             "path_parameter", 1, lambda c, o: o.SetFromVector(self._z_now(c)[:1]),
             {self.all_state_ticket()})
@@ -377,18 +408,33 @@ class MPFC(SampledDataController):
     def _initial_memory(self, x, z):
         return {"offset": self.branch_offset(x, z)}
 
+    def grid(self, t: float, origin: float):
+        """(interval lengths (N,), node times relative to t (N+1,)) of the OCP at t;
+        with ``fixed_grid`` the nodes are the instants origin + j h after t."""
+        N, h = self.ocp.intervals, self.ocp.step
+        first = h
+        if self.fixed_grid:
+            first = h - (t - origin) % h
+            if first < 1e-6 * h:  # on an instant, up to rounding
+                first += h
+            first = min(first, h)
+        steps = np.r_[first, np.full(N - 1, h)]
+        return steps, np.r_[0.0, np.cumsum(steps)]
+
     def _solve(self, t, x, z, previous):
         memory = previous.memory if previous is not None else self._initial_memory(x, z)
+        memory = {**memory, "grid_origin": memory.get("grid_origin", t)}
         xa0 = np.r_[x + memory["offset"], z]
         nu = self.nu
+        steps, offsets = self.grid(t, memory["grid_origin"])
         if previous is not None:
-            xg, ug = previous.shifted(t)
+            xg, ug = previous.shifted(t, offsets)
             xg[0] = xa0
             iterations = None
         else:
-            xg, ug = self._cold_start(xa0)
+            xg, ug = self._cold_start(xa0, steps)
             iterations = max(self.first_iterations, self.solver.options.max_iterations)
-        sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations)
+        sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
         ok = usable(sol)
         # Locally infeasible (e.g. far from the path, the terminal set out of reach in
         # T_p): apply the least-violation (elastic) solution, flagged as a fallback.
@@ -398,9 +444,9 @@ class MPFC(SampledDataController):
                               message)
         return Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,
                         u_pred=sol.u, step=self.ocp.step, status=status, solution=sol,
-                        memory=memory)
+                        memory=memory, offsets=offsets)
 
-    def _cold_start(self, xa0):
+    def _cold_start(self, xa0, steps=None):
         """First guess: the rollout under (ũ, 0) pulled 10% into the input box.
 
         On a bound the linearisation can be degenerate (the car with u1 = 0 cannot
@@ -411,7 +457,8 @@ class MPFC(SampledDataController):
         width = np.where(np.isfinite(box.upper - box.lower), box.upper - box.lower, 0.0)
         w = np.clip(w, box.lower + 0.1 * width, box.upper - 0.1 * width)
         u = np.tile(w, (self.ocp.intervals, 1))
-        return simulate(self.ocp.dynamics, xa0, u, self.ocp.step, self.ocp.substeps), u
+        h = self.ocp.step if steps is None else steps
+        return simulate(self.ocp.dynamics, xa0, u, h, self.ocp.substeps), u
 
     def _fallback_input(self, t, x, z):
         """The problem's terminal law, else: hold ũ and stop moving along the path."""

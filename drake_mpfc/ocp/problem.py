@@ -52,15 +52,20 @@ class ResidualCost:
     over nodes (p is (N, n_p) or None). ``curvature(x, u, p, lam)``, optional, returns
     sum_i lam_i * Hessian(r_i) as blocks (H_xx, H_xu, H_uu) of shapes (N, nx, nx),
     (N, nx, nu), (N, nu, nu); the SQP adds it (projected to PSD) to Gauss–Newton.
+    ``value(x, u, p)``, optional, returns r alone: the merit function of the line
+    search needs no Jacobians.
     """
 
     residual: Callable
     size: int
     weights: np.ndarray
     curvature: Callable | None = None
+    value: Callable | None = None
 
     def __post_init__(self):
         self.weights = check_psd(self.weights, "stage cost weights", self.size)
+        if self.value is None:
+            self.value = lambda x, u, p: self.residual(x, u, p)[0]
 
 
 @dataclass
@@ -189,7 +194,9 @@ class StackedDynamics:
         xa, xb, ua, ub = self._split(np.asarray(x, float), np.asarray(u, float))
         fa, Aa, Ba = linearize(self.a, xa, ua)
         fb, Ab, Bb = linearize(self.b, xb, ub)
-        lead = np.broadcast_shapes(Aa.shape[:-2], Ab.shape[:-2])
+        lead = Aa.shape[:-2]
+        if Ab.shape[:-2] != lead:
+            lead = np.broadcast_shapes(lead, Ab.shape[:-2])
         A = np.zeros(lead + (self.nx, self.nx))
         B = np.zeros(lead + (self.nx, self.nu))
         na, ma = self.a.nx, self.a.nu
@@ -197,6 +204,7 @@ class StackedDynamics:
         A[..., na:, na:] = Ab
         B[..., :na, :ma] = Ba
         B[..., na:, ma:] = Bb
-        f = np.concatenate([np.broadcast_to(fa, lead + (na,)),
-                            np.broadcast_to(fb, lead + (self.b.nx,))], axis=-1)
-        return f, A, B
+        if fa.shape[:-1] != lead or fb.shape[:-1] != lead:
+            fa = np.broadcast_to(fa, lead + (na,))
+            fb = np.broadcast_to(fb, lead + (self.b.nx,))
+        return np.concatenate([fa, fb], axis=-1), A, B

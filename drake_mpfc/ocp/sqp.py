@@ -45,6 +45,10 @@ class SQPOptions:
     step_tolerance: float = 1e-4
     """Largest step (scaled) for convergence."""
     line_search: bool = True
+    real_time_full_step: bool = True
+    """A real-time iteration (one iteration) takes the full step, as the real-time
+    iteration scheme does (Diehl, Bock, Schlöder 2005), and reports the objective and
+    violation of its linearisation point; longer solves keep the line search."""
     armijo: float = 1e-4
     backtrack: float = 0.5
     min_step_length: float = 1e-6
@@ -52,6 +56,8 @@ class SQPOptions:
     """Added to the scaled Hessian's diagonal, keeps every QP strictly convex."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
+    qp_options: dict = field(default_factory=dict)
+    """Further Clarabel settings by name (e.g. {"iterative_refinement_max_iter": 2})."""
     hessian: str = "gauss_newton"
     """"gauss_newton": J^T W J plus the residuals' curvature (the default: cheapest, and
     the fewest iterations in the MPFC closed loops measured); "exact": also the curvature
@@ -85,7 +91,9 @@ class OCPSolution:
     iterations: int
     objective: float
     kkt_residual: float
-    """max(relative stationarity, constraint violation) at the returned point."""
+    """max(relative stationarity, constraint violation) at the returned point (the
+    stationarity always at the last linearisation point; after a full-step real-time
+    iteration also the objective and the violation)."""
     stationarity: float
     constraint_violation: float
     step_norm: float
@@ -110,6 +118,8 @@ class SQPSolver:
         for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
             self._solver_options.SetOption(sid, key, tol)
         self._solver_options.SetOption(sid, "max_iter", int(self.options.qp_max_iterations))
+        for key, value in self.options.qp_options.items():
+            self._solver_options.SetOption(sid, key, value)
         self._build()
 
     # ------------------------------------------------------------------ structure
@@ -118,6 +128,7 @@ class SQPSolver:
         nx, nu, N = o.dynamics.nx, o.dynamics.nu, o.intervals
         self.nx, self.nu, self.N = nx, nu, N
         self.Dx, self.Du = o.state_scale, o.input_scale
+        self._h = np.full(N, o.step)  # interval lengths of the current solve
         lo, up = o.state_bounds.lower, o.state_bounds.upper
         bounded = np.isfinite(lo) | np.isfinite(up)
         soft_mask = np.broadcast_to(np.asarray(o.soft_state_bounds, dtype=bool), (nx,))
@@ -233,15 +244,16 @@ class SQPSolver:
     # ------------------------------------------------------------------ evaluation
     def _stage(self, x, u, params, derivatives: bool):
         c = self.ocp.stage_cost
+        if not derivatives:
+            r = c.value(x, u, params)
+            return float(np.sum(self._h[:, None] * r * (r @ c.weights.T))), None, None
         r, rx, ru = c.residual(x, u, params)
         Wr = r @ c.weights.T
-        value = self.ocp.step * float(np.sum(r * Wr))
-        if not derivatives:
-            return value, None, None
-        h = self.ocp.step
+        value = float(np.sum(self._h[:, None] * r * Wr))
+        h = self._h[:, None, None]
         J = np.concatenate([rx, ru], axis=2)
-        g = 2.0 * h * np.einsum("kri,kr->ki", J, Wr)
-        H = 2.0 * h * np.einsum("kri,rs,ksj->kij", J, c.weights, J)
+        g = 2.0 * h[:, 0] * np.einsum("kri,kr->ki", J, Wr)
+        H = 2.0 * h * (np.swapaxes(J, 1, 2) @ (c.weights @ J))
         if c.curvature is not None:
             Hxx, Hxu, Huu = c.curvature(x, u, params, Wr)
             C = np.concatenate([np.concatenate([Hxx, Hxu], 2),
@@ -282,18 +294,19 @@ class SQPSolver:
         return soft, float(np.sum(hard)), float(np.max(hard, initial=0.0))
 
     def _merit(self, s, q, params, mu, parts: bool = False):
-        """phi = J + rho * soft violation + mu * hard violation (and J + rho soft, hard)."""
-        Phi = rk4(self.ocp.dynamics, s[:-1], q, self.ocp.step, self.ocp.substeps)
+        """phi = J + rho * soft violation + mu * hard violation
+        (and J + rho soft, the hard violation, its largest entry)."""
+        Phi = rk4(self.ocp.dynamics, s[:-1], q, self._h, self.ocp.substeps)
         J = self._stage(s[:-1], q, params, False)[0] + self._terminal_value(s[-1], False)[0]
-        soft, hard, _ = self._violations(s, q, Phi)
+        soft, hard, hard_max = self._violations(s, q, Phi)
         J += self.ocp.soft_penalty * soft
-        return (J + mu * hard, J, hard) if parts else J + mu * hard
+        return (J + mu * hard, J, hard, hard_max) if parts else J + mu * hard
 
     # ------------------------------------------------------------------ QP update
     def _update_qp(self, x0, s, q, params):
         o, nx, nu = self.ocp, self.nx, self.nu
         Dx, Du = self.Dx, self.Du
-        Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, o.step, o.substeps)
+        Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, self._h, o.substeps)
         J, g, H = self._stage(s[:-1], q, params, True)
         JN, gN, HN = self._terminal_value(s[-1], True)
         D = np.concatenate([Dx, Du])
@@ -375,9 +388,10 @@ class SQPSolver:
         """Curvature of the shooting rows (Phi - x_{k+1}) / D_x and of the node
         constraints, weighted by the last QP's multipliers (Newton-type SQP)."""
         o = self.ocp
+        h = np.tile(self._h, 2 * (self.nx + self.nu))  # the perturbed copies' intervals
 
         def shooting(xp, up):
-            _, A, B = rk4_with_sensitivities(o.dynamics, xp, up, o.step, o.substeps)
+            _, A, B = rk4_with_sensitivities(o.dynamics, xp, up, h, o.substeps)
             return A, B
 
         H = self._constraint_curvature(shooting, x, u, self._lam_dyn / self.Dx, D)
@@ -423,13 +437,20 @@ class SQPSolver:
 
     # ------------------------------------------------------------------ solve
     def solve(self, x0, x_guess=None, u_guess=None, params=None,
-              max_iterations: int | None = None) -> OCPSolution:
-        """Solve from the measured state x0, warm-started at (x_guess, u_guess)."""
+              max_iterations: int | None = None, steps=None) -> OCPSolution:
+        """Solve from the measured state x0, warm-started at (x_guess, u_guess).
+
+        ``steps``: the N interval lengths (default all h = T_p / N), e.g. a grid fixed
+        in time whose first interval ends at the next grid instant.
+        """
         o, N, nx, nu = self.ocp, self.N, self.nx, self.nu
         opts = self.options
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.size != nx or not np.all(np.isfinite(x0)):
             raise ValueError(f"x0 must be {nx} finite numbers, got {x0}")
+        self._h = np.full(N, o.step) if steps is None else np.array(steps, dtype=float)
+        if self._h.shape != (N,) or not np.all(np.isfinite(self._h)) or np.any(self._h <= 0):
+            raise ValueError(f"steps must be {N} positive interval lengths")
         q = (np.tile(o.input_bounds.clip(np.zeros(nu)), (N, 1)) if u_guess is None
              else np.array(u_guess, dtype=float).reshape(N, nu))
         q = o.input_bounds.clip(q)
@@ -440,6 +461,7 @@ class SQPSolver:
         if o.n_params:
             params = np.asarray(params, dtype=float).reshape(N, o.n_params)
         iters = max_iterations or opts.max_iterations
+        line_search = opts.line_search and not (iters == 1 and opts.real_time_full_step)
         t_start = time.perf_counter()
         qp_time, qp_iters, mu = 0.0, 0, 0.0
         status, success = "max_iterations", False
@@ -453,8 +475,10 @@ class SQPSolver:
         history = []
         result = None
         it = 0
+        at_trial = None  # (J + rho soft, largest violation) at the current (s, q)
         for it in range(1, iters + 1):
             Phi, objective = self._update_qp(x0, s, q, params)
+            at_trial = None
             t0 = time.perf_counter()
             result = self._solver.Solve(self.prog, None, self._solver_options)
             qp_time += time.perf_counter() - t0
@@ -497,7 +521,7 @@ class SQPSolver:
                 self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
             ds, dq = dss * self.Dx, dqs * self.Du
             alpha = 1.0
-            if opts.line_search:
+            if line_search:
                 mu = max(mu, 1.5 * self._dual_bound(result) + 1e-8)
                 phi0 = objective + mu * hard
                 sig = d[self.n_s + self.n_q:]
@@ -507,8 +531,8 @@ class SQPSolver:
                 dphi = min(dphi, 0.0)
                 noise = 1e-13 * max(1.0, abs(phi0))  # merit changes below rounding
                 while True:
-                    trial, J_t, h_t = self._merit(s + alpha * ds, q + alpha * dq, params, mu,
-                                                  parts=True)
+                    trial, J_t, h_t, vmax_t = self._merit(s + alpha * ds, q + alpha * dq,
+                                                          params, mu, parts=True)
                     if trial <= phi0 + opts.armijo * alpha * dphi + noise or (
                             alpha <= opts.min_step_length):
                         break
@@ -524,7 +548,9 @@ class SQPSolver:
             history.append({"objective": objective, "stationarity": stat, "violation": viol,
                             "step": step, "alpha": alpha, "mu": mu, "rho_e": self._rho_e})
             s, q = s + alpha * ds, q + alpha * dq
-            if opts.line_search and alpha <= opts.min_step_length:
+            if line_search:
+                at_trial = (J_t, vmax_t)
+            if line_search and alpha <= opts.min_step_length:
                 # No decrease of the merit within rounding: a KKT point if the residuals say so.
                 if viol <= opts.constraint_tolerance and stat <= opts.tolerance:
                     status, success = "converged", True
@@ -537,11 +563,16 @@ class SQPSolver:
                     status = "line_search_failed"
                 break
         if result is not None and it == iters and status == "max_iterations":
-            objective = self._merit(s, q, params, 0.0)
-            viol = self._violations(s, q, rk4(o.dynamics, s[:-1], q, o.step, o.substeps))[2]
+            # Objective and violation at the returned point: the line search's last trial,
+            # else evaluated here; a full-step real-time iteration keeps those of its
+            # linearisation point (as its stationarity).
+            if at_trial is not None:
+                objective, viol = at_trial
+            elif line_search or iters > 1:
+                objective, viol = self._merit(s, q, params, 0.0, parts=True)[1::2]
         multipliers = {}
         if result is not None and result.is_success():
-            multipliers["dynamics"] = result.GetDualSolution(self._dyn).reshape(N, nx)
+            multipliers["dynamics"] = self._lam_dyn
         self._last_result = result
         return OCPSolution(
             x=s, u=q, success=success, status=status, iterations=it, objective=float(objective),

@@ -81,6 +81,8 @@ def broadcast_pair(a, b, na: int, nb: int, name_a: str = "x", name_b: str = "u")
     """a, b as float arrays of shapes S + (na,), S + (nb,) over their common leading shape S."""
     a = check_last_axis(a, na, name_a)
     b = check_last_axis(b, nb, name_b)
+    if a.shape[:-1] == b.shape[:-1]:  # the OCP's hot path: nothing to broadcast
+        return a, b
     lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
     return np.broadcast_to(a, lead + (na,)), np.broadcast_to(b, lead + (nb,))
 

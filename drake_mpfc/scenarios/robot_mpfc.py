@@ -96,7 +96,8 @@ def problem(config: Config) -> MPFCProblem:
         terminal_law=region.terminal_control,  # (F.3)/(F.6), the fallback of last resort
         state_bounds=Box(model.state_bounds.lower + config.speed_margin * _speeds,
                          model.state_bounds.upper - config.speed_margin * _speeds),
-        soft_penalty=1e6)  # exact penalty above the speed bounds' multipliers (Q ~ 1e5)
+        soft_penalty=1e6,  # exact penalty above the speed bounds' multipliers (Q ~ 1e5)
+        hard_path_state_bounds=True)  # θ' >= 0 exactly; feasible on the grid fixed in time
 
 
 def controller(config: Config) -> MPFC:

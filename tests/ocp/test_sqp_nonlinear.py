@@ -107,3 +107,20 @@ def test_real_time_iteration_improves_merit():
     assert first.iterations == 1 and not first.success
     second = solver.solve(x0, first.x, first.u, max_iterations=1)
     assert second.objective < first.objective
+
+
+def test_real_time_iteration_takes_the_full_step_of_its_linearisation_point():
+    """One iteration: the full QP step (real-time iteration), reported at its
+    linearisation point; with the line search it reports the point it returns."""
+    ocp = make_ocp()
+    x0 = np.array([0.0, 0.0])
+    u_guess = np.full((ocp.intervals, 1), 0.3)
+    full = SQPSolver(ocp).solve(x0, u_guess=u_guess, max_iterations=1)
+    assert full.history[0]["alpha"] == 1.0
+    assert full.objective == pytest.approx(full.history[0]["objective"], rel=1e-14)
+    searched = SQPSolver(ocp, SQPOptions(real_time_full_step=False)).solve(
+        x0, u_guess=u_guess, max_iterations=1)
+    at_returned = SQPSolver(ocp).solve(x0, searched.x, searched.u, max_iterations=1)
+    assert searched.objective == pytest.approx(at_returned.history[0]["objective"], rel=1e-12)
+    if searched.history[0]["alpha"] == 1.0:  # the same QP, so the same full step
+        np.testing.assert_allclose(searched.x, full.x, rtol=1e-12, atol=1e-12)

@@ -30,8 +30,9 @@ def check_closed_loop(result):
     assert np.max(np.abs(logs["x"][:, 2:])) <= SPEED_LIMIT + 1e-2
     # forward motion and the end of the path
     theta, theta_dot = logs["z"][:, 0], logs["z"][:, 1]
-    assert theta_dot.min() >= -1e-6
-    assert np.all(np.diff(theta) >= -1e-9)
+    assert theta_dot.min() >= -1e-9
+    assert np.all(np.diff(theta) >= -1e-12)
+    assert theta.max() <= 1e-9  # Z holds: the path parameter never passes its end
     assert abs(theta[-1]) < 1e-3 and abs(theta_dot[-1]) < 1e-3
     # the arm at rest at p(0)
     q_end = logs["x"][-1, :2] + logs["branch_offset"][:2]
@@ -56,25 +57,14 @@ def test_thesis_initial_condition_real_time_iteration(rti_thesis):
 
 @pytest.mark.slow
 def test_thesis_initial_condition_converged_sqp_and_rti_agree(rti_thesis):
-    """The converged SQP each sample and the real-time iteration reach the end together.
-
-    Known limitation, measured: with the converged SQP, θ overshoots 0 by ~2e-5 at the
-    very end (the grid moves by δ = 5 ms < h = 25 ms, so a plan that stops exactly at
-    θ = 0 may have no feasible successor) and the cone E_z then pulls θ' to about -5e-4
-    for a few samples; forward motion is checked up to θ = -0.01 here, the full set of
-    checks on the real-time iteration above.
-    """
+    """The converged SQP each sample and the real-time iteration reach the end together,
+    and the converged closed loop passes every check, the end of the path included (the
+    OCP grid fixed in time keeps the previous plan feasible as θ stops at 0)."""
     sqp = robot.run(robot.Config(mode=robot.Mode.SQP, meshcat=False), progress=False)
-    logs, m = sqp.logs, sqp.metrics
-    t_sqp, t_rti = end_time(logs), end_time(rti_thesis.logs)
+    t_sqp, t_rti = end_time(sqp.logs), end_time(rti_thesis.logs)
     assert np.isfinite(t_sqp)
     assert abs(t_rti - t_sqp) <= 0.1 * t_sqp
-    before_end = logs["z"][:, 0] < -0.01
-    assert logs["z"][before_end, 1].min() >= -1e-6
-    assert np.all(np.abs(logs["sample_u"]) <= 4000.0 + 1e-6)
-    assert np.max(np.abs(logs["x"][:, 2:])) <= SPEED_LIMIT + 1e-2
-    assert m["final_path_error"] < 2e-3
-    assert m["solver"]["failures"] == 0 and m["solver"]["fallbacks"] == 0
+    check_closed_loop(sqp)
 
 
 @pytest.mark.parametrize("x0", [(-4.5, -2.0, 0.0, 0.0), (-6.5, -5.0, 0.0, 0.0)])

@@ -1,0 +1,107 @@
+"""The OCP grid fixed in time (δ < h): interval lengths, shifting, the SQP on it.
+
+With nodes at t_0 + j h and samples every δ = h / k, the first interval runs to the
+next grid instant; the previous prediction, moved onto the new grid, keeps its nodes
+and its inputs, so it stays a plan (the reason for the grid: the end of the path).
+"""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drake_mpfc.controllers.base import Decision
+from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.controllers.status import SolverStatus
+from drake_mpfc.ocp.shooting import rk4, rk4_with_sensitivities, simulate
+from drake_mpfc.ocp.sqp import SQPOptions
+
+PEER = Path(__file__).resolve().parents[2] / "benchmarks" / "peers" / "robot_ipopt.py"
+
+
+@pytest.fixture(scope="module")
+def robot():
+    spec = importlib.util.spec_from_file_location("robot_ipopt_peer_grid", PEER)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module.robot_problem(intervals=6, horizon=0.15)
+
+
+def decision(offsets, t=0.0):
+    N = len(offsets) - 1
+    x = np.c_[np.asarray(offsets, float), 10.0 * np.asarray(offsets, float)]
+    u = np.arange(N, dtype=float)[:, None]
+    status = SolverStatus(True, False, 1, 0.0, 0.0, "test")
+    return Decision(t=t, u=u[0], v=np.zeros(0), x_pred=x, u_pred=u, step=0.025,
+                    status=status, offsets=np.asarray(offsets, float))
+
+
+def test_grid_instants_stay_fixed_while_the_samples_move(robot):
+    ctrl = robot.controller(SQPOptions(max_iterations=1), period=0.005)
+    h = ctrl.ocp.step
+    assert ctrl.fixed_grid and h == pytest.approx(0.025)
+    for k in range(12):
+        t = 0.3 + k * 0.005
+        steps, offsets = ctrl.grid(t, origin=0.3)
+        assert steps.size == ctrl.ocp.intervals
+        np.testing.assert_allclose(steps[1:], h)
+        assert 0.005 - 1e-12 <= steps[0] <= h + 1e-12
+        nodes = t + offsets[1:] - 0.3
+        np.testing.assert_allclose(nodes / h, np.round(nodes / h), atol=1e-9)
+
+
+def test_fixed_grid_needs_an_interval_that_is_a_multiple_of_the_period(robot):
+    with pytest.raises(ValueError, match="multiple"):
+        MPFC(robot.problem, 0.01, SQPOptions(), fixed_grid=True)  # h = 2.5 δ
+    assert not robot.controller(SQPOptions(), period=0.01).fixed_grid
+    assert not robot.controller(SQPOptions(), period=0.025).fixed_grid  # δ = h: uniform
+
+
+def test_shift_onto_the_fixed_grid_keeps_nodes_and_inputs():
+    d = decision([0.0, 0.015, 0.04, 0.065, 0.09])  # a first interval of 15 ms
+    x, u = d.shifted(0.005, [0.0, 0.01, 0.035, 0.06, 0.085])
+    np.testing.assert_allclose(x[1:-1, 0], d.x_pred[1:-1, 0] - 0.0)  # the same instants
+    np.testing.assert_allclose(x[0], [0.005, 0.05])  # interpolated inside the first interval
+    np.testing.assert_array_equal(u[:, 0], [0, 1, 2, 3])
+    # held beyond the horizon, inputs piecewise constant on the old grid
+    x, u = d.shifted(0.02, [0.0, 0.02, 0.045, 0.07, 0.095])
+    np.testing.assert_array_equal(u[:, 0], [1, 2, 3, 3])
+    assert x[-1, 0] == pytest.approx(0.09)
+    assert [d.input_at(t)[0] for t in (0.0, 0.0149, 0.015, 0.05, 1.0)] == [0, 0, 1, 2, 3]
+
+
+def test_shooting_with_one_step_per_interval_equals_separate_calls(robot):
+    dyn = robot.controller().ocp.dynamics
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(4, 6))
+    u = rng.normal(size=(4, 3)) * [100, 100, 1]
+    h = np.array([0.005, 0.025, 0.025, 0.04])
+    Phi, A, B = rk4_with_sensitivities(dyn, x, u, h, 2)
+    for k in range(4):
+        Pk, Ak, Bk = rk4_with_sensitivities(dyn, x[k:k + 1], u[k:k + 1], h[k], 2)
+        np.testing.assert_allclose(Phi[k], Pk[0], rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(A[k], Ak[0], rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(B[k], Bk[0], rtol=1e-13, atol=1e-16)
+        np.testing.assert_allclose(rk4(dyn, x[k], u[k], h[k], 2), Pk[0], rtol=1e-14)
+    xs = simulate(dyn, x[0], u, h)
+    np.testing.assert_allclose(xs[2], rk4(dyn, xs[1], u[1], h[1]), rtol=1e-14)
+
+
+def test_sqp_on_a_short_first_interval_solves_that_discretisation(robot):
+    ctrl = robot.controller(SQPOptions(max_iterations=100, tolerance=1e-9), period=0.005)
+    xa0 = np.r_[robot.x0 + ctrl.branch_offset(robot.x0, robot.z0), robot.z0]
+    steps, _ = ctrl.grid(0.015, origin=0.0)
+    assert steps[0] == pytest.approx(0.01)
+    xg, ug = ctrl._cold_start(xa0, steps)
+    sol = ctrl.solver.solve(xa0, xg, ug, steps=steps)
+    assert sol.success, sol.status
+    defects = sol.x[1:] - rk4(ctrl.ocp.dynamics, sol.x[:-1], sol.u, steps, ctrl.ocp.substeps)
+    assert np.abs(defects).max() < 1e-8
+    assert sol.x[1:, 5].min() >= -1e-9  # θ' >= 0, hard on the robot's Z
+    with pytest.raises(ValueError, match="steps"):
+        ctrl.solver.solve(xa0, xg, ug, steps=np.r_[-steps[0], steps[1:]])
+    with pytest.raises(ValueError, match="steps"):
+        ctrl.solver.solve(xa0, xg, ug, steps=steps[:-1])

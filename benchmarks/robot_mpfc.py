@@ -240,6 +240,18 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
             f"| {r['ipm_per_it']:.1f} | {r['ipm_ms']:.3f} "
             f"| {r['ipopt_iterations']}{flag(r['ipopt_success'])} | {r['ipopt_ms']:.1f} "
             f"| {r['sqp_objective']:.6f} | {r['ipopt_objective']:.6f} |")
+    if len(rows) > 1:
+        n = np.log([r["N"] for r in rows])
+
+        def slope(key):
+            return np.polyfit(n, np.log([r[key] for r in rows]), 1)[0]
+
+        lines += ["", "Growth with N as the slope of a least-squares line through log(time) "
+                  "against log(N) (1 = linear): SQP per iteration "
+                  f"{slope('sqp_ms'):.2f}, of which Clarabel {slope('qp_ms'):.2f} (its "
+                  f"interior-point iterations per QP {slope('ipm_per_it'):.2f}, one of them "
+                  f"{slope('ipm_ms'):.2f}) and the rest {slope('rest_ms'):.2f}; Ipopt per "
+                  f"iteration {slope('ipopt_ms'):.2f}."]
     lines += ["", END]
     return "\n".join(lines)
 

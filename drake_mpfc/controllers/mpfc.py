@@ -95,7 +95,8 @@ class MPFCProblem:
     the QP stays feasible wherever the previous plan is a plan on the new grid: with
     δ = h, or with δ < h on the MPFC's grid fixed in time. A grid shifted by δ < h may
     have no successor for a plan that stopped exactly at a bound of Z (θ <= 0 with
-    θ' >= 0 at the end of the path)."""
+    θ' >= 0 at the end of the path). With θ' >= 0 hard, θ never decreases along a
+    prediction, so θ in [θ0, θ1] is imposed as θ <= θ1 at the last node only."""
     state_bounds: Box | None = None
     """Bounds on x used in the OCP (default: the plant's), e.g. tightened by a margin."""
     terminal_law: object | None = None
@@ -307,7 +308,16 @@ def build_mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
         terminal_cost = TerminalCost(end_penalty)
     pl = pb.plant
     xb = pb.state_bounds or pl.state_bounds
-    state_bounds = Box(np.r_[xb.lower, pb.z_bounds.lower], np.r_[xb.upper, pb.z_bounds.upper])
+    z_lower, z_upper = pb.z_bounds.lower.copy(), pb.z_bounds.upper.copy()
+    if pb.hard_path_state_bounds and nz > 1 and z_lower[1] >= 0.0:
+        # With θ' >= 0 hard at the nodes (and, v held, between them) θ never decreases
+        # along a prediction: θ >= θ(t_k) >= θ0 holds by itself and θ <= θ1 is needed at
+        # the last node only. Fewer rows in every QP, the same OCP.
+        A = np.zeros((1, nx + nz))
+        A[0, nx] = 1.0
+        sets.append(TerminalPolytope(A, [z_upper[0]]))
+        z_lower[0], z_upper[0] = -np.inf, np.inf
+    state_bounds = Box(np.r_[xb.lower, z_lower], np.r_[xb.upper, z_upper])
     input_bounds = Box(np.r_[pl.input_bounds.lower, pb.v_bounds[0]],
                        np.r_[pl.input_bounds.upper, pb.v_bounds[1]])
     ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), horizon=pb.horizon,

@@ -15,6 +15,7 @@ import pytest
 from drake_mpfc.controllers.base import Decision
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.controllers.status import SolverStatus
+from drake_mpfc.ocp.sets import TerminalPolytope
 from drake_mpfc.ocp.shooting import rk4, rk4_with_sensitivities, simulate
 from drake_mpfc.ocp.sqp import SQPOptions
 
@@ -105,3 +106,23 @@ def test_sqp_on_a_short_first_interval_solves_that_discretisation(robot):
         ctrl.solver.solve(xa0, xg, ug, steps=np.r_[-steps[0], steps[1:]])
     with pytest.raises(ValueError, match="steps"):
         ctrl.solver.solve(xa0, xg, ug, steps=steps[:-1])
+
+
+def test_with_forward_motion_hard_theta_is_bounded_at_the_last_node_only(robot):
+    """θ' >= 0 hard makes θ non-decreasing along a prediction, so Z's θ in [θ0, θ1]
+    becomes θ_N <= θ1; every node of a solution still lies in [θ0, θ1]."""
+    ctrl = robot.controller(SQPOptions(max_iterations=100, tolerance=1e-9), period=0.005)
+    ocp = ctrl.ocp
+    assert np.isinf(ocp.state_bounds.lower[4]) and np.isinf(ocp.state_bounds.upper[4])
+    assert ocp.state_bounds.lower[5] == 0.0 and not ocp.soft_state_bounds[5]
+    last = [ts for ts in ocp.terminal_sets if isinstance(ts, TerminalPolytope)
+            and ts.A.shape[0] == 1 and ts.A[0, 4] == 1.0]
+    assert len(last) == 1 and last[0].b[0] == robot.problem.path.domain[1]
+    for theta0, speed in ((-0.05, 0.4), (-0.02, 0.6)):  # on the path, just before its end
+        P = robot.problem.path.derivatives(np.array([theta0]), 1)[:, 0]
+        xa0 = np.r_[P[0], P[1] * speed, theta0, speed]
+        sol = ctrl.solver.solve(xa0, *ctrl._cold_start(xa0))
+        assert sol.success, sol.status
+        theta = sol.x[:, 4]
+        assert np.all(np.diff(theta) >= -1e-12)
+        assert theta.max() <= 1e-9 and sol.x[:, 5].min() >= -1e-9

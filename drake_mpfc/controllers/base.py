@@ -73,8 +73,11 @@ class Decision:
         """
         grid = self.grid
         tau = (t - self.t) + (grid if offsets is None else np.asarray(offsets, dtype=float))
-        x = np.stack([np.interp(tau, grid, self.x_pred[:, i])
-                      for i in range(self.x_pred.shape[1])], axis=1)
+        # Linear interpolation of all states at once, held beyond the last node.
+        tau_c = np.clip(tau, grid[0], grid[-1])
+        k = np.clip(np.searchsorted(grid, tau_c, side="right") - 1, 0, grid.size - 2)
+        w = ((tau_c - grid[k]) / (grid[k + 1] - grid[k]))[:, None]
+        x = (1.0 - w) * self.x_pred[k] + w * self.x_pred[k + 1]
         return x, self.u_pred[self._interval(tau[:-1])]
 
     def input_at(self, t: float) -> np.ndarray:

@@ -229,7 +229,8 @@ class PathErrorResidual:
         fx = A = B = None
         if pb.error_derivative:  # f, A, B in one evaluation (one B(q)^-1)
             fx, A, B = linearize(pb.plant, xa[:, :nx], ua[:, :nu])
-        e, e_dot, P = self.errors(xa, ua, order=0, fx=fx)
+        # One order more than needed here: `curvature` then finds p''' in the path's memo.
+        e, e_dot, P = self.errors(xa, ua, order=1, fx=fx)
         r = self._stack(xa, ua, e, e_dot)
         rx = np.zeros((n, self.size, nx + nz))
         ru = np.zeros((n, self.size, nu + 1))

@@ -268,8 +268,9 @@ class SQPSolver:
         v, g, H = tc.fun(xN)
         return float(v), np.asarray(g, float), _project_psd(np.asarray(H, float)[None])[0]
 
-    def _violations(self, s, q, Phi):
-        """(soft violation in scaled units, hard violation, max hard violation)."""
+    def _violations(self, s, q, Phi, terminal=None):
+        """(soft violation in scaled units, hard violation, max hard violation);
+        ``terminal``: the terminal sets' violations at s[-1] where already known."""
         o = self.ocp
         dyn = np.abs((Phi - s[1:]) / self.Dx)
         hard = [dyn.reshape(-1)]
@@ -285,12 +286,10 @@ class SQPSolver:
         for c, nodes, _ in self._node_constraints:
             val = c.fun(s[nodes], q[nodes])[0]
             hard.append((np.maximum(c.lower - val, 0) + np.maximum(val - c.upper, 0)).reshape(-1))
-        for ts, *_ in self._terminal:
-            if isinstance(ts, TerminalEquality):
-                hard.append(np.abs(ts.fun(s[-1])[0]))
-            else:
-                hard.append(np.atleast_1d(ts.violation(s[-1])))
-        hard = np.concatenate(hard)
+        if terminal is None:
+            terminal = [np.abs(ts.fun(s[-1])[0]) if isinstance(ts, TerminalEquality)
+                        else np.atleast_1d(ts.violation(s[-1])) for ts, *_ in self._terminal]
+        hard = np.concatenate(hard + list(terminal))
         return soft, float(np.sum(hard)), float(np.max(hard, initial=0.0))
 
     def _merit(self, s, q, params, mu, parts: bool = False):
@@ -345,21 +344,27 @@ class SQPSolver:
             binding.evaluator().UpdateCoefficients(
                 sp.block_diag([sp.csc_matrix(b) for b in blocks], format="csc"),
                 (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
+        self._terminal_at_s = []  # the sets' violations at s[-1], for `_violations`
         for ts, binding, e, cost in self._terminal:
             cost.evaluator().UpdateCoefficients(np.full(e.size, self._rho_e), 0.0)
             if isinstance(ts, TerminalEquality):
                 gv, G = ts.fun(s[-1])
                 A = np.hstack([G * Dx[None, :], np.eye(ts.size), -np.eye(ts.size)])
                 binding.evaluator().UpdateCoefficients(A, -np.asarray(gv))
+                self._terminal_at_s.append(np.abs(np.asarray(gv, dtype=float)).reshape(-1))
             elif isinstance(ts, TerminalEllipsoid):
                 r, R = ts.fun(s[-1])
                 Aq = np.zeros((ts.size + 1, nx + 1))
                 Aq[0, nx] = 1.0
                 Aq[1:, :nx] = ts.L @ R * Dx[None, :]
-                binding.evaluator().UpdateCoefficients(Aq, np.r_[ts.radius, ts.L @ r])
+                Lr = ts.L @ r
+                binding.evaluator().UpdateCoefficients(Aq, np.r_[ts.radius, Lr])
+                self._terminal_at_s.append(
+                    np.atleast_1d(max(float(np.linalg.norm(Lr)) - ts.radius, 0.0)))
             else:
                 binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
                                                ts.b - ts.A @ s[-1])
+                self._terminal_at_s.append(np.atleast_1d(ts.violation(s[-1])))
         return Phi, J + JN
 
     def _constraint_curvature(self, jacobians, x, u, mult, D, rel: float = 1e-5):
@@ -502,7 +507,7 @@ class SQPSolver:
                      np.abs(HNs @ dss[-1]).max(initial=0.0))
             gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gNs).max(initial=0.0), 1.0)
             stat = float(Hd) / gnorm
-            soft, hard, viol = self._violations(s, q, Phi)
+            soft, hard, viol = self._violations(s, q, Phi, self._terminal_at_s)
             step = float(np.abs(d[: self.n_s + self.n_q]).max(initial=0.0))
             objective += o.soft_penalty * soft
             elastic = sum(float(np.sum(result.GetSolution(e))) for _, _, e, _ in self._terminal)

@@ -151,6 +151,10 @@ class LinearTimingLaw(TimingLaw):
     def jacobians(self, z, v) -> tuple[np.ndarray, np.ndarray]:
         return self.linearize(z, v)[1:]
 
+    def constant_jacobians(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B): the law is linear, so shooting uses RK4's constant interval map."""
+        return self._A, self._B
+
     def linearize(self, z, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f, A, B) broadcast over the leading axes of z and v."""
         z = _as_last_axis(z, self.nz, "z")

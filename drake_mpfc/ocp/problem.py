@@ -176,6 +176,8 @@ class StackedDynamics:
     def __post_init__(self):
         self.nx = self.a.nx + self.b.nx
         self.nu = self.a.nu + self.b.nu
+        self.parts = ((self.a, self.a.nx, self.a.nu), (self.b, self.b.nx, self.b.nu))
+        """Decoupled subsystems: shooting integrates them one by one."""
 
     def _split(self, x, u):
         return (x[..., : self.a.nx], x[..., self.a.nx:], u[..., : self.a.nu], u[..., self.a.nu:])

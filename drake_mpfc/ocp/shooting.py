@@ -6,6 +6,11 @@ with the input held constant is evaluated for all N intervals at once together
 with A_k = dPhi/dx and B_k = dPhi/du (the chain rule through every stage). The
 interval length h is one number or one per interval (a grid fixed in time, whose
 first interval is shorter).
+
+Structure is used where a model declares it: a model with ``parts`` (decoupled
+subsystems side by side, e.g. plant and timing law (5.17)) is integrated part by part
+(RK4's stages do not mix them), and a linear model with ``constant_jacobians()``
+(A, B) has the constant interval map of RK4 applied to x' = A x + B u.
 """
 
 from __future__ import annotations
@@ -28,8 +33,85 @@ def _per_node(h, substeps: int, ndim: int):
     return dt.reshape(dt.shape + (1,) * ndim) if dt.ndim else dt
 
 
+_LINEAR_MAPS: dict = {}  # (A, B, h, substeps) -> (Ad, Bd): the grids repeat from sample to sample
+
+
+def _linear_maps(A, B, h, substeps: int):
+    """Phi = Ad x + Bd u of RK4 on x' = A x + B u, per interval length: (..., n, n), (..., n, m)."""
+    hs = np.asarray(h, dtype=float)
+    key = (A.tobytes(), B.tobytes(), A.shape, B.shape, hs.shape, hs.tobytes(), substeps)
+    maps = _LINEAR_MAPS.get(key)
+    if maps is None:
+        if len(_LINEAR_MAPS) > 64:
+            _LINEAR_MAPS.clear()
+        maps = _LINEAR_MAPS[key] = _compute_linear_maps(A, B, hs, substeps)
+    return maps
+
+
+def _compute_linear_maps(A, B, hs, substeps: int):
+    values, index = np.unique(hs.reshape(-1), return_inverse=True)
+    n = A.shape[0]
+    Ads, Bds = [], []
+    for hv in values:
+        M = np.eye(n)
+        Nb = np.zeros_like(B)
+        dA = (hv / substeps) * A
+        term, series = np.eye(n), np.eye(n)  # M = sum_j (dt A)^j / j!, j <= 4
+        S = np.eye(n)  # S = sum_j (dt A)^j / (j+1)!, j <= 3, and N = dt S B
+        for j in range(1, 5):
+            term = term @ dA / j
+            series = series + term
+            if j < 4:
+                S = S + term / (j + 1)
+        step_B = (hv / substeps) * S @ B
+        for _ in range(substeps):
+            M, Nb = series @ M, series @ Nb + step_B
+        Ads.append(M)
+        Bds.append(Nb)
+    Ad, Bd = np.array(Ads)[index], np.array(Bds)[index]
+    Ad, Bd = Ad.reshape(hs.shape + A.shape), Bd.reshape(hs.shape + B.shape)
+    Ad.setflags(write=False)
+    Bd.setflags(write=False)
+    return Ad, Bd
+
+
+def _structured(model, x, u, h, substeps, sensitivities: bool):
+    """RK4 through a model's declared structure (see the module docstring), or None."""
+    parts = getattr(model, "parts", None)
+    if parts is not None:
+        (a, na, ma), (b, nb, mb) = parts
+        xa, xb, ua, ub = x[..., :na], x[..., na:], u[..., :ma], u[..., ma:]
+        if not sensitivities:
+            return np.concatenate([rk4(a, xa, ua, h, substeps), rk4(b, xb, ub, h, substeps)],
+                                  axis=-1)
+        Pa, Aa, Ba = rk4_with_sensitivities(a, xa, ua, h, substeps)
+        Pb, Ab, Bb = rk4_with_sensitivities(b, xb, ub, h, substeps)
+        lead = Pa.shape[:-1]
+        A = np.zeros(lead + (na + nb, na + nb))
+        B = np.zeros(lead + (na + nb, ma + mb))
+        A[..., :na, :na], A[..., na:, na:] = Aa, Ab
+        B[..., :na, :ma], B[..., na:, ma:] = Ba, Bb
+        return np.concatenate([Pa, Pb], axis=-1), A, B
+    constant = getattr(model, "constant_jacobians", None)
+    if constant is not None:
+        Ac, Bc = constant()
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        hs = np.broadcast_to(np.asarray(h, dtype=float), lead) if np.ndim(h) else h
+        Ad, Bd = _linear_maps(Ac, Bc, hs, substeps)
+        Phi = (Ad @ x[..., None])[..., 0] + (Bd @ u[..., None])[..., 0]
+        if not sensitivities:
+            return Phi
+        return (Phi, np.broadcast_to(Ad, lead + Ac.shape).copy(),
+                np.broadcast_to(Bd, lead + Bc.shape).copy())
+    return None
+
+
 def rk4(model, x, u, h, substeps: int = 1) -> np.ndarray:
     """Phi(x, u): ``substeps`` RK4 steps of length h/substeps, u constant."""
+    x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
+    out = _structured(model, x, u, h, substeps, False)
+    if out is not None:
+        return out
     dt = _per_node(h, substeps, 1)
     for _ in range(substeps):
         k1 = model.f(x, u)
@@ -48,6 +130,9 @@ def rk4_with_sensitivities(model, x, u, h, substeps: int = 1):
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
+    out = _structured(model, x, u, h, substeps, True)
+    if out is not None:
+        return out
     n, nx = x.shape
     nu = u.shape[-1]
     dt, dS = _per_node(h, substeps, 1), _per_node(h, substeps, 2)

@@ -126,3 +126,33 @@ def test_with_forward_motion_hard_theta_is_bounded_at_the_last_node_only(robot):
         theta = sol.x[:, 4]
         assert np.all(np.diff(theta) >= -1e-12)
         assert theta.max() <= 1e-9 and sol.x[:, 5].min() >= -1e-9
+
+
+class _Plain:
+    """A model seen only through f and its Jacobians (no declared structure)."""
+
+    def __init__(self, model):
+        self.model, self.nx, self.nu = model, model.nx, model.nu
+
+    def f(self, x, u):
+        return self.model.f(x, u)
+
+    def jacobians(self, x, u):
+        return self.model.jacobians(x, u)
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_shooting_through_the_declared_structure_equals_plain_rk4(robot, substeps):
+    """Plant and timing law integrated part by part, the linear law by its constant RK4
+    map: the same Phi, A, B as RK4 through the stacked f."""
+    dyn = robot.controller().ocp.dynamics
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(5, 6))
+    u = rng.normal(size=(5, 3)) * [100, 100, 1]
+    for h in (0.025, np.array([0.005, 0.025, 0.025, 0.025, 0.04])):
+        ours = rk4_with_sensitivities(dyn, x, u, h, substeps)
+        plain = rk4_with_sensitivities(_Plain(dyn), x, u, h, substeps)
+        for a, b in zip(ours, plain):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(rk4(dyn, x, u, h, substeps),
+                                   rk4(_Plain(dyn), x, u, h, substeps), rtol=1e-13, atol=1e-14)

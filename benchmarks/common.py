@@ -45,10 +45,10 @@ def markers(name: str) -> tuple[str, str]:
 def write_section(name: str, text: str, path: Path = RESULTS) -> Path:
     """Replace the section ``name`` of RESULTS.md (read-modify-write, others kept).
 
-    ``text`` is the section's body; the markers are added here.
+    ``text`` is the section's body, with or without its markers (they are put here).
     """
     start, end = markers(name)
-    block = f"{start}\n{text.strip()}\n{end}"
+    block = f"{start}\n{text.replace(start, '').replace(end, '').strip()}\n{end}"
     if path.exists():
         old = path.read_text()
         if start in old and end in old:

@@ -27,7 +27,6 @@ import os
 import platform
 import time
 from importlib.metadata import version
-from pathlib import Path
 
 import common
 import numpy as np
@@ -44,9 +43,7 @@ from drake_mpfc.ocp.shooting import rk4
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.scenarios import cstr_tracking as ct
 
-HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "RESULTS.md"
-START, END = "<!-- cstr_tracking:start -->", "<!-- cstr_tracking:end -->"
+START, END = common.markers("cstr_tracking")
 PLANT_SUBSTEPS = 10
 
 
@@ -177,11 +174,6 @@ def markdown(info, args, times, modes) -> str:
     return "\n".join(lines)
 
 
-def write_section(text, path=RESULTS):
-    """Replace this script's section of RESULTS.md (others kept)."""
-    common.write_section("cstr_tracking", text.replace(START, "").replace(END, ""), path)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration", type=float, default=25.0, help="closed-loop time [min]")
@@ -216,8 +208,7 @@ def main(argv=None):
     text = markdown(info, args, times, modes)
     print(text)
     if not args.no_write:
-        write_section(text)
-        print(f"wrote {RESULTS}")
+        print(f"wrote {common.write_section('cstr_tracking', text)}")
 
 
 if __name__ == "__main__":

@@ -37,12 +37,12 @@ from pathlib import Path
 import common
 import numpy as np
 
+from drake_mpfc.controllers.base import shift_prediction
 from drake_mpfc.ocp.shooting import rk4
 from drake_mpfc.ocp.sqp import SQPOptions
 
 HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "RESULTS.md"
-START, END = "<!-- robot_mpfc:start -->", "<!-- robot_mpfc:end -->"
+START, END = common.markers("robot_mpfc")
 PERIOD = 0.005
 PLANT_SUBSTEPS = 5
 THETA_END = -0.01
@@ -55,16 +55,6 @@ def load_peer():
     sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
     spec.loader.exec_module(module)
     return module
-
-
-def shift(x, u, grid, new_grid, dt):
-    """The prediction (x (N+1, n), u (N, m)) with nodes at ``grid``, moved by dt onto
-    the nodes ``new_grid`` (states interpolated, inputs held; as `Decision.shifted`)."""
-    N = u.shape[0]
-    tau = dt + new_grid
-    xs = np.stack([np.interp(tau, grid, x[:, i]) for i in range(x.shape[1])], axis=1)
-    k = np.clip(np.searchsorted(grid, tau[:-1] + 1e-12, side="right") - 1, 0, N - 1)
-    return xs, u[k]
 
 
 class Loop:
@@ -129,7 +119,7 @@ def run_ipopt(name, rp, peer_module, steps, tol, dual_warm_start):
         if x_pred is None:
             xg, ug = ctrl._cold_start(xa, h)
         else:
-            xg, ug = shift(x_pred, u_pred, grid, new_grid, PERIOD)
+            xg, ug = shift_prediction(x_pred, u_pred, grid, PERIOD + new_grid, ctrl.ocp.step)
             xg[0] = xa
         d = peer.solve(xa, xg, ug, steps=h)
         grid = new_grid
@@ -170,10 +160,6 @@ def scaling(peer_module, region, intervals, repeats, sqp_options, tol):
                          ipopt_iterations=int(t[0, 1]), ipopt_ms=1e3 * np.median(t[:, 0]) / t[0, 1],
                          ipopt_objective=t[0, 2], ipopt_success=bool(t[0, 3])))
     return rows
-
-
-def machine():
-    return common.machine()
 
 
 def _fmt(v, digits=1):
@@ -256,11 +242,6 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
     return "\n".join(lines)
 
 
-def write_section(text, path=RESULTS):
-    """Replace this script's section of RESULTS.md (others kept)."""
-    common.write_section("robot_mpfc", text.replace(START, "").replace(END, ""), path)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration", type=float, default=3.5, help="closed-loop time [s]")
@@ -302,11 +283,11 @@ def main(argv=None):
                    args.ipopt_tolerance)
     for r in rows:
         print({k: (round(v, 6) if isinstance(v, float) else v) for k, v in r.items()})
-    text = markdown(machine() | {"load_start": load_start}, args, loops, rows,
+    text = markdown(common.machine() | {"load_start": load_start}, args, loops, rows,
                     args.sqp_tolerance, args.ipopt_tolerance)
     print(text)
     if not args.no_write:
-        write_section(text)
+        common.write_section("robot_mpfc", text)
 
 
 if __name__ == "__main__":

@@ -22,16 +22,13 @@ import datetime
 import os
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import common
 import numpy as np
 
 from drake_mpfc.scenarios import ship_mpfc as ship
 
-HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "RESULTS.md"
-START, END = "<!-- ship_mpfc:start -->", "<!-- ship_mpfc:end -->"
+START, END = common.markers("ship_mpfc")
 GRIDS = (("δt = 20 s (thesis), N = 25", {}),
          ("δt = 5 s, N = 100", {"intervals": 100, "substeps": 1}))
 
@@ -54,10 +51,6 @@ def run_all(grid: dict, duration: float, window: float):
               f"{np.percentile(ms[1:], 99):.1f} ms, e_window {m['max_error_window']:.3g} m, "
               f"e(t_k) {m['max_sample_error_window']:.3g} m ({wall:.1f} s)", flush=True)
     return rows
-
-
-def machine():
-    return common.machine()
 
 
 def _fmt(v, spec):
@@ -120,11 +113,6 @@ def markdown(info, args, tables):
     return "\n".join(lines)
 
 
-def write_section(text, path=RESULTS):
-    """Replace this script's section of RESULTS.md (others kept)."""
-    common.write_section("ship_mpfc", text.replace(START, "").replace(END, ""), path)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true",
@@ -137,10 +125,10 @@ def main(argv=None):
     for title, grid in GRIDS[:1] if args.quick else GRIDS:
         print(f"== {title}")
         tables.append((title, run_all(grid, args.duration, args.window)))
-    text = markdown(machine() | {"load_start": load_start}, args, tables)
+    text = markdown(common.machine() | {"load_start": load_start}, args, tables)
     print(text)
     if not args.no_write:
-        write_section(text)
+        common.write_section("ship_mpfc", text)
 
 
 if __name__ == "__main__":

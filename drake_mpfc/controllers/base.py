@@ -27,6 +27,23 @@ from .status import SolverStatus
 _NO_DECISION = ()  # abstract values cannot hold None: the empty tuple before the first sample
 
 
+def interval_index(grid, tau, step: float) -> np.ndarray:
+    """Index of the interval of the node times ``grid`` holding each time tau, 0..N-1
+    (a time on a node, up to 1e-9 step, belongs to the interval it starts)."""
+    k = np.searchsorted(grid, np.asarray(tau) + 1e-9 * step, side="right") - 1
+    return np.clip(k, 0, len(grid) - 2)
+
+
+def shift_prediction(x_pred, u_pred, grid, tau, step: float):
+    """The prediction with nodes at ``grid`` read at the times ``tau`` (same origin):
+    states interpolated linearly, inputs piecewise constant, both held beyond the end."""
+    tau = np.asarray(tau, dtype=float)
+    k = interval_index(grid, tau, step)
+    w = np.clip((tau - grid[k]) / (grid[k + 1] - grid[k]), 0.0, 1.0)[:, None]
+    x = (1.0 - w) * x_pred[k] + w * x_pred[k + 1]
+    return x, u_pred[k[:-1]]
+
+
 @dataclass(frozen=True)
 class Decision:
     """One sample's decision: inputs to hold and the prediction behind them.
@@ -57,12 +74,6 @@ class Decision:
             return self.offsets
         return self.step * np.arange(self.u_pred.shape[0] + 1)
 
-    def _interval(self, tau):
-        """Index of the interval holding each time tau (relative to t), clipped to 0..N-1."""
-        grid = self.grid
-        k = np.searchsorted(grid, np.asarray(tau) + 1e-9 * self.step, side="right") - 1
-        return np.clip(k, 0, grid.size - 2)
-
     def shifted(self, t: float, offsets=None) -> tuple[np.ndarray, np.ndarray]:
         """Warm start at time t on the grid t + ``offsets`` (default: this grid's
         spacing): the prediction shifted by t - self.t.
@@ -73,16 +84,11 @@ class Decision:
         """
         grid = self.grid
         tau = (t - self.t) + (grid if offsets is None else np.asarray(offsets, dtype=float))
-        # Linear interpolation of all states at once, held beyond the last node.
-        tau_c = np.clip(tau, grid[0], grid[-1])
-        k = np.clip(np.searchsorted(grid, tau_c, side="right") - 1, 0, grid.size - 2)
-        w = ((tau_c - grid[k]) / (grid[k + 1] - grid[k]))[:, None]
-        x = (1.0 - w) * self.x_pred[k] + w * self.x_pred[k + 1]
-        return x, self.u_pred[self._interval(tau[:-1])]
+        return shift_prediction(self.x_pred, self.u_pred, grid, tau, self.step)
 
     def input_at(self, t: float) -> np.ndarray:
         """The predicted (real and virtual) input at time t (held after the horizon)."""
-        return self.u_pred[int(self._interval(t - self.t))]
+        return self.u_pred[int(interval_index(self.grid, t - self.t, self.step))]
 
 
 def usable(sol: OCPSolution) -> bool:

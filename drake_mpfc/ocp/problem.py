@@ -196,9 +196,7 @@ class StackedDynamics:
         xa, xb, ua, ub = self._split(np.asarray(x, float), np.asarray(u, float))
         fa, Aa, Ba = linearize(self.a, xa, ua)
         fb, Ab, Bb = linearize(self.b, xb, ub)
-        lead = Aa.shape[:-2]
-        if Ab.shape[:-2] != lead:
-            lead = np.broadcast_shapes(lead, Ab.shape[:-2])
+        lead = np.broadcast_shapes(Aa.shape[:-2], Ab.shape[:-2])
         A = np.zeros(lead + (self.nx, self.nx))
         B = np.zeros(lead + (self.nx, self.nu))
         na, ma = self.a.nx, self.a.nu
@@ -206,7 +204,6 @@ class StackedDynamics:
         A[..., na:, na:] = Ab
         B[..., :na, :ma] = Ba
         B[..., na:, ma:] = Bb
-        if fa.shape[:-1] != lead or fb.shape[:-1] != lead:
-            fa = np.broadcast_to(fa, lead + (na,))
-            fb = np.broadcast_to(fb, lead + (self.b.nx,))
-        return np.concatenate([fa, fb], axis=-1), A, B
+        f = np.concatenate([np.broadcast_to(fa, lead + (na,)),
+                            np.broadcast_to(fb, lead + (self.b.nx,))], axis=-1)
+        return f, A, B

@@ -53,21 +53,21 @@ def _compute_linear_maps(A, B, hs, substeps: int):
     n = A.shape[0]
     Ads, Bds = [], []
     for hv in values:
-        M = np.eye(n)
-        Nb = np.zeros_like(B)
-        dA = (hv / substeps) * A
-        term, series = np.eye(n), np.eye(n)  # M = sum_j (dt A)^j / j!, j <= 4
-        S = np.eye(n)  # S = sum_j (dt A)^j / (j+1)!, j <= 3, and N = dt S B
+        dt = hv / substeps
+        dA = dt * A
+        # One RK4 step on x' = A x + B u: x+ = M x + dt S B u with
+        # M = sum_{j<=4} (dt A)^j / j!, S = sum_{j<=3} (dt A)^j / (j+1)!.
+        term, M, S = np.eye(n), np.eye(n), np.eye(n)
         for j in range(1, 5):
             term = term @ dA / j
-            series = series + term
+            M = M + term
             if j < 4:
                 S = S + term / (j + 1)
-        step_B = (hv / substeps) * S @ B
+        Ad, Bd = np.eye(n), np.zeros_like(B)
         for _ in range(substeps):
-            M, Nb = series @ M, series @ Nb + step_B
-        Ads.append(M)
-        Bds.append(Nb)
+            Ad, Bd = M @ Ad, M @ Bd + dt * S @ B
+        Ads.append(Ad)
+        Bds.append(Bd)
     Ad, Bd = np.array(Ads)[index], np.array(Bds)[index]
     Ad, Bd = Ad.reshape(hs.shape + A.shape), Bd.reshape(hs.shape + B.shape)
     Ad.setflags(write=False)

@@ -344,14 +344,14 @@ class SQPSolver:
             binding.evaluator().UpdateCoefficients(
                 sp.block_diag([sp.csc_matrix(b) for b in blocks], format="csc"),
                 (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
-        self._terminal_at_s = []  # the sets' violations at s[-1], for `_violations`
+        terminal = []  # the sets' violations at s[-1], for `_violations`
         for ts, binding, e, cost in self._terminal:
             cost.evaluator().UpdateCoefficients(np.full(e.size, self._rho_e), 0.0)
             if isinstance(ts, TerminalEquality):
                 gv, G = ts.fun(s[-1])
                 A = np.hstack([G * Dx[None, :], np.eye(ts.size), -np.eye(ts.size)])
                 binding.evaluator().UpdateCoefficients(A, -np.asarray(gv))
-                self._terminal_at_s.append(np.abs(np.asarray(gv, dtype=float)).reshape(-1))
+                terminal.append(np.abs(np.asarray(gv, dtype=float)).reshape(-1))
             elif isinstance(ts, TerminalEllipsoid):
                 r, R = ts.fun(s[-1])
                 Aq = np.zeros((ts.size + 1, nx + 1))
@@ -359,13 +359,12 @@ class SQPSolver:
                 Aq[1:, :nx] = ts.L @ R * Dx[None, :]
                 Lr = ts.L @ r
                 binding.evaluator().UpdateCoefficients(Aq, np.r_[ts.radius, Lr])
-                self._terminal_at_s.append(
-                    np.atleast_1d(max(float(np.linalg.norm(Lr)) - ts.radius, 0.0)))
+                terminal.append(np.atleast_1d(max(float(np.linalg.norm(Lr)) - ts.radius, 0.0)))
             else:
                 binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
                                                ts.b - ts.A @ s[-1])
-                self._terminal_at_s.append(np.atleast_1d(ts.violation(s[-1])))
-        return Phi, J + JN
+                terminal.append(np.atleast_1d(ts.violation(s[-1])))
+        return Phi, J + JN, terminal
 
     def _constraint_curvature(self, jacobians, x, u, mult, D, rel: float = 1e-5):
         """-d/dw (C_x^T nu, C_u^T nu): the Hessian of -nu^T c(x, u) per node (M, m, m).
@@ -482,7 +481,7 @@ class SQPSolver:
         it = 0
         at_trial = None  # (J + rho soft, largest violation) at the current (s, q)
         for it in range(1, iters + 1):
-            Phi, objective = self._update_qp(x0, s, q, params)
+            Phi, objective, terminal = self._update_qp(x0, s, q, params)
             at_trial = None
             t0 = time.perf_counter()
             result = self._solver.Solve(self.prog, None, self._solver_options)
@@ -507,7 +506,7 @@ class SQPSolver:
                      np.abs(HNs @ dss[-1]).max(initial=0.0))
             gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gNs).max(initial=0.0), 1.0)
             stat = float(Hd) / gnorm
-            soft, hard, viol = self._violations(s, q, Phi, self._terminal_at_s)
+            soft, hard, viol = self._violations(s, q, Phi, terminal)
             step = float(np.abs(d[: self.n_s + self.n_q]).max(initial=0.0))
             objective += o.soft_penalty * soft
             elastic = sum(float(np.sum(result.GetSolution(e))) for _, _, e, _ in self._terminal)

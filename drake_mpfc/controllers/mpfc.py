@@ -423,12 +423,9 @@ class MPFC(SampledDataController):
         """(interval lengths (N,), node times relative to t (N+1,)) of the OCP at t;
         with ``fixed_grid`` the nodes are the instants origin + j h after t."""
         N, h = self.ocp.intervals, self.ocp.step
-        first = h
-        if self.fixed_grid:
-            first = h - (t - origin) % h
-            if first < 1e-6 * h:  # on an instant, up to rounding
-                first += h
-            first = min(first, h)
+        first = h - (t - origin) % h if self.fixed_grid else h
+        if first < 1e-6 * h:  # on an instant, up to rounding
+            first = h
         steps = np.r_[first, np.full(N - 1, h)]
         return steps, np.r_[0.0, np.cumsum(steps)]
 

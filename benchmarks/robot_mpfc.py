@@ -148,7 +148,7 @@ def scaling(peer_module, region, intervals, repeats, sqp_options, tol):
             ours.append((s.solve_time, s.qp_time, s.iterations, s.objective, s.success,
                          s.qp_iterations))
             d = peer.solve(xa0, xg, ug)
-            theirs.append((d["solve_time"], d["iterations"], d["penalty_objective"],
+            theirs.append((d["solve_time"], d["iterations"], d["objective"],
                            d["success"]))
         o, t = np.array(ours), np.array(theirs)
         it = o[0, 2]

@@ -4,11 +4,11 @@ The discretised OCP of Section 5.2.2, written directly with `casadi.Opti` (not d
 from the package's OCP object), for checking our SQP's optimum and comparing compute
 times. Augmented state xa = (q1, q2, q1', q2', θ, θ'), input ua = (u1, u2, v):
 
-    min   sum_{k=0}^{N-1} h_k r_k^T W r_k + ρ sum_{k=1}^{N} sum_j s_{k,j}
+    min   sum_{k=0}^{N-1} h_k r_k^T W r_k
     s.t.  xa_0 = measured state (angles on the path's 2π-branch)
           xa_{k+1} = RK4(xa_k, ua_k, h_k)     one classical step, ua held    (5.21), (5.24b)
           |u_i,k| <= 4000, v_k in [-50, 50],  k = 0..N-1                      (5.22a)
-          -1.5π - s_{k,i} <= q_i,k' <= 1.5π + s_{k,i},  s >= 0,  k = 1..N     (5.22b)
+          |q_i,k'| <= 1.5π,  k = 1..N                                         (5.22b)
           θ_k in [-5.3, 0], θ_k' >= 0,  k = 1..N                              Z (4.13)
           ξ_N^T P_ξ ξ_N <= c^2,  A_z z_N <= b_z                              (5.25)
 
@@ -16,9 +16,8 @@ with B(q) q'' + C(q, q') q' + g(q) = u (5.21a, consistent Coriolis matrix, EXAMP
 erratum on (5.21e)), θ'' = v, h = T_p / N, r = (e, e', θ, u - ũ, v), e = q - p(θ),
 e' = q' - p'(θ) θ', ξ = (e, e'), p(θ) = (θ - π/3, 5 cos(0.6 (θ - π/3))) (5.23),
 ũ = g(p(0)) (EXAMPLES.md erratum: computed, not the printed numbers),
-W = diag(Q, R), Q = diag(1e5, 1e5, 10, 10, 5), R = diag(1e-6, 1e-6, 1e-4), ρ = 1e4.
-The joint-speed bounds are soft, with one slack per node and joint (exact L1 penalty);
-Z is hard; there is no terminal cost. The interval lengths h_k are a parameter
+W = diag(Q, R), Q = diag(1e5, 1e5, 10, 10, 5), R = diag(1e-6, 1e-6, 1e-4).
+All constraints are hard; there is no terminal cost. The interval lengths h_k are a parameter
 (default T_p / N): our MPFC keeps its nodes fixed in time, so between two grid instants
 the first interval is shorter.
 
@@ -39,6 +38,7 @@ from drake_mpfc.design.terminal_regions import robot_terminal_region
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.paths import robot_path
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel, TwoLinkArmParams
+from drake_mpfc.scenarios.robot_mpfc import SCALE
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 Q_WEIGHTS = (1e5, 1e5, 10.0, 10.0, 5.0)
@@ -78,8 +78,8 @@ def robot_problem(intervals: int = 30, horizon: float = 0.75, region=None) -> Ro
         Q=np.diag(Q_WEIGHTS), R=np.diag(R_WEIGHTS), horizon=horizon, intervals=intervals,
         u_offset=model.gravity(path(0.0)), error_derivative=True, v_bounds=(-50.0, 50.0),
         terminal=EllipsoidTerminal(region.P_xi, region.c, region.A_z, region.b_z),
-        periodic_states=(0, 1), state_scale=[1, 1, 1, 1, 1, 1], input_scale=[1000, 1000, 10],
-        hard_path_state_bounds=True)
+        periodic_states=(0, 1), state_scale=SCALE[0], input_scale=SCALE[1],
+        hard_state_bounds=True, hard_path_state_bounds=True)
     return RobotProblem(pb, params, region, X0.copy(), Z0.copy())
 
 
@@ -129,12 +129,9 @@ class RobotIpoptMPFC:
     initial guess and runs Ipopt. With ``warm_start_init_point`` the multipliers of
     the previous solve (or ``lam_g_guess``) are passed to Ipopt as well.
 
-    Tolerances: Ipopt's defaults constr_viol_tol = compl_inf_tol = 1e-4 relax every
-    inequality by bound_relax_factor = 1e-8, so each slack may end at -1e-8; with
-    ρ = 1e4 and 120 slacks that lowers the reported objective by 1.2e-2 (5e-6 relative)
-    at a point that is not feasible. Both default to ``tol`` here. ``objective`` is
-    Ipopt's f; ``penalty_objective`` is the exact-penalty value h sum r^T W r +
-    ρ sum(soft-bound violation) of the returned (x, u), which does not see the slacks.
+    Tolerances: Ipopt's defaults constr_viol_tol = compl_inf_tol = 1e-4 would accept
+    points well outside the bounds; both default to ``tol`` here. ``objective`` is
+    Ipopt's f, the stage cost h sum r^T W r.
     """
 
     def __init__(self, P_xi, c: float, A_z, b_z, params: TwoLinkArmParams | None = None,
@@ -150,35 +147,27 @@ class RobotIpoptMPFC:
         self.u_tilde = np.array(gravity(ca.vertcat(path(0.0), 0, 0, 0, 0))).reshape(-1)
         w = self.params.joint_speed_limit
         ub_u = self.params.torque_limit
-        self.soft_components = np.array([2, 3])
-        self.lb = np.array([-w, -w])
-        self.ub = np.array([w, w])
 
         opti = self.opti = ca.Opti()
         X = self.X = opti.variable(6, N + 1)
         U = self.U = opti.variable(3, N)
-        S = self.S = opti.variable(2, N)
         x0 = self.x0 = opti.parameter(6)
         H = self.H = opti.parameter(1, N)
 
-        # Stage cost sum_k h_k r_k^T W r_k (no terminal cost) and the L1 penalty.
+        # Stage cost sum_k h_k r_k^T W r_k (no terminal cost).
         Xk = X[:, :N]
         E = xi.map(N)(Xk)
         ut = ca.repmat(ca.DM(self.u_tilde), 1, N)
         R = ca.vertcat(E, Xk[4, :], U[0:2, :] - ut, U[2, :])
         Wd = ca.repmat(ca.DM(Q_WEIGHTS + R_WEIGHTS), 1, N)
         self.stage_cost = ca.dot(H, ca.sum1(Wd * R * R))
-        opti.minimize(self.stage_cost + 1e4 * ca.sum1(ca.sum2(S)))
+        opti.minimize(self.stage_cost)
 
         opti.subject_to(X[:, 0] == x0)
         opti.subject_to(X[:, 1:] == F(Xk, U, H))
         opti.subject_to(opti.bounded(-ub_u, ca.vec(U[0:2, :]), ub_u))
         opti.subject_to(opti.bounded(-50, U[2, :], 50))
-        opti.subject_to(ca.vec(S) >= 0)
-        Xs = X[self.soft_components.tolist(), 1:]
-        for j in range(2):
-            opti.subject_to(Xs[j, :] + S[j, :] >= self.lb[j])
-            opti.subject_to(Xs[j, :] - S[j, :] <= self.ub[j])
+        opti.subject_to(opti.bounded(-w, ca.vec(X[2:4, 1:]), w))
         opti.subject_to(opti.bounded(-5.3, X[4, 1:], 0.0))
         opti.subject_to(X[5, 1:] >= 0.0)
         xiN = xi(X[:, N])
@@ -202,11 +191,6 @@ class RobotIpoptMPFC:
         self._stage = ca.Function("J", [X, U, H], [self.stage_cost])
         self._xi = xi
 
-    def slack_guess(self, x):
-        """The smallest slacks making a state guess (N+1, 6) feasible for the soft rows."""
-        xs = np.asarray(x)[1:, self.soft_components]
-        return np.maximum(np.maximum(self.lb - xs, xs - self.ub), 0.0).T
-
     def steps(self, steps=None) -> np.ndarray:
         """The interval lengths h_k (default all T_p / N)."""
         return np.full(self.N, self.h) if steps is None else np.asarray(steps, float).reshape(-1)
@@ -223,7 +207,6 @@ class RobotIpoptMPFC:
         opti.set_value(self.x0, xa0)
         opti.set_initial(self.X, x.T)
         opti.set_initial(self.U, u.T)
-        opti.set_initial(self.S, self.slack_guess(x))
         lam = lam_g_guess if lam_g_guess is not None else self._lam_g
         if self.warm_start_init_point and lam is not None:
             opti.set_initial(opti.lam_g, lam)
@@ -233,30 +216,29 @@ class RobotIpoptMPFC:
         stats = opti.stats()
         self._lam_g = np.array(sol.value(opti.lam_g)).reshape(-1)
         x, u = np.array(sol.value(self.X)).T, np.array(sol.value(self.U)).reshape(3, N).T
-        return dict(x=x, u=u, s=np.array(sol.value(self.S)).reshape(2, N).T,
-                    objective=float(sol.value(opti.f)),
-                    penalty_objective=self.evaluate(x, u, steps)["objective"],
+        return dict(x=x, u=u, objective=float(sol.value(opti.f)),
                     success=bool(stats["success"]),
                     status=stats["return_status"], iterations=int(stats["iter_count"]),
                     solve_time=elapsed, ipopt_time=float(stats.get("t_wall_total", np.nan)),
                     lam_g=self._lam_g)
 
     def evaluate(self, x, u, steps=None) -> dict:
-        """Exact-penalty objective and constraint violations of a trajectory (N+1, 6), (N, 3).
+        """Objective and constraint violations of a trajectory (N+1, 6), (N, 3).
 
-        ``objective`` = h sum r^T W r + ρ sum(soft violation); the violations are
-        ``defect`` max |xa_{k+1} - RK4(xa_k, ua_k)|, ``input`` (box), ``path_state``
-        (Z at nodes 1..N), ``ellipsoid`` ξ_N^T P ξ_N - c^2 and ``polytope``
-        max(A_z z_N - b_z), positive parts.
+        ``objective`` = h sum r^T W r; the violations are ``defect``
+        max |xa_{k+1} - RK4(xa_k, ua_k)|, ``input`` (box), ``speed`` (|q'| <= 1.5π at
+        nodes 1..N), ``path_state`` (Z at nodes 1..N), ``ellipsoid`` ξ_N^T P ξ_N - c^2
+        and ``polytope`` max(A_z z_N - b_z), positive parts.
         """
         H = self.steps(steps)[None, :]
         z_out = np.r_[-5.3 - x[1:, 4], x[1:, 4], -x[1:, 5]]
         x, u = np.asarray(x, float), np.asarray(u, float)
-        soft = float(self.slack_guess(x).sum())
+        speed = np.abs(x[1:, 2:4]) - self.params.joint_speed_limit
         ub = np.r_[self.params.torque_limit, self.params.torque_limit, 50.0]
         xi = np.array(self._xi(x[-1])).reshape(-1)
         return dict(
-            objective=float(self._stage(x.T, u.T, H)) + 1e4 * soft, soft_violation=soft,
+            objective=float(self._stage(x.T, u.T, H)),
+            speed=float(np.max(np.maximum(speed, 0.0))),
             defect=float(np.abs(np.array(self._dynamics(x[:-1].T, u.T, H)).T - x[1:]).max()),
             input=float(np.maximum(np.abs(u) - ub, 0.0).max()),
             path_state=float(np.max(np.maximum(z_out, 0.0))),

@@ -89,9 +89,12 @@ class MPFCProblem:
     terminal: object | None = None
     end_penalty: object | None = None
     periodic_states: tuple[int, ...] = ()
+    hard_state_bounds: bool = False
+    """Impose the plant's state bounds as hard constraints at nodes 1..N; otherwise they
+    are soft (exact L1 penalty ``soft_penalty``, one slack per node and bound), which
+    keeps the QP feasible from any start but adds variables and rows to every QP."""
     hard_path_state_bounds: bool = False
-    """Impose z in Z as hard constraints (the plant's state bounds stay soft): fewer QP
-    variables, and θ' >= 0, θ <= θ1 exactly at the nodes. The timing law is linear, so
+    """Impose z in Z as hard constraints: fewer QP variables, and θ' >= 0, θ <= θ1 exactly at the nodes. The timing law is linear, so
     the QP stays feasible wherever the previous plan is a plan on the new grid: with
     δ = h, or with δ < h on the MPFC's grid fixed in time. A grid shifted by δ < h may
     have no successor for a plan that stopped exactly at a bound of Z (θ <= 0 with
@@ -324,7 +327,8 @@ def build_mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), horizon=pb.horizon,
               intervals=pb.intervals, substeps=pb.substeps, stage_cost=cost,
               input_bounds=input_bounds, state_bounds=state_bounds,
-              soft_state_bounds=tuple([True] * nx + [not pb.hard_path_state_bounds] * nz),
+              soft_state_bounds=tuple([not pb.hard_state_bounds] * nx
+                                      + [not pb.hard_path_state_bounds] * nz),
               soft_penalty=pb.soft_penalty, terminal_cost=terminal_cost, terminal_sets=sets,
               state_scale=pb.state_scale, input_scale=pb.input_scale)
     return ocp, residual

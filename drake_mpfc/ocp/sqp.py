@@ -234,6 +234,8 @@ class SQPSolver:
             prog.AddBoundingBoxConstraint(0.0, np.inf, e)
             cost = prog.AddLinearCost(np.ones(e.size), 0.0, e)
             self._terminal.append((ts, binding, e, cost))
+        # The elastic slacks follow w in the program's variables: one read of the solution.
+        self._elastic = slice(nw, prog.num_vars())
 
     def _dyn_matrix(self, At, Bt):
         N, nx = self.N, self.nx
@@ -488,15 +490,19 @@ class SQPSolver:
             qp_time += time.perf_counter() - t0
             qp_iters += int(result.get_solver_details().iterations)
             if not result.is_success():
+                # The terminal sets are elastic: an infeasible QP has inconsistent hard
+                # constraints (e.g. a state bound out of reach of the input bounds).
                 code = result.get_solution_result()
-                status = ("infeasible" if code in (SolutionResult.kInfeasibleConstraints,
-                                                   SolutionResult.kInfeasibleOrUnbounded)
+                status = ("qp_infeasible" if code in (SolutionResult.kInfeasibleConstraints,
+                                                      SolutionResult.kInfeasibleOrUnbounded)
                           else f"qp_failed ({code.name})")
                 break
-            d = result.GetSolution(self.w)
-            self._lam_dyn = result.GetDualSolution(self._dyn).reshape(N, nx)
-            self._lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)
-                               for c, nodes, b in self._node_constraints]
+            solution = result.get_x_val()
+            d = solution[: self.w.size]
+            if opts.hessian == "exact":  # the next iteration's constraint curvature
+                self._lam_dyn = result.GetDualSolution(self._dyn).reshape(N, nx)
+                self._lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)
+                                   for c, nodes, b in self._node_constraints]
             dss = d[: self.n_s].reshape(N + 1, nx)
             dqs = d[self.n_s: self.n_s + self.n_q].reshape(N, nu)
             Hs, HNs = self._hessian
@@ -509,7 +515,7 @@ class SQPSolver:
             soft, hard, viol = self._violations(s, q, Phi, terminal)
             step = float(np.abs(d[: self.n_s + self.n_q]).max(initial=0.0))
             objective += o.soft_penalty * soft
-            elastic = sum(float(np.sum(result.GetSolution(e))) for _, _, e, _ in self._terminal)
+            elastic = float(np.sum(solution[self._elastic]))
             if stat <= opts.tolerance and step <= opts.step_tolerance:
                 if viol <= opts.constraint_tolerance:
                     status, success = "converged", True
@@ -576,7 +582,7 @@ class SQPSolver:
                 objective, viol = self._merit(s, q, params, 0.0, parts=True)[1::2]
         multipliers = {}
         if result is not None and result.is_success():
-            multipliers["dynamics"] = self._lam_dyn
+            multipliers["dynamics"] = result.GetDualSolution(self._dyn).reshape(N, nx)
         self._last_result = result
         return OCPSolution(
             x=s, u=q, success=success, status=status, iterations=it, objective=float(objective),

@@ -35,6 +35,10 @@ THESIS_SECTION = "5.2.2"
 # sheet rounds to 245.3); the prediction model uses the plant's value.
 PLANT_PARAMS = TwoLinkArmParams(g2=245.25)
 _speeds = np.array([0.0, 0.0, 1.0, 1.0])
+_w, _u = PLANT_PARAMS.joint_speed_limit, PLANT_PARAMS.torque_limit
+SCALE = ([1.0, 1.0, _w, _w, 5.3, 1.0], [_u, _u, 50.0])
+"""The solver's scaling of (q, q', θ, θ') and (u, v): the magnitudes of the bounds and of
+the path's domain (fewer interior-point iterations than unit scales)."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,9 @@ class Config:
     def __post_init__(self):
         if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
             raise ValueError(f"x0 must be 4 finite numbers, got {self.x0}")
+        if np.max(np.abs(self.x0[2:])) > PLANT_PARAMS.joint_speed_limit:
+            raise ValueError(f"the joint speeds of x0 {self.x0[2:]} exceed the bound "
+                             f"{PLANT_PARAMS.joint_speed_limit:.4f} rad/s (1.5π)")
         if not -5.3 <= self.theta0 <= 0.0:
             raise ValueError(f"theta0 must lie in the path's domain [-5.3, 0], got {self.theta0}")
         if self.duration <= 0 or self.period <= 0 or self.horizon < self.period:
@@ -92,11 +99,13 @@ def problem(config: Config) -> MPFCProblem:
         R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
         u_offset=model.gravity(path(0.0)), error_derivative=True,
         v_bounds=(-config.v_bound, config.v_bound), terminal=terminal,
-        periodic_states=(0, 1), input_scale=[1e3, 1e3, 10.0],
+        periodic_states=(0, 1), state_scale=SCALE[0], input_scale=SCALE[1],
         terminal_law=region.terminal_control,  # (F.3)/(F.6), the fallback of last resort
         state_bounds=Box(model.state_bounds.lower + config.speed_margin * _speeds,
                          model.state_bounds.upper - config.speed_margin * _speeds),
-        soft_penalty=1e6,  # exact penalty above the speed bounds' multipliers (Q ~ 1e5)
+        # |q'| <= 1.5π - margin hard at the nodes: the torques change q' by >= 0.045 rad/s
+        # within one δ, more than the plant's overshoot between samples (< 1e-2 rad/s).
+        hard_state_bounds=True,
         hard_path_state_bounds=True)  # θ' >= 0 exactly; feasible on the grid fixed in time
 
 

@@ -5,8 +5,8 @@ The robot's output-MPFC OCP of Section 5.2.2 at the thesis's initial state, solv
 Ipopt starts from our cold start (the rollout of `MPFC._cold_start`), from a neutral
 guess (xa0 held, (ũ, 0)) and from our solution: all three must end at our optimum, as
 must our SQP from the neutral guess.
-Objectives are compared as exact-penalty values (stage cost + ρ · soft violation of the
-returned trajectory), which both formulations define identically.
+All constraints are hard in both; the objectives are the stage costs of the returned
+trajectories, which both formulations define identically.
 """
 
 import importlib.util
@@ -48,8 +48,8 @@ def solved():
           f"KKT = {ours.kkt_residual:.2e}, {ours.solve_time:.3f} s")
     for name, d in theirs.items():
         print(f"ipopt from {name}: {d['status']}, {d['iterations']} iterations, "
-              f"f = {d['objective']:.12g}, J = {d['penalty_objective']:.12g} "
-              f"(rel. to ours {(ours.objective - d['penalty_objective']) / ours.objective:.1e}), "
+              f"f = {d['objective']:.12g} "
+              f"(rel. to ours {(ours.objective - d['objective']) / ours.objective:.1e}), "
               f"max |du| = {np.abs(ours.u - d['u']).max(axis=0)}, {d['solve_time']:.3f} s")
     return dict(ctrl=ctrl, ours=ours, ipopt=ipopt, theirs=theirs, xa0=xa0, rp=rp)
 
@@ -68,7 +68,7 @@ def test_sqp_converges_to_a_kkt_point(solved):
 
 
 def test_both_formulations_define_the_same_objective(solved):
-    # The peer's own evaluation of our trajectory (its stage cost and penalty) equals ours.
+    # The peer's own evaluation of our trajectory (its stage cost) equals ours.
     ours = solved["ours"]
     value = solved["ipopt"].evaluate(ours.x, ours.u)["objective"]
     assert value == pytest.approx(ours.objective, rel=1e-12)
@@ -78,11 +78,11 @@ def test_both_formulations_define_the_same_objective(solved):
 def test_same_optimum_as_ipopt(solved, start):
     ours, theirs = solved["ours"], solved["theirs"][start]
     assert theirs["success"], theirs["status"]
-    rel = abs(ours.objective - theirs["penalty_objective"]) / abs(theirs["penalty_objective"])
+    rel = abs(ours.objective - theirs["objective"]) / abs(theirs["objective"])
     assert rel < 1e-5
-    # Ipopt's own f differs from it by ρ sum(s), each slack relaxed to >= -constr_viol_tol.
-    assert abs(theirs["objective"] - theirs["penalty_objective"]) <= (
-        1.01 * 1e4 * theirs["s"].size * IPOPT_TOL)
+    # Ipopt's f is the stage cost of the trajectory it returns.
+    assert theirs["objective"] == pytest.approx(
+        solved["ipopt"].evaluate(theirs["x"], theirs["u"])["objective"], rel=1e-12)
 
 
 @pytest.mark.parametrize("who", ["ours", "cold", "neutral"])
@@ -97,8 +97,8 @@ def test_constraints_hold(solved, who):
     assert ev["input"] <= 1e-8
     assert ev["ellipsoid"] <= 1e-8
     assert ev["polytope"] <= 1e-8
-    # The soft state bounds are not needed at this optimum (θ' >= 0, |q'| <= 1.5π hold).
-    assert ev["soft_violation"] <= 1e-8
+    assert ev["speed"] <= 1e-8
+    assert ev["path_state"] <= 1e-8
 
 
 @pytest.mark.parametrize("start", ["cold", "neutral", "ours"])
@@ -121,6 +121,6 @@ def test_sqp_from_the_neutral_guess_reaches_the_same_optimum(solved):
     neutral = ctrl.solver.solve(xa0, np.tile(xa0, (N + 1, 1)),
                                 np.tile(np.r_[solved["rp"].problem.u_offset, 0.0], (N, 1)))
     assert neutral.success, neutral.status
-    assert neutral.objective == pytest.approx(solved["theirs"]["neutral"]["penalty_objective"],
+    assert neutral.objective == pytest.approx(solved["theirs"]["neutral"]["objective"],
                                               rel=1e-5)
     assert np.abs(neutral.x - ours.x).max() <= 1e-6

@@ -82,3 +82,36 @@ def test_branch_choice_does_not_depend_on_the_measured_branch():
     np.testing.assert_allclose(literal.u, wrapped.u, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(literal.x_pred[:, 1] + literal.memory["offset"][1] * 0,
                                wrapped.x_pred[:, 1], atol=1e-6)
+
+
+@pytest.mark.parametrize("signs", [(1, 1), (1, -1), (-1, 1), (-1, -1)])
+def test_hard_speed_bounds_recover_the_overshoot_between_samples(signs):
+    """The joint-speed bounds are hard at the nodes (with a 1e-2 rad/s margin). A plant
+    that overshoots them between samples by up to 1e-2 rad/s is brought back within
+    the tightened bound at the first node, even on the shortest first interval (δ)."""
+    config = robot.Config()
+    ctrl = robot.controller(config)
+    speed = (SPEED_LIMIT + 1e-2) * np.array(signs)
+    x = np.r_[robot_path()(-5.3) + [0.0, 0.0], speed]
+    xa0 = np.r_[x, -5.3, 0.5]
+    steps, _ = ctrl.grid(0.020, 0.0)
+    assert steps[0] == pytest.approx(config.period)
+    xg, ug = ctrl._cold_start(xa0, steps)
+    sol = ctrl.solver.solve(xa0, xg, ug, steps=steps, max_iterations=50)
+    assert sol.success, sol.status
+    assert np.abs(sol.x[1:, 2:4]).max() <= SPEED_LIMIT - config.speed_margin + 1e-9
+
+
+def test_a_speed_out_of_reach_is_a_reported_failure():
+    # 0.8 rad/s above the bound cannot be undone within one 25 ms interval: the QP is
+    # infeasible, which the controller reports and answers with its fallback.
+    ctrl = robot.controller(robot.Config(mode=robot.Mode.RTI))
+    d = ctrl.solve([-5.86, 2.43, SPEED_LIMIT + 0.8, 0.0], [-5.3, 0.0])
+    assert not d.status.success and d.status.fallback
+    assert "qp_infeasible" in d.status.message
+    assert np.all(np.abs(d.u) <= 4000.0)
+
+
+def test_config_rejects_an_initial_speed_beyond_the_bound():
+    with pytest.raises(ValueError, match="joint speeds"):
+        robot.Config(x0=(-5.86, 2.43, 5.0, 0.0))

@@ -94,12 +94,13 @@ class MPFCProblem:
     are soft (exact L1 penalty ``soft_penalty``, one slack per node and bound), which
     keeps the QP feasible from any start but adds variables and rows to every QP."""
     hard_path_state_bounds: bool = False
-    """Impose z in Z as hard constraints: fewer QP variables, and θ' >= 0, θ <= θ1 exactly at the nodes. The timing law is linear, so
-    the QP stays feasible wherever the previous plan is a plan on the new grid: with
-    δ = h, or with δ < h on the MPFC's grid fixed in time. A grid shifted by δ < h may
-    have no successor for a plan that stopped exactly at a bound of Z (θ <= 0 with
-    θ' >= 0 at the end of the path). With θ' >= 0 hard, θ never decreases along a
-    prediction, so θ in [θ0, θ1] is imposed as θ <= θ1 at the last node only."""
+    """Impose z in Z as hard constraints: fewer QP variables, and θ' >= 0, θ <= θ1
+    exactly at the nodes. The timing law is linear, so the QP stays feasible wherever
+    the previous plan is a plan on the new grid: with δ = h, or with δ < h on the
+    MPFC's grid fixed in time. A grid shifted by δ < h may have no successor for a plan
+    that stopped exactly at a bound of Z (θ <= 0 with θ' >= 0 at the end of the path).
+    With θ' >= 0 hard, θ never decreases along a prediction, so θ in [θ0, θ1] is
+    imposed as θ <= θ1 at the last node only."""
     state_bounds: Box | None = None
     """Bounds on x used in the OCP (default: the plant's), e.g. tightened by a margin."""
     terminal_law: object | None = None

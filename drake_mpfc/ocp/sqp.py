@@ -14,8 +14,11 @@ raised above the QP multipliers (Nocedal & Wright, 18.3).
 Termination: at the linearisation point w_k with the QP multipliers lambda_k,
 the Lagrangian gradient is g - sum A_i^T lambda_i = -H d (the QP's stationarity);
 w_k is accepted when ||H d||_inf / max(1, ||g||_inf) <= tolerance, the step and
-the constraint violation are small. The returned solution is that point; its KKT
-residual is reported. A real-time iteration is the same code with one iteration.
+the constraint violation are small. After a full small step, the KKT conditions are
+first checked at the new point with the last QP's multipliers (stationarity of the
+Lagrangian, complementarity, feasibility); if they hold, the point is accepted
+without the QP whose step would vanish. The returned solution is that point; its
+KKT residual is reported. A real-time iteration is the same code with one iteration.
 """
 
 from __future__ import annotations
@@ -25,7 +28,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolutionResult, SolverOptions
+from pydrake.solvers import (
+    BoundingBoxConstraint,
+    ClarabelSolver,
+    LinearEqualityConstraint,
+    LorentzConeConstraint,
+    MathematicalProgram,
+    SolutionResult,
+    SolverOptions,
+)
 
 from .problem import OCP
 from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
@@ -91,9 +102,9 @@ class OCPSolution:
     iterations: int
     objective: float
     kkt_residual: float
-    """max(relative stationarity, constraint violation) at the returned point (the
-    stationarity always at the last linearisation point; after a full-step real-time
-    iteration also the objective and the violation)."""
+    """max(relative stationarity, complementarity, constraint violation) at the returned
+    point (the stationarity always at the last linearisation point; after a full-step
+    real-time iteration also the objective and the violation)."""
     stationarity: float
     constraint_violation: float
     step_norm: float
@@ -144,6 +155,9 @@ class SQPSolver:
         dq = w[self.n_s: self.n_s + self.n_q].reshape(N, nu)
         sigma = w[self.n_s + self.n_q:]
         self._ds, self._dq, self._sigma = ds, dq, sigma
+        # The current A (and b of a cone) of every constraint binding that is not a box,
+        # by id of the binding held here (for `_kkt_with`).
+        self._A = {}
 
         # Costs: one quadratic per node block (x_k, u_k) and one on x_N.
         m = nx + nu
@@ -173,7 +187,7 @@ class SQPSolver:
                                 shape=(N * nx, self.n_s + self.n_q))
         if not np.array_equal(pattern.data.astype(int) - 1, self._dyn_perm):
             raise AssertionError("continuity pattern has duplicate entries")
-        self._dyn_indices, self._dyn_indptr = pattern.indices.copy(), pattern.indptr.copy()
+        self._dyn_csc = pattern  # refilled in place each iteration (Drake copies it)
         self._dyn = prog.AddLinearEqualityConstraint(
             self._dyn_matrix(np.zeros((N, nx, nx)), np.zeros((N, nx, nu))),
             np.zeros(N * nx), w[: self.n_s + self.n_q])
@@ -193,7 +207,8 @@ class SQPSolver:
             self._soft_rows = prog.AddLinearConstraint(
                 A, np.full(2 * nb, -np.inf), np.full(2 * nb, np.inf),
                 np.concatenate([w[: self.n_s], sigma]))
-            prog.AddBoundingBoxConstraint(0.0, np.inf, sigma)
+            self._A[id(self._soft_rows)] = A
+            self._sigma_box = prog.AddBoundingBoxConstraint(0.0, np.inf, sigma)
             prog.AddLinearCost(np.full(nb, o.soft_penalty), 0.0, sigma)
         if self._hard.size:
             self._state_box = prog.AddBoundingBoxConstraint(
@@ -205,14 +220,16 @@ class SQPSolver:
             nodes = np.arange(N) if c.nodes is None else np.asarray(c.nodes)
             vars_ = np.concatenate([np.concatenate([ds[k], dq[k]]) for k in nodes])
             M = nodes.size * c.size
-            binding = prog.AddLinearConstraint(
-                sp.csc_matrix((M, nodes.size * m)), np.full(M, -np.inf), np.full(M, np.inf),
-                vars_)
+            A = sp.csc_matrix((M, nodes.size * m))
+            binding = prog.AddLinearConstraint(A, np.full(M, -np.inf), np.full(M, np.inf),
+                                               vars_)
+            self._A[id(binding)] = A
             self._node_constraints.append((c, nodes, binding))
         # Terminal sets on dx_N, elastic (Sl1QP): each row gets a slack e >= 0 with cost
         # rho_e * e, so a QP linearised far from the solution stays feasible; rho_e grows
         # while a slack is needed, and a point is accepted only if the set holds.
         self._terminal = []
+        elastic_boxes = []
         for ts in o.terminal_sets:
             if isinstance(ts, TerminalEquality):
                 e = prog.NewContinuousVariables(2 * ts.size, "e")
@@ -226,22 +243,45 @@ class SQPSolver:
                     np.concatenate([ds[N], e]))
             elif isinstance(ts, TerminalPolytope):
                 e = prog.NewContinuousVariables(ts.b.size, "e")
-                binding = prog.AddLinearConstraint(
-                    np.hstack([ts.A * self.Dx[None, :], -np.eye(ts.b.size)]),
-                    np.full(ts.b.size, -np.inf), ts.b, np.concatenate([ds[N], e]))
+                A = np.hstack([ts.A * self.Dx[None, :], -np.eye(ts.b.size)])
+                binding = prog.AddLinearConstraint(A, np.full(ts.b.size, -np.inf), ts.b,
+                                                   np.concatenate([ds[N], e]))
+                self._A[id(binding)] = A
             else:
                 raise TypeError(f"unknown terminal set {type(ts).__name__}")
-            prog.AddBoundingBoxConstraint(0.0, np.inf, e)
+            elastic_boxes.append(prog.AddBoundingBoxConstraint(0.0, np.inf, e))
             cost = prog.AddLinearCost(np.ones(e.size), 0.0, e)
             self._terminal.append((ts, binding, e, cost))
         # The elastic slacks follow w in the program's variables: one read of the solution.
         self._elastic = slice(nw, prog.num_vars())
+        # Every constraint binding, whether the merit's hard part weights it (the elastic
+        # and soft slacks' rows are priced by their costs), and its variables' indices.
+        rows = [(self._dyn, True), (self._init, False), (self._input_box, True)]
+        if self._soft_rows is not None:
+            rows += [(self._soft_rows, False), (self._sigma_box, False)]
+        if self._state_box is not None:
+            rows.append((self._state_box, True))
+        rows += [(b, True) for *_, b in self._node_constraints]
+        rows += [(b, True) for _, b, *_ in self._terminal]
+        rows += [(b, False) for b in elastic_boxes]
+        self._A[id(self._dyn)] = self._dyn_csc
+        self._A[id(self._init)] = np.eye(nx)
+        self._rows = []
+        for binding, hard in rows:
+            e = binding.evaluator()
+            kind = ("box" if isinstance(e, BoundingBoxConstraint) else
+                    "equality" if isinstance(e, LinearEqualityConstraint) else
+                    "cone" if isinstance(e, LorentzConeConstraint) else "linear")
+            self._rows.append((binding, kind, hard,
+                               prog.FindDecisionVariableIndices(binding.variables())))
+        if len(self._rows) != len(prog.GetAllConstraints()):
+            raise AssertionError("a constraint of the QP is missing from its rows")
 
     def _dyn_matrix(self, At, Bt):
-        N, nx = self.N, self.nx
-        data = np.concatenate([At.reshape(-1), Bt.reshape(-1), -np.ones(N * nx)])
-        return sp.csc_matrix((data[self._dyn_perm], self._dyn_indices, self._dyn_indptr),
-                             shape=(N * nx, self.n_s + self.n_q))
+        """The continuity rows [A_k B_k -I] in their fixed sparsity pattern."""
+        data = np.concatenate([At.reshape(-1), Bt.reshape(-1), -np.ones(self.N * self.nx)])
+        self._dyn_csc.data[:] = data[self._dyn_perm]
+        return self._dyn_csc
 
     # ------------------------------------------------------------------ evaluation
     def _stage(self, x, u, params, derivatives: bool):
@@ -304,6 +344,13 @@ class SQPSolver:
         return (J + mu * hard, J, hard, hard_max) if parts else J + mu * hard
 
     # ------------------------------------------------------------------ QP update
+    def _linearize(self, x0, s, q, params):
+        """Set the QP up at (s, q); the OCP there: (J + rho soft violation, soft violation,
+        hard violation, its largest entry), the line search's merit function in parts."""
+        Phi, J, terminal = self._update_qp(x0, s, q, params)
+        soft, hard, viol = self._violations(s, q, Phi, terminal)
+        return J + self.ocp.soft_penalty * soft, soft, hard, viol
+
     def _update_qp(self, x0, s, q, params):
         o, nx, nu = self.ocp, self.nx, self.nu
         Dx, Du = self.Dx, self.Du
@@ -343,15 +390,17 @@ class SQPSolver:
         for c, nodes, binding in self._node_constraints:
             val, cx, cu = c.fun(s[nodes], q[nodes])
             blocks = np.concatenate([cx * Dx[None, None, :], cu * Du[None, None, :]], axis=2)
+            A = self._A[id(binding)] = sp.block_diag([sp.csc_matrix(b) for b in blocks],
+                                                     format="csc")
             binding.evaluator().UpdateCoefficients(
-                sp.block_diag([sp.csc_matrix(b) for b in blocks], format="csc"),
-                (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
+                A, (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
         terminal = []  # the sets' violations at s[-1], for `_violations`
         for ts, binding, e, cost in self._terminal:
             cost.evaluator().UpdateCoefficients(np.full(e.size, self._rho_e), 0.0)
             if isinstance(ts, TerminalEquality):
                 gv, G = ts.fun(s[-1])
-                A = np.hstack([G * Dx[None, :], np.eye(ts.size), -np.eye(ts.size)])
+                A = self._A[id(binding)] = np.hstack([G * Dx[None, :], np.eye(ts.size),
+                                                      -np.eye(ts.size)])
                 binding.evaluator().UpdateCoefficients(A, -np.asarray(gv))
                 terminal.append(np.abs(np.asarray(gv, dtype=float)).reshape(-1))
             elif isinstance(ts, TerminalEllipsoid):
@@ -360,7 +409,8 @@ class SQPSolver:
                 Aq[0, nx] = 1.0
                 Aq[1:, :nx] = ts.L @ R * Dx[None, :]
                 Lr = ts.L @ r
-                binding.evaluator().UpdateCoefficients(Aq, np.r_[ts.radius, Lr])
+                self._A[id(binding)] = Aq, np.r_[ts.radius, Lr]
+                binding.evaluator().UpdateCoefficients(*self._A[id(binding)])
                 terminal.append(np.atleast_1d(max(float(np.linalg.norm(Lr)) - ts.radius, 0.0)))
             else:
                 binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
@@ -407,14 +457,46 @@ class SQPSolver:
                     lambda xp, up: c.fun(xp, up)[1:], x[nodes], u[nodes], nu, D)
         return H
 
-    def _dual_bound(self, result):
+    def _dual_bound(self, duals):
         """Largest multiplier of the QP's hard constraints (for the merit's mu)."""
-        bindings = [self._dyn, self._input_box] + [b for _, _, b in self._node_constraints]
-        bindings += [b for _, b, _, _ in self._terminal]
-        if self._state_box is not None:
-            bindings.append(self._state_box)
-        return max((float(np.max(np.abs(result.GetDualSolution(b)), initial=0.0))
-                    for b in bindings), default=0.0)
+        return max((float(np.max(np.abs(lam), initial=0.0))
+                    for (_, _, hard, _), lam in zip(self._rows, duals) if hard), default=0.0)
+
+    def _duals(self, result) -> list:
+        """The QP's multipliers, one array per entry of ``self._rows``."""
+        return [result.GetDualSolution(binding) for binding, *_ in self._rows]
+
+    def _kkt_with(self, duals) -> tuple[float, float]:
+        """(stationarity, complementarity) of the OCP at the current linearisation point
+        with the multipliers ``duals`` of an earlier QP; both relative to
+        max(1, ||grad J||_inf) like the QP-based measure.
+
+        Stationarity: ||grad J - sum_i A_i^T lambda_i||_inf over w (the gradient of the
+        current QP's Lagrangian at d = 0, Drake's convention L = J - lambda^T (A w + b)).
+        Complementarity: sum_i |lambda_i| times the distance of row i (0 at d = 0) to the
+        bound its multiplier's sign says is active; lambda^T b for the cone.
+        """
+        gs, gN = self._gradient
+        nx, n_s, n_q = self.nx, self.n_s, self.n_q
+        grad = np.zeros(self.prog.num_vars())
+        grad[: n_s - nx] = gs[:, :nx].reshape(-1)
+        grad[n_s - nx: n_s] = gN
+        grad[n_s: n_s + n_q] = gs[:, nx:].reshape(-1)
+        grad[n_s + n_q: self.w.size] = self.ocp.soft_penalty
+        comp = 0.0
+        for (binding, kind, _, idx), lam in zip(self._rows, duals):
+            if kind == "cone":  # A w + b in K, lambda in the dual cone
+                A, b = self._A[id(binding)]
+                grad[idx] -= A.T @ lam
+                comp += abs(float(lam @ b))
+                continue
+            grad[idx] -= lam if kind == "box" else self._A[id(binding)].T @ lam
+            if kind != "equality":  # Drake: lambda > 0 at the lower bound, < 0 at the upper
+                e = binding.evaluator()
+                pos, neg = lam > 0, lam < 0
+                comp -= float(lam[pos] @ e.lower_bound()[pos] + lam[neg] @ e.upper_bound()[neg])
+        gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gN).max(initial=0.0), 1.0)
+        return float(np.abs(grad[: self.w.size]).max(initial=0.0)) / gnorm, abs(comp) / gnorm
 
     def stationarity_from_duals(self, result) -> np.ndarray:
         """grad J - sum_i A_i^T lambda_i of the last QP at its linearisation point.
@@ -423,7 +505,7 @@ class SQPSolver:
         equals -H d (used by the tests to check the reported KKT residual).
         """
         prog = self.prog
-        grad = np.zeros(self.w.size)
+        grad = np.zeros(prog.num_vars())
         for cost in prog.GetAllCosts():
             idx = prog.FindDecisionVariableIndices(cost.variables())
             e = cost.evaluator()
@@ -432,10 +514,10 @@ class SQPSolver:
             idx = prog.FindDecisionVariableIndices(c.variables())
             e = c.evaluator()
             lam = result.GetDualSolution(c)
-            if hasattr(e, "A_dense"):
-                A = e.A_dense()
-            elif hasattr(e, "GetDenseA"):
+            if hasattr(e, "GetDenseA"):
                 A = e.GetDenseA()
+            elif hasattr(e, "A"):  # a cone A w + b; its dual lies in the dual cone
+                A = e.A().toarray()
             else:
                 A = np.eye(len(idx))
             grad[idx] -= A.T @ lam
@@ -472,6 +554,7 @@ class SQPSolver:
         qp_time, qp_iters, mu = 0.0, 0, 0.0
         status, success = "max_iterations", False
         stat = viol = step = np.inf
+        comp = 0.0
         objective = np.nan
         self._rho_e = opts.elastic_penalty
         filter_ = []  # (violation, objective) pairs the iterates must improve on
@@ -482,9 +565,23 @@ class SQPSolver:
         result = None
         it = 0
         at_trial = None  # (J + rho soft, largest violation) at the current (s, q)
+        full_step, duals = False, None  # whether the last iteration took its whole small
+        # QP step, and that QP's multipliers
+        point = None  # (J + rho soft, soft, hard, largest violation) where the QP is set up
         for it in range(1, iters + 1):
-            Phi, objective, terminal = self._update_qp(x0, s, q, params)
+            if point is None:
+                point = self._linearize(x0, s, q, params)
+            objective, soft, hard, viol = point
             at_trial = None
+            if full_step:
+                # The KKT conditions at the new point with the last QP's multipliers: when
+                # they hold, the QP here (whose step would vanish) need not be solved.
+                stat_k, comp_k = self._kkt_with(duals)
+                if max(stat_k, comp_k) <= opts.tolerance and viol <= opts.constraint_tolerance:
+                    stat, comp = stat_k, comp_k
+                    status, success = "converged", True
+                    it -= 1  # QPs solved
+                    break
             t0 = time.perf_counter()
             result = self._solver.Solve(self.prog, None, self._solver_options)
             qp_time += time.perf_counter() - t0
@@ -499,8 +596,9 @@ class SQPSolver:
                 break
             solution = result.get_x_val()
             d = solution[: self.w.size]
+            duals = self._duals(result)
             if opts.hessian == "exact":  # the next iteration's constraint curvature
-                self._lam_dyn = result.GetDualSolution(self._dyn).reshape(N, nx)
+                self._lam_dyn = duals[0].reshape(N, nx)
                 self._lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)
                                    for c, nodes, b in self._node_constraints]
             dss = d[: self.n_s].reshape(N + 1, nx)
@@ -512,9 +610,7 @@ class SQPSolver:
                      np.abs(HNs @ dss[-1]).max(initial=0.0))
             gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gNs).max(initial=0.0), 1.0)
             stat = float(Hd) / gnorm
-            soft, hard, viol = self._violations(s, q, Phi, terminal)
             step = float(np.abs(d[: self.n_s + self.n_q]).max(initial=0.0))
-            objective += o.soft_penalty * soft
             elastic = float(np.sum(solution[self._elastic]))
             if stat <= opts.tolerance and step <= opts.step_tolerance:
                 if viol <= opts.constraint_tolerance:
@@ -526,13 +622,15 @@ class SQPSolver:
                 # Stationary but infeasible: a full step at a higher elastic weight.
                 self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
                 s, q = s + dss * self.Dx, q + dqs * self.Du
+                point, full_step = None, False
                 continue
             if elastic > opts.constraint_tolerance:
                 self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
             ds, dq = dss * self.Dx, dqs * self.Du
             alpha = 1.0
+            point = None
             if line_search:
-                mu = max(mu, 1.5 * self._dual_bound(result) + 1e-8)
+                mu = max(mu, 1.5 * self._dual_bound(duals) + 1e-8)
                 phi0 = objective + mu * hard
                 sig = d[self.n_s + self.n_q:]
                 grad_dir = float(np.sum(gs * z) + gNs @ dss[-1])
@@ -541,8 +639,13 @@ class SQPSolver:
                 dphi = min(dphi, 0.0)
                 noise = 1e-13 * max(1.0, abs(phi0))  # merit changes below rounding
                 while True:
-                    trial, J_t, h_t, vmax_t = self._merit(s + alpha * ds, q + alpha * dq,
-                                                          params, mu, parts=True)
+                    if alpha == 1.0:  # the full step: the next QP set up there, kept if taken
+                        trial_point = self._linearize(x0, s + ds, q + dq, params)
+                        J_t, _, h_t, vmax_t = trial_point
+                        trial = J_t + mu * h_t
+                    else:
+                        trial, J_t, h_t, vmax_t = self._merit(s + alpha * ds, q + alpha * dq,
+                                                              params, mu, parts=True)
                     if trial <= phi0 + opts.armijo * alpha * dphi + noise or (
                             alpha <= opts.min_step_length):
                         break
@@ -555,9 +658,12 @@ class SQPSolver:
                             filter_.append((hard, objective))
                         break
                     alpha *= opts.backtrack
+                if alpha == 1.0:
+                    point = trial_point
             history.append({"objective": objective, "stationarity": stat, "violation": viol,
                             "step": step, "alpha": alpha, "mu": mu, "rho_e": self._rho_e})
             s, q = s + alpha * ds, q + alpha * dq
+            full_step = alpha == 1.0 and step <= opts.step_tolerance
             if line_search:
                 at_trial = (J_t, vmax_t)
             if line_search and alpha <= opts.min_step_length:
@@ -582,11 +688,12 @@ class SQPSolver:
                 objective, viol = self._merit(s, q, params, 0.0, parts=True)[1::2]
         multipliers = {}
         if result is not None and result.is_success():
-            multipliers["dynamics"] = result.GetDualSolution(self._dyn).reshape(N, nx)
+            multipliers["dynamics"] = duals[0].reshape(N, nx)
         self._last_result = result
+        q = o.input_bounds.clip(q)  # the QP's steps keep the box up to rounding (1e-15)
         return OCPSolution(
             x=s, u=q, success=success, status=status, iterations=it, objective=float(objective),
-            kkt_residual=float(max(stat, viol)), stationarity=float(stat),
+            kkt_residual=float(max(stat, comp, viol)), stationarity=float(stat),
             constraint_violation=float(viol), step_norm=float(step),
             solve_time=time.perf_counter() - t_start, qp_time=qp_time, qp_iterations=qp_iters,
             multipliers=multipliers, history=history)

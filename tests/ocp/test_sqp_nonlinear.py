@@ -124,3 +124,31 @@ def test_real_time_iteration_takes_the_full_step_of_its_linearisation_point():
     assert searched.objective == pytest.approx(at_returned.history[0]["objective"], rel=1e-12)
     if searched.history[0]["alpha"] == 1.0:  # the same QP, so the same full step
         np.testing.assert_allclose(searched.x, full.x, rtol=1e-12, atol=1e-12)
+
+
+def test_convergence_certified_with_the_last_multipliers():
+    """After a full small step the SQP checks the KKT conditions at the new point with
+    the last QP's multipliers and, when they hold, returns it without another QP. The
+    certificate is recomputed here from the program itself (every cost's gradient and
+    every constraint's A^T lambda, `stationarity_from_duals`) at the returned point."""
+    ocp = make_ocp()
+    x0 = np.array([0.0, 0.0])
+    u_guess = np.full((ocp.intervals, 1), 0.3)
+    tol = 1e-8
+    solver = SQPSolver(ocp, SQPOptions(max_iterations=200, tolerance=tol))
+    sol = solver.solve(x0, u_guess=u_guess)
+    assert sol.success, sol.status
+    # every QP solved was a step: the last one led to the returned point
+    assert len(sol.history) == sol.iterations and sol.history[-1]["alpha"] == 1.0
+    solver._update_qp(x0, sol.x, sol.u, None)  # the QP data at the returned point
+    grad = solver.stationarity_from_duals(solver._last_result)[: solver.w.size]
+    gs, gN = solver._gradient
+    gnorm = max(np.abs(gs).max(), np.abs(gN).max(), 1.0)
+    assert np.abs(grad).max() / gnorm == pytest.approx(sol.stationarity, rel=1e-6, abs=1e-14)
+    assert sol.stationarity <= tol and sol.kkt_residual <= tol
+    # and the point is the optimum: Ipopt's objective (to its bound relaxation of 1e-8,
+    # as in test_sqp_reaches_ipopt_optimum), and one more QP barely moves it
+    J_ref, _ = ipopt_solution(ocp, x0, u_guess)
+    assert abs(sol.objective - J_ref) <= 1e-6 * abs(J_ref)
+    again = SQPSolver(ocp).solve(x0, sol.x, sol.u, max_iterations=1)
+    assert again.step_norm <= 1e-4

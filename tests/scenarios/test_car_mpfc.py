@@ -43,7 +43,9 @@ def check_theorem_5_1(h, logs, metrics, end_tolerance=2e-3):
     # forward motion: θ' = -λθ + v > 0 for θ < 0, θ -> 0
     theta_dot = 1e-3 * -th + logs["v"][:, 0]
     assert np.all(theta_dot[th < -1e-9] > 0)
-    assert -end_tolerance < th[-1] <= 1e-9
+    # θ <= 0 to the SQP's constraint tolerance (1e-7): a prediction accepted with a
+    # dynamics defect of that size and v > 0 held for δ can carry θ a few 1e-8 past 0
+    assert -end_tolerance < th[-1] <= 1e-7
     # the car stops at p(0)
     speed = np.linalg.norm(path.derivatives(0.0, 1)[1, :2])  # |p'(0)| ~ 3
     assert np.linalg.norm(logs["x"][-1, :2] - path(0.0)[:2]) < 1.1 * speed * end_tolerance

@@ -705,4 +705,4 @@ def _project_psd(H, floor: float = 0.0):
     lam, V = np.linalg.eigh(H)
     if lam.min(initial=0.0) >= floor:
         return H
-    return np.einsum("...ij,...j,...kj->...ik", V, np.maximum(lam, floor), V)
+    return (V * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(V, -1, -2)

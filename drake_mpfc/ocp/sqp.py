@@ -570,6 +570,7 @@ class SQPSolver:
         result = None
         it = 0
         at_trial = None  # (J + rho soft, largest violation) at the current (s, q)
+        last_alpha = 1.0
         full_step, duals = False, None  # whether the last iteration took its whole small
         # QP step, and that QP's multipliers
         point = None  # (J + rho soft, soft, hard, largest violation) where the QP is set up
@@ -646,8 +647,11 @@ class SQPSolver:
                         + mu * (elastic - hard))
                 dphi = min(dphi, 0.0)
                 noise = 1e-13 * max(1.0, abs(phi0))  # merit changes below rounding
+                trial_point = None
                 while True:
-                    if alpha == 1.0:  # the full step: the next QP set up there, kept if taken
+                    # The full step, after a full step: the next QP set up there, kept if
+                    # taken (where steps were cut, a trial costs only the merit function).
+                    if alpha == 1.0 and last_alpha == 1.0:
                         trial_point = self._linearize(x0, s + ds, q + dq, params)
                         J_t, _, h_t, vmax_t = trial_point
                         trial = J_t + mu * h_t
@@ -666,8 +670,9 @@ class SQPSolver:
                             filter_.append((hard, objective))
                         break
                     alpha *= opts.backtrack
-                if alpha == 1.0:
+                if alpha == 1.0 and trial_point is not None:
                     point = trial_point
+                last_alpha = alpha
             history.append({"objective": objective, "stationarity": stat, "violation": viol,
                             "step": step, "alpha": alpha, "mu": mu, "rho_e": self._rho_e})
             s, q = s + alpha * ds, q + alpha * dq

@@ -260,7 +260,8 @@ class SQPSolver:
         # The elastic slacks follow w in the program's variables: one read of the solution.
         self._elastic = slice(nw, prog.num_vars())
         # Every constraint binding, whether the merit's hard part weights it (the elastic
-        # and soft slacks' rows are priced by their costs), and its variables' indices.
+        # and soft slacks' rows are priced by their costs), and its variables' indices;
+        # the continuity rows first (their multipliers are duals[0]).
         rows = [(self._dyn, True), (self._init, False), (self._input_box, True)]
         if self._soft_rows is not None:
             rows += [(self._soft_rows, False), (self._sigma_box, False)]
@@ -555,6 +556,9 @@ class SQPSolver:
             params = np.asarray(params, dtype=float).reshape(N, o.n_params)
         iters = max_iterations or opts.max_iterations
         line_search = opts.line_search and not (iters == 1 and opts.real_time_full_step)
+        # Multipliers serve what follows a step: the line search, the KKT check, the exact
+        # Hessian; a real-time iteration needs none of them.
+        read_duals = line_search or iters > 1 or opts.hessian == "exact"
         t_start = time.perf_counter()
         qp_time, qp_iters, mu = 0.0, 0, 0.0
         status, success = "max_iterations", False
@@ -602,10 +606,7 @@ class SQPSolver:
                 break
             solution = result.get_x_val()
             d = solution[: self.w.size]
-            # Multipliers for what follows a step: the line search, the KKT check, the
-            # exact Hessian (a real-time iteration needs none of them).
-            needed = line_search or iters > 1 or opts.hessian == "exact"
-            duals = self._duals(result) if needed else None
+            duals = self._duals(result) if read_duals else None
             if opts.hessian == "exact":  # the next iteration's constraint curvature
                 self._lam_dyn = duals[0].reshape(N, nx)
                 self._lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)

@@ -103,8 +103,8 @@ def problem(config: Config) -> MPFCProblem:
         terminal_law=region.terminal_control,  # (F.3)/(F.6), the fallback of last resort
         state_bounds=Box(model.state_bounds.lower + config.speed_margin * _speeds,
                          model.state_bounds.upper - config.speed_margin * _speeds),
-        # |q'| <= 1.5π - margin hard at the nodes: the torques change q' by >= 0.045 rad/s
-        # within one δ, more than the plant's overshoot between samples (< 1e-2 rad/s).
+        # |q'| <= 1.5π - margin hard at the nodes: within one δ the torques undo more than
+        # the plant's overshoot between samples (tests/scenarios/test_robot_mpfc.py).
         hard_state_bounds=True,
         hard_path_state_bounds=True)  # θ' >= 0 exactly; feasible on the grid fixed in time
 

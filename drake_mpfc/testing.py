@@ -24,7 +24,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 from scipy.integrate import solve_ivp
 
-from drake_mpfc.plants.base import Box, broadcast_pair
+from drake_mpfc.bounds import Box, broadcast_pair
 
 
 def central_differences(fun, w, rel: float = 1e-6) -> np.ndarray:

@@ -25,27 +25,7 @@ import numpy as np
 import scipy.linalg
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_mpfc.plants.base import Box, check_vector
-
-
-def _as_last_axis(w, n: int, name: str) -> np.ndarray:
-    """w as a float array whose last axis has n entries (a scalar counts as (1,))."""
-    w = np.asarray(w, dtype=float)
-    if w.ndim == 0:
-        w = w.reshape(1)
-    if w.shape[-1] != n:
-        raise ValueError(f"{name} must have {n} entries along its last axis, got shape {w.shape}")
-    return w
-
-
-def _finite_scalar(value, name: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a real number, got {value!r}") from None
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-    return value
+from drake_mpfc.bounds import Box, check_last_axis, check_scalar, check_vector
 
 
 class TimingLaw:
@@ -77,7 +57,7 @@ class TimingLaw:
 
     def theta(self, z) -> np.ndarray:
         """The path parameter θ = C z = z1 (4.12b), shape (...)."""
-        return _as_last_axis(z, self.nz, "z")[..., 0]
+        return check_last_axis(z, self.nz, "z", scalar=True)[..., 0]
 
     def check_state(self, z, name: str = "z") -> np.ndarray:
         """Return z as a finite float vector of size nz, or raise a clear ValueError."""
@@ -94,8 +74,8 @@ class TimingLaw:
         adds θ' >= 0. For the first-order law θ is the only state and forward motion
         is a property of g instead (see `FirstOrderTimingLaw.check_forward_motion`).
         """
-        theta0 = _finite_scalar(theta0, "theta0")
-        theta1 = _finite_scalar(theta1, "theta1")
+        theta0 = check_scalar(theta0, "theta0")
+        theta1 = check_scalar(theta1, "theta1")
         if theta0 > theta1:
             raise ValueError(f"path domain inverted: theta0={theta0} > theta1={theta1}")
         lower = np.full(self.nz, -np.inf)
@@ -144,8 +124,8 @@ class LinearTimingLaw(TimingLaw):
         return self._C
 
     def f(self, z, v) -> np.ndarray:
-        z = _as_last_axis(z, self.nz, "z")
-        v = _as_last_axis(v, 1, "v")
+        z = check_last_axis(z, self.nz, "z", scalar=True)
+        v = check_last_axis(v, 1, "v", scalar=True)
         return z @ self._A.T + v @ self._B.T
 
     def jacobians(self, z, v) -> tuple[np.ndarray, np.ndarray]:
@@ -157,8 +137,8 @@ class LinearTimingLaw(TimingLaw):
 
     def linearize(self, z, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f, A, B) broadcast over the leading axes of z and v."""
-        z = _as_last_axis(z, self.nz, "z")
-        v = _as_last_axis(v, 1, "v")
+        z = check_last_axis(z, self.nz, "z", scalar=True)
+        v = check_last_axis(v, 1, "v", scalar=True)
         f = z @ self._A.T + v @ self._B.T
         lead = f.shape[:-1]
         A = np.broadcast_to(self._A, lead + self._A.shape).copy()
@@ -167,7 +147,7 @@ class LinearTimingLaw(TimingLaw):
 
     def discretize(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact zero-order-hold discretisation z+ = Ad z + Bd v over a step h > 0."""
-        h = _finite_scalar(h, "h")
+        h = check_scalar(h, "h")
         if h <= 0.0:
             raise ValueError(f"step h must be positive, got {h}")
         n = self.nz
@@ -188,7 +168,7 @@ class FirstOrderTimingLaw(LinearTimingLaw):
     """
 
     def __init__(self, lam: float = 1e-3):
-        lam = _finite_scalar(lam, "lam")
+        lam = check_scalar(lam, "lam")
         super().__init__([[-lam]], [[1.0]], state_names=("theta",))
         self.lam = lam
 
@@ -207,9 +187,9 @@ class FirstOrderTimingLaw(LinearTimingLaw):
         positive and g(θ1, v) non-negative (θ1 itself is excluded, so g(θ1) = 0 is
         allowed: the end point p(0) may be an equilibrium).
         """
-        theta0 = _finite_scalar(theta0, "theta0")
-        theta1 = _finite_scalar(theta1, "theta1")
-        v = _finite_scalar(v, "v")
+        theta0 = check_scalar(theta0, "theta0")
+        theta1 = check_scalar(theta1, "theta1")
+        v = check_scalar(v, "v")
         if theta0 >= theta1:
             raise ValueError(f"need theta0 < theta1, got theta0={theta0}, theta1={theta1}")
         g0 = float(self.g(theta0, v))

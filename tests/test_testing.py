@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from drake_mpfc.plants.base import Box, PlantModel
+from drake_mpfc.bounds import Box
+from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.plants.ship import Ship, ShipModel, ShipParameters
 from drake_mpfc.testing import (
     assert_jacobian_close,

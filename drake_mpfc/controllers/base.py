@@ -20,6 +20,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from drake_mpfc.bounds import check_vector
 from drake_mpfc.ocp.sqp import OCPSolution
 
 from .status import SolverStatus
@@ -185,8 +186,8 @@ class SampledDataController(LeafSystem):
         Raises ValueError for malformed measurements; a numerical failure is
         returned as a fallback decision with ``status.fallback`` set.
         """
-        x = self._check(x, self.nx, "estimated_state")
-        z = self._check(z, self.nz, "path_state") if self.nz else np.zeros(0)
+        x = check_vector(x, self.nx, "estimated_state")
+        z = check_vector(z, self.nz, "path_state") if self.nz else np.zeros(0)
         start = time.perf_counter()
         try:
             decision = self._solve(float(t), x, z, previous)
@@ -220,15 +221,6 @@ class SampledDataController(LeafSystem):
         return Decision(t=t, u=w[: self.nu], v=w[self.nu:],
                         x_pred=np.tile(np.r_[x, z], (N + 1, 1)), u_pred=np.tile(w, (N, 1)),
                         step=step, status=status, memory={**memory, "solved_at": -np.inf})
-
-    @staticmethod
-    def _check(w, n, name):
-        w = np.asarray(w, dtype=float).reshape(-1)
-        if w.size != n:
-            raise ValueError(f"{name} must have {n} entries, got {w.size}")
-        if not np.all(np.isfinite(w)):
-            raise ValueError(f"{name} must be finite, got {w.tolist()}")
-        return w
 
     # the system face -----------------------------------------------------------
     def _on_sample(self, context, state):

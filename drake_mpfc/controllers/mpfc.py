@@ -22,12 +22,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost, check_psd
+from drake_mpfc.bounds import Box, check_psd
+from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 from drake_mpfc.ocp.shooting import linearize, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 from drake_mpfc.paths import Path
-from drake_mpfc.plants.base import Box, PlantModel
+from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.timing import FirstOrderTimingLaw, IntegratorChainTimingLaw, TimingLaw
 
 from .base import Decision, SampledDataController, usable

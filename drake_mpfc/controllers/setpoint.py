@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost, check_psd
+from drake_mpfc.bounds import check_psd
+from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 

@@ -33,11 +33,12 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from drake_mpfc.bounds import Box, check_psd
 from drake_mpfc.design.penalties import quadratic_tracking_end_penalty
-from drake_mpfc.ocp.problem import OCP, ResidualCost, check_psd
+from drake_mpfc.ocp.problem import OCP, ResidualCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
-from drake_mpfc.plants.base import Box, PlantModel
+from drake_mpfc.plants.base import PlantModel
 
 from .base import Decision, SampledDataController, usable
 from .status import SolverStatus

@@ -28,11 +28,12 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.jets import Jet
 from drake_mpfc.ocp.problem import OCP, NodeConstraint, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEquality
 from drake_mpfc.ocp.sqp import OCPSolution, SQPOptions, SQPSolver
-from drake_mpfc.plants.base import Box, PlantModel
+from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.plants.car import CarModel
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel
 from drake_mpfc.plants.van_de_vusse import VanDeVusseModel

@@ -23,6 +23,7 @@ from numbers import Integral
 
 import numpy as np
 
+from drake_mpfc.bounds import check_psd, check_symmetric
 from drake_mpfc.ocp.problem import TerminalCost
 from drake_mpfc.paths import Path, car_path
 from drake_mpfc.timing import FirstOrderTimingLaw, LinearTimingLaw, TimingLaw
@@ -201,19 +202,6 @@ def admissible_eta(stage_cost, unit_rate, theta=None, atol: float | None = None)
     return EtaRange(lower, upper, theta_lower)
 
 
-def _weight_matrix(W, n: int, name: str, definite: bool) -> np.ndarray:
-    W = np.asarray(W, dtype=float)
-    W = np.diag(W) if W.ndim == 1 else W
-    if W.shape != (n, n) or not np.all(np.isfinite(W)) or not np.allclose(W, W.T):
-        raise ValueError(f"{name} must be a finite symmetric {n}x{n} matrix (or {n} "
-                         f"diagonal entries), got shape {W.shape}")
-    lam = np.linalg.eigvalsh(W)
-    if (definite and lam.min() <= 0) or lam.min() < -1e-12 * max(1.0, lam.max()):
-        kind = "positive definite" if definite else "positive semidefinite"
-        raise ValueError(f"{name} must be {kind}, smallest eigenvalue {lam.min():.3g}")
-    return W
-
-
 def path_following_stage_cost(path: Path, Q_hat, R, u_offset):
     """F(x, θ, u, v) = ||(x - p(θ), θ)||²_Q^ + ||(u - ũ, v)||²_R of (5.11), u shifted by ũ.
 
@@ -223,8 +211,8 @@ def path_following_stage_cost(path: Path, Q_hat, R, u_offset):
     """
     n = path.dim
     u_offset = np.asarray(u_offset, dtype=float).reshape(-1)
-    Qh = _weight_matrix(Q_hat, n + 1, "Q_hat", definite=True)
-    Rm = _weight_matrix(R, u_offset.size + 1, "R", definite=False)
+    Qh = check_symmetric(Q_hat, "Q_hat", n + 1, definite=True, diagonal=True)
+    Rm = check_psd(R, "R", u_offset.size + 1)
 
     def F(x, theta, u, v):
         th = np.asarray(theta, dtype=float)
@@ -416,16 +404,6 @@ def car_fig_5_4_data(penalties=None, theta_grid=None, Q_hat=CAR_Q_HAT, R=CAR_R,
 
 # -- Tracking NMPC, Section 3.5.4 -------------------------------------------------------------
 
-def _spd_stack(P, n: int | None, name: str) -> np.ndarray:
-    P = np.asarray(P, dtype=float)
-    if P.ndim < 2 or P.shape[-1] != P.shape[-2] or (n is not None and P.shape[-1] != n):
-        raise ValueError(f"{name} must be square matrices, got shape {P.shape}")
-    if not np.all(np.isfinite(P)) or not np.allclose(P, np.swapaxes(P, -1, -2),
-                                                     atol=1e-10 * (1 + np.abs(P).max())):
-        raise ValueError(f"{name} must be finite and symmetric")
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
-
-
 class LevelSetEndPenalty:
     """The time-dependent end penalty E(t) of (3.45) on a grid 0 = t_0 < ... < t_M = T.
 
@@ -443,7 +421,7 @@ class LevelSetEndPenalty:
         t = np.asarray(times, dtype=float).reshape(-1)
         if t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
             raise ValueError("times must be finite, strictly increasing, >= 2 points")
-        P = _spd_stack(P, None, "P")
+        P = check_symmetric(P, "P")
         n, m = P.shape[-1], t.size
         K = np.asarray(K, dtype=float)
         pi = np.asarray(pi_tilde, dtype=float).reshape(-1)
@@ -452,9 +430,9 @@ class LevelSetEndPenalty:
                              f"{K.shape}")
         if pi.shape != (m,) or not np.all(np.isfinite(pi)) or np.any(pi <= 0):
             raise ValueError(f"pi_tilde must be {m} positive finite numbers")
-        Q_F = _weight_matrix(Q_F, n, "Q_F", definite=True)
-        R_F = _weight_matrix(R_F, K.shape[1], "R_F", definite=True)
-        Q_tilde = _weight_matrix(Q_tilde, n, "Q_tilde", definite=True)
+        Q_F = check_symmetric(Q_F, "Q_F", n, definite=True, diagonal=True)
+        R_F = check_symmetric(R_F, "R_F", K.shape[1], definite=True, diagonal=True)
+        Q_tilde = check_symmetric(Q_tilde, "Q_tilde", n, definite=True, diagonal=True)
         alpha_hat = float(alpha_hat)
         if not (np.isfinite(alpha_hat) and alpha_hat >= 0):
             raise ValueError(f"alpha_hat must be >= 0 and finite, got {alpha_hat}")
@@ -512,7 +490,7 @@ def quadratic_tracking_end_penalty(P, eta: float, x_ref=None) -> TerminalCost:
     ``P`` is P(t_k + T_p) from the RDE (3.21) (symmetric, P + I > 0), η >= 0, ``x_ref`` is
     x_r(t_k + T_p) (default 0: x is the tracking error itself).
     """
-    P = _spd_stack(P, None, "P")
+    P = check_symmetric(P, "P")
     if P.ndim != 2:
         raise ValueError(f"P must be one n x n matrix, got shape {P.shape}")
     n = P.shape[0]

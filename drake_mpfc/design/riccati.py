@@ -23,6 +23,7 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicHermiteSpline
 from scipy.linalg import solve_continuous_are
 
+from drake_mpfc.bounds import check_spd
 from drake_mpfc.design.reference import Reference, cstr_reference
 
 __all__ = ["RiccatiDesign", "design_riccati", "cstr_riccati", "weight_matrix_Q", "riccati_rhs",
@@ -32,18 +33,6 @@ CSTR_Q_F = np.array([[60.7, -6.5], [-6.5, 2.5]])
 """Stage-cost weight Q_F of Section 3.5.5, also Q~ of (3.29)."""
 CSTR_R_F = np.array([[1e-3]])
 """Stage-cost weight R_F of Section 3.5.5, also R of (3.21)."""
-
-
-def _spd(M, n: int, name: str) -> np.ndarray:
-    M = np.atleast_2d(np.asarray(M, dtype=float))
-    if M.shape != (n, n):
-        raise ValueError(f"{name} must have shape ({n}, {n}), got {M.shape}")
-    if not np.all(np.isfinite(M)) or not np.allclose(M, M.T, rtol=1e-12, atol=0.0):
-        raise ValueError(f"{name} must be finite and symmetric")
-    if np.linalg.eigvalsh(M)[0] <= 0:
-        raise ValueError(f"{name} must be positive definite, eigenvalues "
-                         f"{np.linalg.eigvalsh(M).tolist()}")
-    return 0.5 * (M + M.T)
 
 
 def time_grid(T: float, dt: float) -> np.ndarray:
@@ -170,8 +159,8 @@ def design_riccati(reference: Reference, Q_tilde, R, dt: float = 1e-3,
     """
     model = reference.model
     nx, nu = model.nx, model.nu
-    Q_tilde = _spd(Q_tilde, nx, "Q_tilde")
-    R = _spd(R, nu, "R")
+    Q_tilde = check_spd(Q_tilde, "Q_tilde", nx)
+    R = check_spd(R, "R", nu)
     R_inv = np.linalg.inv(R)
     t = time_grid(reference.T, dt)
     A, B = reference.jacobians(t)

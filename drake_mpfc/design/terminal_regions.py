@@ -51,6 +51,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
+from drake_mpfc.bounds import check_last_axis, check_spd
 from drake_mpfc.paths import Path
 
 __all__ = [
@@ -89,8 +90,8 @@ def transversal_lqr(n: int, Q=None, R=None) -> tuple[np.ndarray, np.ndarray]:
     n = int(n)
     if n < 1:
         raise ValueError(f"the number of joints must be >= 1, got {n}")
-    Q = np.eye(2 * n) if Q is None else _spd(Q, 2 * n, "Q_xi")
-    R = np.eye(n) if R is None else _spd(R, n, "R_xi")
+    Q = np.eye(2 * n) if Q is None else check_spd(Q, "Q_xi", 2 * n)
+    R = np.eye(n) if R is None else check_spd(R, "R_xi", n)
     A, B = transversal_chain(n)
     P = solve_continuous_are(A, B, Q, R)
     P = 0.5 * (P + P.T)
@@ -151,13 +152,13 @@ class PathParameterRegion:
 
     def virtual_control(self, z) -> np.ndarray:
         """v_E = K_η η (F.3), shape (..., 1)."""
-        z = _last_axis(z, 2, "z")
+        z = check_last_axis(z, 2, "z")
         eta = z - np.array([self.theta_end, 0.0])
         return (eta @ self.K_eta)[..., None]
 
     def contains(self, z, tol: float = 1e-9) -> np.ndarray:
         """Whether A z <= b + tol (1 + |b|), vectorised over leading axes."""
-        z = _last_axis(z, 2, "z")
+        z = check_last_axis(z, 2, "z")
         return np.all(z @ self.A.T <= self.b + tol * (1.0 + np.abs(self.b)), axis=-1)
 
 
@@ -310,7 +311,7 @@ def level_set_radius(P_xi, bounds: RobotBounds) -> float:
     max ||ξ|| on the ellipsoid is c / sqrt(λmin(P_ξ)) and max ||ξ2|| is
     c sqrt(λmax([P_ξ^-1]_22)); c is the smaller of the two limits.
     """
-    P = _spd(P_xi, np.shape(P_xi)[0], "P_xi")
+    P = check_spd(P_xi, "P_xi", np.shape(P_xi)[0])
     n = P.shape[0] // 2
     if P.shape[0] != 2 * n:
         raise ValueError(f"P_xi must be (2n, 2n), got {P.shape}")
@@ -378,8 +379,8 @@ class TerminalRegion:
 
     def _split(self, x, z):
         n = self.K_xi.shape[0]
-        x = _last_axis(x, 2 * n, "x")
-        z = _last_axis(z, 2, "z")
+        x = check_last_axis(x, 2 * n, "x")
+        z = check_last_axis(z, 2, "z")
         lead = np.broadcast_shapes(x.shape[:-1], z.shape[:-1])
         return np.broadcast_to(x, lead + x.shape[-1:]), np.broadcast_to(z, lead + (2,)), n
 
@@ -521,24 +522,6 @@ def _ball_in_box(box, index, value, name: str) -> float:
         raise ValueError(f"{name} must be finite and positive (a bounded box around 0), "
                          f"got {value}")
     return value
-
-
-def _spd(M, n: int, name: str) -> np.ndarray:
-    M = np.asarray(M, dtype=float)
-    if M.shape != (n, n) or not np.all(np.isfinite(M)):
-        raise ValueError(f"{name} must be a finite ({n}, {n}) matrix, got shape {M.shape}")
-    if not np.allclose(M, M.T, rtol=1e-12, atol=1e-14 * (1 + np.abs(M).max())):
-        raise ValueError(f"{name} must be symmetric")
-    if np.linalg.eigvalsh(M)[0] <= 0:
-        raise ValueError(f"{name} must be positive definite")
-    return 0.5 * (M + M.T)
-
-
-def _last_axis(w, n: int, name: str) -> np.ndarray:
-    w = np.asarray(w, dtype=float)
-    if w.ndim == 0 or w.shape[-1] != n:
-        raise ValueError(f"{name} must have shape (..., {n}), got {w.shape}")
-    return w
 
 
 def _matvec(M, v) -> np.ndarray:

@@ -22,26 +22,9 @@ from typing import Callable
 
 import numpy as np
 
-from drake_mpfc.plants.base import Box
+from drake_mpfc.bounds import Box, check_psd
 
 from .sets import TerminalSet
-
-
-def check_psd(W, name: str, n: int) -> np.ndarray:
-    W = np.asarray(W, dtype=float)
-    if W.ndim == 1:
-        W = np.diag(W)
-    if W.shape != (n, n):
-        raise ValueError(f"{name} must be a vector of {n} or a {n}x{n} matrix, got {W.shape}")
-    if not np.all(np.isfinite(W)):
-        raise ValueError(f"{name} must be finite")
-    if not np.allclose(W, W.T, rtol=1e-10, atol=1e-12 * (1 + np.abs(W).max())):
-        raise ValueError(f"{name} must be symmetric")
-    lam = np.linalg.eigvalsh(W)
-    if lam.min() < -1e-12 * max(1.0, lam.max()):
-        raise ValueError(f"{name} must be positive semidefinite, "
-                         f"smallest eigenvalue {lam.min():.3g}")
-    return W
 
 
 @dataclass

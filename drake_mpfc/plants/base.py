@@ -11,80 +11,16 @@ Every method is vectorised over leading axes: ``x`` has shape (..., nx), ``u``
 
 from __future__ import annotations
 
-import math
-import numbers
-from collections.abc import Iterable
-from dataclasses import dataclass, fields
-
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-
-@dataclass(frozen=True)
-class Box:
-    """Componentwise bounds lower <= w <= upper (entries may be +-inf)."""
-
-    lower: np.ndarray
-    upper: np.ndarray
-
-    def __post_init__(self):
-        lower = np.asarray(self.lower, dtype=float).reshape(-1)
-        upper = np.asarray(self.upper, dtype=float).reshape(-1)
-        if lower.shape != upper.shape:
-            raise ValueError(f"Box bounds of different sizes: {lower.shape} vs {upper.shape}")
-        if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
-            raise ValueError("Box bounds must not be NaN")
-        if np.any(lower > upper):
-            bad = np.flatnonzero(lower > upper)
-            raise ValueError(f"Box bounds inverted at components {bad.tolist()}: "
-                             f"lower={lower[bad].tolist()} > upper={upper[bad].tolist()}")
-        object.__setattr__(self, "lower", lower)
-        object.__setattr__(self, "upper", upper)
-
-    @staticmethod
-    def unbounded(n: int) -> Box:
-        return Box(np.full(n, -np.inf), np.full(n, np.inf))
-
-    @property
-    def size(self) -> int:
-        return self.lower.size
-
-    def violation(self, w) -> np.ndarray:
-        """Largest violation of the bounds along the last axis (0 where inside)."""
-        w = np.asarray(w, dtype=float)
-        return np.max(np.maximum(np.maximum(self.lower - w, w - self.upper), 0.0), axis=-1)
-
-    def clip(self, w) -> np.ndarray:
-        return np.clip(w, self.lower, self.upper)
-
-
-def check_last_axis(w, n: int, name: str) -> np.ndarray:
-    """w as a float array of shape (..., n), or a ValueError naming it."""
-    w = np.asarray(w, dtype=float)
-    if w.ndim == 0 or w.shape[-1] != n:
-        raise ValueError(f"{name} must have shape (..., {n}), got {w.shape}")
-    return w
-
-
-def check_vector(w, n: int, name: str, names: Iterable[str] | None = None) -> np.ndarray:
-    """w as a finite float vector of size n, or a ValueError naming it (and its entries)."""
-    w = np.asarray(w, dtype=float).reshape(-1)
-    if w.size != n:
-        entries = "" if names is None else f" {tuple(names)}"
-        raise ValueError(f"{name} must have {n} entries{entries}, got {w.size}")
-    if not np.all(np.isfinite(w)):
-        raise ValueError(f"{name} must be finite, got {w.tolist()}")
-    return w
-
-
-def broadcast_pair(a, b, na: int, nb: int, name_a: str = "x", name_b: str = "u"):
-    """a, b as float arrays of shapes S + (na,), S + (nb,) over their common leading shape S."""
-    a = check_last_axis(a, na, name_a)
-    b = check_last_axis(b, nb, name_b)
-    if a.shape[:-1] == b.shape[:-1]:  # the OCP's hot path: nothing to broadcast
-        return a, b
-    lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
-    return np.broadcast_to(a, lead + (na,)), np.broadcast_to(b, lead + (nb,))
+from drake_mpfc.bounds import (
+    Box,
+    broadcast_pair,
+    check_last_axis,
+    check_vector,
+    parameters_or_default,
+)
 
 
 def selection_output(x, indices: tuple[int, ...], nx: int) -> np.ndarray:
@@ -97,39 +33,6 @@ def selection_output_jacobian(x, indices: tuple[int, ...], nx: int) -> np.ndarra
     x = check_last_axis(x, nx, "x")
     C = np.eye(nx)[list(indices)]
     return np.broadcast_to(C, x.shape[:-1] + C.shape).copy()
-
-
-def check_parameters(params, positive: Iterable[str] = (),
-                     finite: Iterable[str] | None = None) -> None:
-    """Validate the fields of a parameter dataclass (call it in ``__post_init__``).
-
-    Every field must be a real number (TypeError); the fields in ``finite`` (by default
-    all) must be finite and those in ``positive`` finite and > 0 (ValueError naming
-    ``Class.field``).
-    """
-    cls = type(params).__name__
-    names = [field.name for field in fields(params)]
-    positive = set(positive)
-    finite = (set(names) if finite is None else set(finite)) | positive
-    unknown = finite - set(names)
-    if unknown:
-        raise ValueError(f"{cls} has no fields {sorted(unknown)}")
-    for name in names:
-        value = getattr(params, name)
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise TypeError(f"{cls}.{name} must be a real number, got {type(value).__name__}")
-        if name in finite and not math.isfinite(value):
-            raise ValueError(f"{cls}.{name} must be finite, got {value}")
-        if name in positive and not value > 0:
-            raise ValueError(f"{cls}.{name} must be positive, got {value}")
-
-
-def parameters_or_default(params, cls: type):
-    """``params``, or ``cls()`` where it is None; a TypeError where it is not a ``cls``."""
-    params = cls() if params is None else params
-    if not isinstance(params, cls):
-        raise TypeError(f"params must be {cls.__name__}, got {type(params).__name__}")
-    return params
 
 
 class PlantModel:

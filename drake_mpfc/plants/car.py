@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_mpfc.plants.base import Box, PlantModel, PlantSystem, check_parameters
+from drake_mpfc.bounds import Box, check_parameters
+from drake_mpfc.plants.base import PlantModel, PlantSystem
 
 
 @dataclass(frozen=True)

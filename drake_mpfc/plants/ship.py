@@ -16,11 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drake_mpfc.bounds import Box, check_parameters
 from drake_mpfc.plants.base import (
-    Box,
     PlantModel,
     PlantSystem,
-    check_parameters,
     selection_output,
     selection_output_jacobian,
 )

@@ -42,15 +42,8 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 
-from drake_mpfc.plants.base import (
-    Box,
-    PlantModel,
-    broadcast_pair,
-    check_last_axis,
-    check_parameters,
-    selection_output,
-    selection_output_jacobian,
-)
+from drake_mpfc.bounds import Box, broadcast_pair, check_last_axis, check_parameters
+from drake_mpfc.plants.base import PlantModel, selection_output, selection_output_jacobian
 
 PACKAGE_NAME = "drake_mpfc"
 """The ROS package name under which `ConfigureParser` registers the robot descriptions."""

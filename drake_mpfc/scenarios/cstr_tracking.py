@@ -21,6 +21,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.tracking import (
     TerminalConstraint,
@@ -33,7 +34,6 @@ from drake_mpfc.design.level_sets import compare_with_constant_level, design_lev
 from drake_mpfc.design.reference import cstr_reference
 from drake_mpfc.design.riccati import design_riccati
 from drake_mpfc.ocp.sqp import SQPOptions
-from drake_mpfc.plants.base import Box
 from drake_mpfc.plants.cstr import Cstr, CstrModel
 
 from .base import Result, simulate, solver_summary

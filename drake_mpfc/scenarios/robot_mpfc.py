@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
 from drake_mpfc.design.terminal_regions import robot_terminal_region
 from drake_mpfc.paths import robot_path
-from drake_mpfc.plants.base import Box
 from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmParams
 from drake_mpfc.timing import IntegratorChainTimingLaw
 

@@ -15,6 +15,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.tracking import (
     TerminalConstraint,
     Tracking,
@@ -29,7 +30,7 @@ from drake_mpfc.design.level_sets import design_level_sets
 from drake_mpfc.design.riccati import CSTR_Q_F, CSTR_R_F, cstr_riccati
 from drake_mpfc.ocp.shooting import rk4, simulate
 from drake_mpfc.ocp.sqp import SQPOptions
-from drake_mpfc.plants.base import Box, PlantModel
+from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.plants.cstr import Cstr
 
 SCALES = dict(state_scale=[0.1, 10.0], input_scale=[10.0])

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.design.flatness import (
     CarFlat,
     FlatSystem,
@@ -31,7 +32,7 @@ from drake_mpfc.design.flatness import (
 )
 from drake_mpfc.jets import Jet
 from drake_mpfc.paths import FunctionPath, car_path, robot_path, vdv_path_p1, vdv_path_p2
-from drake_mpfc.plants.base import Box, PlantModel
+from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.plants.car import CarModel
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel
 from drake_mpfc.plants.van_de_vusse import VanDeVusseModel

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.ocp.problem import OCP, NodeConstraint, ResidualCost, StackedDynamics
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalPolytope
 from drake_mpfc.ocp.shooting import rk4_with_sensitivities
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
-from drake_mpfc.plants.base import Box
 from drake_mpfc.plants.car import CarModel
 from drake_mpfc.testing import central_differences
 from drake_mpfc.timing import IntegratorChainTimingLaw

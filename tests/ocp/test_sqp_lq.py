@@ -4,11 +4,11 @@ nonlinear problem against an independent NLP solver, infeasibility, KKT."""
 import numpy as np
 import pytest
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.ocp.shooting import rk4_with_sensitivities, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
-from drake_mpfc.plants.base import Box
 
 
 class DoubleIntegrator:

@@ -4,9 +4,9 @@ discretisation: a pendulum swing-up with input bounds and soft state bounds."""
 import numpy as np
 import pytest
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
-from drake_mpfc.plants.base import Box
 
 casadi = pytest.importorskip("casadi")
 

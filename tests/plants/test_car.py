@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from drake_mpfc.plants.base import Box
+from drake_mpfc.bounds import Box
 from drake_mpfc.plants.car import Car, CarModel, CarParameters
 from drake_mpfc.testing import (
     check_model_jacobians,

@@ -6,12 +6,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from drake_mpfc.bounds import check_parameters, check_vector, parameters_or_default
 from drake_mpfc.plants.base import (
     PlantModel,
     PlantSystem,
-    check_parameters,
-    check_vector,
-    parameters_or_default,
     selection_output,
     selection_output_jacobian,
 )

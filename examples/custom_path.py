@@ -9,9 +9,10 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem, ZeroPathTerminal
+from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.paths import SplinePath
 from drake_mpfc.plants.car import Car, CarModel
+from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
 from drake_mpfc.timing import FirstOrderTimingLaw, TimingLawSystem
 
 
@@ -29,7 +30,7 @@ def main(argv=None):
     problem = MPFCProblem(
         plant=CarModel(), path=path, timing=FirstOrderTimingLaw(1e-3),  # θ' = -λθ + v
         Q=np.diag([8e4, 8e5, 8e4, 0.5]), R=np.diag([10.0, 10.0, 1.0]),  # on (x - p(θ), θ), (u, v)
-        horizon=1.0, intervals=20, v_bounds=(0.0, 6.0), terminal=ZeroPathTerminal(),
+        horizon=1.0, intervals=20, v_bounds=(0.0, 6.0), terminal=ZeroTerminalConstraint(),
         end_penalty=lambda th: (-1900 * th, -1900.0, 0.0))              # E1(θ) of Lemma 5.1
 
     builder = DiagramBuilder()

@@ -33,11 +33,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
+from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.design.terminal_regions import robot_terminal_region
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.paths import robot_path
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel, TwoLinkArmParams
+from drake_mpfc.problems import EllipsoidTerminalRegion, MPFCProblem
 from drake_mpfc.scenarios.robot_mpfc import SCALE
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
@@ -77,7 +78,7 @@ def robot_problem(intervals: int = 30, horizon: float = 0.75, region=None) -> Ro
         plant=model, path=path, timing=IntegratorChainTimingLaw(2),
         Q=np.diag(Q_WEIGHTS), R=np.diag(R_WEIGHTS), horizon=horizon, intervals=intervals,
         u_offset=model.gravity(path(0.0)), error_derivative=True, v_bounds=(-50.0, 50.0),
-        terminal=EllipsoidTerminal(region.P_xi, region.c, region.A_z, region.b_z),
+        terminal=EllipsoidTerminalRegion(region.P_xi, region.c, region.A_z, region.b_z),
         periodic_states=(0, 1), state_scale=SCALE[0], input_scale=SCALE[1],
         hard_state_bounds=True, hard_path_state_bounds=True)
     return RobotProblem(pb, params, region, X0.copy(), Z0.copy())

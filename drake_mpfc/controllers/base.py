@@ -21,7 +21,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from drake_mpfc.bounds import check_vector
-from drake_mpfc.ocp.sqp import OCPSolution
+from drake_mpfc.ocp.sqp import OCPSolution, SQPStatus
 
 from .status import SolverStatus
 
@@ -92,13 +92,15 @@ class Decision:
         return self.u_pred[int(interval_index(self.grid, t - self.t, self.step))]
 
 
-def usable(sol: OCPSolution) -> bool:
+def usable(sol: OCPSolution | None) -> bool:
     """A solution whose first input may be applied: converged, stopped at the
     iteration limit (a real-time iteration) after QPs that solved, or with no merit
     decrease left at a feasible point. The SQP status, KKT residual and constraint
     violation say how good it is; only failed QPs and infeasibility are failures."""
-    return sol.success or sol.status == "max_iterations" or (
-        sol.status == "line_search_failed" and sol.constraint_violation <= 1e-6)
+    if sol is None:
+        return False
+    return sol.status in (SQPStatus.CONVERGED, SQPStatus.MAX_ITERATIONS) or (
+        sol.status is SQPStatus.LINE_SEARCH_FAILED and sol.constraint_violation <= 1e-6)
 
 
 class SampledDataController(LeafSystem):
@@ -192,7 +194,7 @@ class SampledDataController(LeafSystem):
         try:
             decision = self._solve(float(t), x, z, previous)
             # A subclass may return its own fallback (status.fallback set); keep it.
-            ok = decision.status.success or decision.status.fallback
+            ok = decision.status.fallback or usable(decision.solution)
             failure = None if ok else decision.status.message
         except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as err:
             decision, failure = None, f"{type(err).__name__}: {err}"
@@ -204,18 +206,20 @@ class SampledDataController(LeafSystem):
     def _fall_back(self, t, x, z, previous, failed, message, elapsed) -> Decision:
         iterations = failed.status.iterations if failed is not None else 0
         kkt = failed.status.kkt_residual if failed is not None else float("nan")
+        outcome = failed.status.outcome if failed is not None else None
         horizon = previous.grid[-1] if previous is not None else 0.0
         if previous is not None and t - previous.memory.get("solved_at", previous.t) < horizon:
             x_pred, u_pred = previous.shifted(t)
             status = SolverStatus(False, True, iterations, kkt, elapsed,
-                                  f"{message}; shifted previous solution")
+                                  f"{message}; shifted previous solution", outcome=outcome)
             memory = {**previous.memory, "solved_at": previous.memory.get("solved_at", previous.t)}
             return replace(previous, t=t, u=u_pred[0, : self.nu], v=u_pred[0, self.nu:],
                            x_pred=x_pred, u_pred=u_pred, status=status, solution=None,
                            memory=memory)
         # No previous prediction left to shift (none, or its horizon has run out).
         w = np.asarray(self._fallback_input(t, x, z), dtype=float)
-        status = SolverStatus(False, True, iterations, kkt, elapsed, f"{message}; terminal law")
+        status = SolverStatus(False, True, iterations, kkt, elapsed, f"{message}; terminal law",
+                              outcome=outcome)
         N, step = self.prediction_grid
         memory = previous.memory if previous is not None else self._initial_memory(x, z)
         return Decision(t=t, u=w[: self.nu], v=w[self.nu:],

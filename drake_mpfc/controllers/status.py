@@ -4,20 +4,26 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from drake_mpfc.ocp.sqp import OCPSolution, SQPStatus
+
 
 @dataclass(frozen=True)
 class SolverStatus:
     """What happened in one sample's optimisation.
 
     Controllers publish one of these on their abstract ``solver_status`` output port;
-    `drake_mpfc.scenarios.base.solver_summary` aggregates a run's records.
+    `drake_mpfc.scenarios.base.solver_summary` aggregates a run's records. Three
+    outcomes are told apart: ``success`` (solved: converged with every soft bound held),
+    applied but not solved (``not success and not fallback``: e.g. a real-time iteration,
+    which stops at its one iteration by design, or an iteration limit), and ``fallback``.
     """
 
     success: bool
-    """The OCP was solved to the requested tolerance."""
+    """This sample's OCP was solved (converged, soft bounds held) and its input applied."""
     fallback: bool
-    """The applied input came from a fallback (shifted previous solution or the
-    terminal law), not from this sample's solution."""
+    """The applied input came from a fallback (shifted previous solution, the terminal
+    law, or the least-violation solution of a relaxed terminal set), not from a usable
+    solution of this sample's OCP."""
     iterations: int
     """SQP (or real-time) iterations spent in this sample."""
     kkt_residual: float
@@ -26,3 +32,16 @@ class SolverStatus:
     """Wall-clock time of the solve, in seconds."""
     message: str = ""
     """Solver or fallback diagnostics, empty when there is nothing to say."""
+    converged: bool = False
+    """The KKT conditions held to tolerance (possibly with a soft bound missed)."""
+    outcome: SQPStatus | None = None
+    """How the SQP ended (None where no solve ran)."""
+
+    @classmethod
+    def of(cls, sol: OCPSolution, fallback: bool = False, message: str | None = None):
+        """The status of a sample whose input comes from ``sol``."""
+        return cls(success=sol.success and not fallback, fallback=fallback,
+                   iterations=sol.iterations, kkt_residual=sol.kkt_residual,
+                   solve_time=sol.solve_time,
+                   message=sol.message if message is None else message,
+                   converged=sol.converged, outcome=sol.status)

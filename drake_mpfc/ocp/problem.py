@@ -24,6 +24,7 @@ import numpy as np
 
 from drake_mpfc.bounds import Box, check_psd
 
+from .discretisation import Discretisation
 from .sets import TerminalSet
 
 
@@ -53,7 +54,8 @@ class ResidualCost:
 
 @dataclass
 class TerminalCost:
-    """Terminal cost (end penalty) E(x_N): ``fun(x)`` -> (value, gradient (nx,), Hessian (nx, nx)).
+    """Terminal cost (end penalty) E(x_N): ``fun(x)`` -> (value, gradient (nx,), Hessian (nx, nx));
+    ``fun(x, p)`` where the OCP has terminal parameters p.
 
     The Hessian need not be PSD; the SQP projects it.
     """
@@ -83,38 +85,33 @@ class NodeConstraint:
 
 
 @dataclass
-class OCP:
+class OCP(Discretisation):
     """Description of one discretised OCP (see the module docstring).
 
     ``dynamics`` is any model with nx, nu, f(x, u) and jacobians(x, u) (a plant,
-    or plant and timing law stacked, the augmented system (5.17)).
+    or plant and timing law stacked, the augmented system (5.17)); the grid, scaling and
+    soft penalty are the `Discretisation`'s (keyword-only). Node parameters p_k
+    (``n_params`` per node, e.g. a reference) enter the stage cost; terminal parameters
+    (``n_terminal_params``, e.g. the end time's reference) enter the terminal sets and
+    the terminal cost. Both are given to each solve: data that change between solves
+    go through the solver, the description stays as built.
     """
 
     dynamics: object
-    horizon: float
-    intervals: int
     stage_cost: ResidualCost
     input_bounds: Box
     state_bounds: Box | None = None
     soft_state_bounds: bool | tuple[bool, ...] = True
     """Per state (or for all): bound with an exact L1 penalty (soft) or hard."""
-    soft_penalty: float = 1e4
     terminal_cost: TerminalCost | None = None
     constraints: list[NodeConstraint] = field(default_factory=list)
     terminal_sets: list[TerminalSet] = field(default_factory=list)
-    substeps: int = 1
-    state_scale: np.ndarray | None = None
-    input_scale: np.ndarray | None = None
     n_params: int = 0
+    n_terminal_params: int = 0
 
     def __post_init__(self):
+        super().__post_init__()
         nx, nu = self.dynamics.nx, self.dynamics.nu
-        if not (np.isfinite(self.horizon) and self.horizon > 0):
-            raise ValueError(f"horizon must be positive, got {self.horizon}")
-        if int(self.intervals) != self.intervals or self.intervals < 1:
-            raise ValueError(f"intervals must be a positive integer, got {self.intervals}")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise ValueError(f"substeps must be a positive integer, got {self.substeps}")
         if self.input_bounds.size != nu:
             raise ValueError(f"input_bounds has {self.input_bounds.size} entries, dynamics nu={nu}")
         if self.state_bounds is None:
@@ -124,8 +121,6 @@ class OCP:
         soft = np.asarray(self.soft_state_bounds, dtype=bool)
         if soft.ndim > 1 or soft.size not in (1, nx):
             raise ValueError(f"soft_state_bounds must be a bool or {nx} bools")
-        if not self.soft_penalty > 0:
-            raise ValueError("soft_penalty must be positive")
         self.state_scale = self._scale(self.state_scale, nx, "state_scale")
         self.input_scale = self._scale(self.input_scale, nu, "input_scale")
         for c in self.constraints:
@@ -135,18 +130,9 @@ class OCP:
     @staticmethod
     def _scale(s, n, name):
         s = np.ones(n) if s is None else np.asarray(s, dtype=float).reshape(-1)
-        if s.size != n or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        if s.size != n:
             raise ValueError(f"{name} must be {n} positive finite numbers, got {s}")
         return s
-
-    @property
-    def step(self) -> float:
-        """h = T_p / N."""
-        return self.horizon / self.intervals
-
-    @property
-    def times(self) -> np.ndarray:
-        return np.linspace(0.0, self.horizon, self.intervals + 1)
 
 
 @dataclass

@@ -1,15 +1,14 @@
 """Sequential quadratic programming for an `OCP`, with Clarabel as its only solver.
 
-One `MathematicalProgram` holds the QP subproblem in the step variables
-(dx_0..dx_N, du_0..du_{N-1}, slacks), scaled by the OCP's state and input scales.
-It is built once; each iteration only updates coefficients and bounds of the
-bindings kept at construction (`UpdateCoefficients`, `set_bounds`).
+The QP subproblem (`QPSubproblem`) is one `MathematicalProgram` in the scaled step
+variables, built once; each iteration updates its coefficients.
 
-Hessian: Gauss–Newton 2h J^T W J of the residuals plus their curvature
+Hessian (`Hessian`): Gauss–Newton 2h J^T W J of the residuals plus their curvature
 2h sum_i (W r)_i Hess(r_i) where the description supplies it, each node's block
-projected onto the PSD cone. Globalisation: backtracking line search on the exact
-L1 merit function phi = J + rho * soft violation + mu * hard violation, with mu
-raised above the QP multipliers (Nocedal & Wright, 18.3).
+projected onto the PSD cone; optionally also the curvature of the shooting and node
+constraints with the last multipliers. Globalisation: backtracking line search on the
+exact L1 merit function phi = J + rho * soft violation + mu * hard violation, with mu
+raised above the QP multipliers (Nocedal & Wright, 18.3), and a filter acceptance.
 
 Termination: at the linearisation point w_k with the QP multipliers lambda_k,
 the Lagrangian gradient is g - sum A_i^T lambda_i = -H d (the QP's stationarity);
@@ -19,32 +18,60 @@ first checked at the new point with the last QP's multipliers (stationarity of t
 Lagrangian, complementarity, feasibility); if they hold, the point is accepted
 without the QP whose step would vanish. The returned solution is that point; its
 KKT residual is reported. A real-time iteration is the same code with one iteration.
+
+Outcomes are typed (`SQPStatus`): ``converged`` means the KKT conditions of the
+(penalised) OCP hold to tolerance; ``success`` means converged with every soft bound
+held as well. A solve stopped by its iteration limit is neither.
 """
 
 from __future__ import annotations
 
+import enum
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
-from pydrake.solvers import (
-    BoundingBoxConstraint,
-    ClarabelSolver,
-    LinearEqualityConstraint,
-    LorentzConeConstraint,
-    MathematicalProgram,
-    SolutionResult,
-    SolverOptions,
-)
+from pydrake.solvers import ClarabelSolver, SolutionResult, SolverOptions
 
 from .problem import OCP
-from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
+from .qp import QPSubproblem
+from .sets import TerminalEquality
 from .shooting import rk4, rk4_with_sensitivities
 
 CLARABEL_DEFAULTS = {"iterative_refinement_reltol": 1e-10, "iterative_refinement_abstol": 1e-10}
 """Clarabel's iterative refinement of the KKT solves stops at 1e-10 instead of 1e-13 and
 1e-12: enough for QPs solved to 1e-9, and 6 % less time per QP for the robot."""
+
+
+class SQPStatus(enum.Enum):
+    """How a solve ended."""
+
+    CONVERGED = "converged"
+    """The KKT conditions hold to the tolerances at the returned point."""
+    MAX_ITERATIONS = "max_iterations"
+    """The iteration limit was reached (every real-time iteration ends so): the point is
+    the last iterate, its QPs solved; the KKT residual says how far from optimal it is."""
+    INFEASIBLE = "infeasible"
+    """A stationary point of the elastic problem with a terminal set violated: the
+    least-violation solution (far from the path, the terminal set out of reach)."""
+    LINE_SEARCH_FAILED = "line_search_failed"
+    """No decrease of the merit function along the QP step (within rounding)."""
+    QP_INFEASIBLE = "qp_infeasible"
+    """A QP had inconsistent hard constraints (e.g. a state bound out of reach)."""
+    QP_FAILED = "qp_failed"
+    """Clarabel failed on a QP (the message names its code)."""
+
+
+class Hessian(enum.Enum):
+    """The Hessian of the QP subproblems."""
+
+    GAUSS_NEWTON = "gauss_newton"
+    """J^T W J plus the residuals' curvature (the default: cheapest, and the fewest
+    iterations in the MPFC closed loops measured)."""
+    EXACT = "exact"
+    """Also the curvature of the shooting and node constraints with the last QP's
+    multipliers (central differences of the exact sensitivities, all nodes at once), for
+    problems whose constraint curvature matters (see tests/ocp/test_ocp_description.py)."""
 
 
 @dataclass
@@ -74,12 +101,8 @@ class SQPOptions:
     qp_options: dict = field(default_factory=dict)
     """Further Clarabel settings by name (e.g. {"iterative_refinement_max_iter": 2}); they
     override ``CLARABEL_DEFAULTS``."""
-    hessian: str = "gauss_newton"
-    """"gauss_newton": J^T W J plus the residuals' curvature (the default: cheapest, and
-    the fewest iterations in the MPFC closed loops measured); "exact": also the curvature
-    of the shooting and node constraints with the last QP's multipliers (central
-    differences of the exact sensitivities, all nodes at once), for problems whose
-    constraint curvature matters (see tests/ocp/test_ocp_description.py)."""
+    hessian: Hessian = Hessian.GAUSS_NEWTON
+    """A `Hessian` (or its value, "gauss_newton" or "exact")."""
     elastic_penalty: float = 1e3
     """Initial weight of the terminal sets' elastic slacks; grows x10 while they are used."""
     elastic_penalty_max: float = 1e9
@@ -90,8 +113,12 @@ class SQPOptions:
         for name in ("tolerance", "constraint_tolerance", "step_tolerance", "qp_tolerance"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive")
-        if self.hessian not in ("gauss_newton", "exact"):
-            raise ValueError(f"hessian must be 'gauss_newton' or 'exact', got {self.hessian!r}")
+        if not isinstance(self.hessian, Hessian):
+            try:
+                self.hessian = Hessian(self.hessian)
+            except ValueError:
+                raise ValueError(f"hessian must be one of {[h.value for h in Hessian]}, "
+                                 f"got {self.hessian!r}") from None
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
 
@@ -102,9 +129,9 @@ class OCPSolution:
 
     x: np.ndarray
     u: np.ndarray
-    success: bool
-    status: str
+    status: SQPStatus
     iterations: int
+    """QPs solved."""
     objective: float
     kkt_residual: float
     """max(relative stationarity, complementarity, constraint violation) at the returned
@@ -112,13 +139,71 @@ class OCPSolution:
     real-time iteration also the objective and the violation)."""
     stationarity: float
     constraint_violation: float
+    """Largest violation of the hard constraints (scaled), terminal sets included."""
+    soft_violation: float
+    """Largest violation of the soft state bounds (scaled) at the returned point."""
     step_norm: float
     solve_time: float
     qp_time: float
     qp_iterations: int
+    message: str = ""
+    """The status, with details where there are any (e.g. Clarabel's code)."""
     multipliers: dict = field(default_factory=dict)
     history: list = field(default_factory=list)
     """Per iteration: objective, stationarity, violation, step and step length."""
+    tolerance: float = 1e-7
+    """The constraint tolerance the soft bounds are held to for ``success``."""
+
+    @property
+    def converged(self) -> bool:
+        """The KKT conditions of the (penalised) OCP hold to tolerance."""
+        return self.status is SQPStatus.CONVERGED
+
+    @property
+    def success(self) -> bool:
+        """Converged, and every soft state bound holds to the constraint tolerance."""
+        return self.converged and self.soft_violation <= self.tolerance
+
+
+@dataclass
+class _Solve:
+    """The state of one solve: iterate, penalty weights, filter, multipliers, counters."""
+
+    x0: np.ndarray
+    s: np.ndarray
+    q: np.ndarray
+    params: np.ndarray | None
+    p_end: np.ndarray | None
+    h: np.ndarray
+    limit: int
+    line_search: bool
+    read_duals: bool
+    rho_e: float
+    lam_dyn: np.ndarray
+    lam_nodes: list
+    mu: float = 0.0
+    filter: list = field(default_factory=list)
+    """(violation, objective) pairs the iterates must improve on."""
+    history: list = field(default_factory=list)
+    point: tuple | None = None
+    """(J + rho soft, soft, hard, largest violation) where the QP is set up."""
+    at_trial: tuple | None = None
+    """(J + rho soft, largest violation) at (s, q) after a line search."""
+    last_alpha: float = 1.0
+    full_step: bool = False
+    """The last iteration took its whole, small QP step."""
+    duals: list | None = None
+    result: object = None
+    status: SQPStatus = SQPStatus.MAX_ITERATIONS
+    message: str = ""
+    iterations: int = 0
+    objective: float = np.nan
+    stat: float = np.inf
+    comp: float = 0.0
+    viol: float = np.inf
+    step: float = np.inf
+    qp_time: float = 0.0
+    qp_iterations: int = 0
 
 
 class SQPSolver:
@@ -136,187 +221,275 @@ class SQPSolver:
         self._solver_options.SetOption(sid, "max_iter", int(self.options.qp_max_iterations))
         for key, value in {**CLARABEL_DEFAULTS, **self.options.qp_options}.items():
             self._solver_options.SetOption(sid, key, value)
-        self._build()
+        self.qp = QPSubproblem(ocp)
+        self.nx, self.nu, self.N = self.qp.nx, self.qp.nu, self.qp.N
+        self.Dx, self.Du = self.qp.Dx, self.qp.Du
 
-    # ------------------------------------------------------------------ structure
-    def _build(self):
-        o = self.ocp
-        nx, nu, N = o.dynamics.nx, o.dynamics.nu, o.intervals
-        self.nx, self.nu, self.N = nx, nu, N
-        self.Dx, self.Du = o.state_scale, o.input_scale
-        self._h = np.full(N, o.step)  # interval lengths of the current solve
-        lo, up = o.state_bounds.lower, o.state_bounds.upper
-        bounded = np.isfinite(lo) | np.isfinite(up)
-        soft_mask = np.broadcast_to(np.asarray(o.soft_state_bounds, dtype=bool), (nx,))
-        self._soft = np.flatnonzero(bounded & soft_mask)   # exact L1 penalty
-        self._hard = np.flatnonzero(bounded & ~soft_mask)  # bounding box
-        nsoft = N * self._soft.size
-        self.n_s, self.n_q = (N + 1) * nx, N * nu
-        nw = self.n_s + self.n_q + nsoft
-        prog = MathematicalProgram()
-        w = prog.NewContinuousVariables(nw, "w")
-        self.prog, self.w = prog, w
-        ds = w[: self.n_s].reshape(N + 1, nx)
-        dq = w[self.n_s: self.n_s + self.n_q].reshape(N, nu)
-        sigma = w[self.n_s + self.n_q:]
-        self._ds, self._dq, self._sigma = ds, dq, sigma
-        # The current A (and b of a cone) of every constraint binding that is not a box,
-        # by id of the binding held here (for `_kkt_with`).
-        self._A = {}
+    # ------------------------------------------------------------------ solve
+    def solve(self, x0, x_guess=None, u_guess=None, params=None,
+              max_iterations: int | None = None, steps=None,
+              terminal_params=None) -> OCPSolution:
+        """Solve from the measured state x0, warm-started at (x_guess, u_guess).
 
-        # Costs: one quadratic per node block (x_k, u_k) and one on x_N.
-        m = nx + nu
-        self._stage_costs = [
-            prog.AddQuadraticCost(np.eye(m), np.zeros(m), np.concatenate([ds[k], dq[k]]),
-                                  is_convex=True)
-            for k in range(N)
-        ]
-        self._terminal_cost = prog.AddQuadraticCost(np.eye(nx), np.zeros(nx), ds[N],
-                                                    is_convex=True)
-        # Multiple-shooting continuity, one sparse equality with a fixed pattern (6.x):
-        #   A_k dx_k + B_k du_k - dx_{k+1} = -(Phi_k - x_{k+1})   (scaled rows)
-        rows, cols = [], []
-        for k in range(N):
-            r = k * nx + np.arange(nx)
-            rows.append(np.repeat(r, nx))
-            cols.append(np.tile(k * nx + np.arange(nx), nx))
-        for k in range(N):
-            r = k * nx + np.arange(nx)
-            rows.append(np.repeat(r, nu))
-            cols.append(np.tile(self.n_s + k * nu + np.arange(nu), nx))
-        rows.append(np.arange(N * nx))
-        cols.append(nx + np.arange(N * nx))
-        rows, cols = np.concatenate(rows), np.concatenate(cols)
-        self._dyn_perm = np.lexsort((rows, cols))
-        pattern = sp.csc_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)),
-                                shape=(N * nx, self.n_s + self.n_q))
-        if not np.array_equal(pattern.data.astype(int) - 1, self._dyn_perm):
-            raise AssertionError("continuity pattern has duplicate entries")
-        self._dyn_csc = pattern  # refilled in place each iteration (Drake copies it)
-        self._dyn = prog.AddLinearEqualityConstraint(
-            self._dyn_matrix(np.zeros((N, nx, nx)), np.zeros((N, nx, nu))),
-            np.zeros(N * nx), w[: self.n_s + self.n_q])
-        self._init = prog.AddLinearEqualityConstraint(np.eye(nx), np.zeros(nx), ds[0])
-        self._input_box = prog.AddBoundingBoxConstraint(
-            np.full(self.n_q, -np.inf), np.full(self.n_q, np.inf), dq.reshape(-1))
-        # State bounds at nodes 1..N (not at the measured node 0).
-        b = self._soft
-        self._state_box = self._soft_rows = None
-        if b.size:
-            nb = N * b.size
-            E = sp.csc_matrix((np.ones(nb), (np.arange(nb), (np.arange(1, N + 1)[:, None] * nx
-                                                               + b[None, :]).reshape(-1))),
-                              shape=(nb, self.n_s))
-            I = sp.identity(nb, format="csc")
-            A = sp.vstack([sp.hstack([E, I]), sp.hstack([E, -I])]).tocsc()
-            self._soft_rows = prog.AddLinearConstraint(
-                A, np.full(2 * nb, -np.inf), np.full(2 * nb, np.inf),
-                np.concatenate([w[: self.n_s], sigma]))
-            self._A[id(self._soft_rows)] = A
-            self._sigma_box = prog.AddBoundingBoxConstraint(0.0, np.inf, sigma)
-            prog.AddLinearCost(np.full(nb, o.soft_penalty), 0.0, sigma)
-        if self._hard.size:
-            self._state_box = prog.AddBoundingBoxConstraint(
-                np.full(N * self._hard.size, -np.inf), np.full(N * self._hard.size, np.inf),
-                ds[1:, self._hard].reshape(-1))
-        # Nonlinear node constraints: one linear constraint per description.
-        self._node_constraints = []
-        for c in o.constraints:
-            nodes = np.arange(N) if c.nodes is None else np.asarray(c.nodes)
-            vars_ = np.concatenate([np.concatenate([ds[k], dq[k]]) for k in nodes])
-            M = nodes.size * c.size
-            A = sp.csc_matrix((M, nodes.size * m))
-            binding = prog.AddLinearConstraint(A, np.full(M, -np.inf), np.full(M, np.inf),
-                                               vars_)
-            self._A[id(binding)] = A
-            self._node_constraints.append((c, nodes, binding))
-        # Terminal sets on dx_N, elastic (Sl1QP): each row gets a slack e >= 0 with cost
-        # rho_e * e, so a QP linearised far from the solution stays feasible; rho_e grows
-        # while a slack is needed, and a point is accepted only if the set holds.
-        self._terminal = []
-        elastic_boxes = []
-        for ts in o.terminal_sets:
-            if isinstance(ts, TerminalEquality):
-                e = prog.NewContinuousVariables(2 * ts.size, "e")
-                A = np.hstack([np.zeros((ts.size, nx)), np.eye(ts.size), -np.eye(ts.size)])
-                binding = prog.AddLinearEqualityConstraint(A, np.zeros(ts.size),
-                                                           np.concatenate([ds[N], e]))
-            elif isinstance(ts, TerminalEllipsoid):
-                e = prog.NewContinuousVariables(1, "e")
-                binding = prog.AddLorentzConeConstraint(
-                    np.zeros((ts.size + 1, nx + 1)), np.r_[1.0, np.zeros(ts.size)],
-                    np.concatenate([ds[N], e]))
-            elif isinstance(ts, TerminalPolytope):
-                e = prog.NewContinuousVariables(ts.b.size, "e")
-                A = np.hstack([ts.A * self.Dx[None, :], -np.eye(ts.b.size)])
-                binding = prog.AddLinearConstraint(A, np.full(ts.b.size, -np.inf), ts.b,
-                                                   np.concatenate([ds[N], e]))
-                self._A[id(binding)] = A
+        ``params``: the node parameters (N, n_params); ``terminal_params``: those of the
+        terminal sets and cost (n_terminal_params,). ``steps``: the N interval lengths
+        (default all h = T_p / N), e.g. a grid fixed in time whose first interval ends
+        at the next grid instant.
+        """
+        st = self._start(x0, x_guess, u_guess, params, max_iterations, steps, terminal_params)
+        t_start = time.perf_counter()
+        while st.iterations < st.limit:
+            st.iterations += 1
+            if self._iterate(st):
+                break
+        return self._finish(st, time.perf_counter() - t_start)
+
+    def _start(self, x0, x_guess, u_guess, params, max_iterations, steps, p_end) -> _Solve:
+        o, N, nx, nu, opts = self.ocp, self.N, self.nx, self.nu, self.options
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.size != nx or not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 must be {nx} finite numbers, got {x0}")
+        h = np.full(N, o.step) if steps is None else np.array(steps, dtype=float)
+        if h.shape != (N,) or not np.all(np.isfinite(h)) or np.any(h <= 0):
+            raise ValueError(f"steps must be {N} positive interval lengths")
+        q = (np.tile(o.input_bounds.clip(np.zeros(nu)), (N, 1)) if u_guess is None
+             else np.array(u_guess, dtype=float).reshape(N, nu))
+        q = o.input_bounds.clip(q)
+        s = (np.tile(x0, (N + 1, 1)) if x_guess is None
+             else np.array(x_guess, dtype=float).reshape(N + 1, nx))
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(q))):
+            raise ValueError("initial guess must be finite")
+        if o.n_params:
+            params = np.asarray(params, dtype=float).reshape(N, o.n_params)
+        if o.n_terminal_params:
+            p_end = np.asarray(p_end, dtype=float).reshape(o.n_terminal_params)
+            if not np.all(np.isfinite(p_end)):
+                raise ValueError("terminal parameters must be finite")
+        else:
+            p_end = None
+        limit = max_iterations or opts.max_iterations
+        line_search = opts.line_search and not (limit == 1 and opts.real_time_full_step)
+        return _Solve(
+            x0=x0, s=s, q=q, params=params, p_end=p_end, h=h, limit=limit,
+            line_search=line_search,
+            # Multipliers serve what follows a step: the line search, the KKT check, the
+            # exact Hessian; a real-time iteration needs none of them.
+            read_duals=line_search or limit > 1 or opts.hessian is Hessian.EXACT,
+            rho_e=opts.elastic_penalty,
+            lam_dyn=np.zeros((N, nx)),  # the first iteration is Gauss–Newton
+            lam_nodes=[np.zeros((len(nodes), c.size)) for c, nodes, _ in
+                       self.qp.node_constraints])
+
+    def _iterate(self, st: _Solve) -> bool:
+        """One SQP iteration; True when the solve ends."""
+        opts = self.options
+        if st.point is None:
+            st.point = self._linearize(st, st.s, st.q)
+        st.objective, soft, hard, st.viol = st.point
+        st.at_trial = None
+        if st.full_step:
+            # The KKT conditions at the new point with the last QP's multipliers: when
+            # they hold, the QP here (whose step would vanish) need not be solved.
+            stat, comp = self.qp.kkt_with(st.duals)
+            if max(stat, comp) <= opts.tolerance and st.viol <= opts.constraint_tolerance:
+                st.stat, st.comp, st.status = stat, comp, SQPStatus.CONVERGED
+                st.iterations -= 1  # no QP solved in this iteration
+                return True
+        d, elastic = self._solve_qp(st)
+        if d is None:
+            return True
+        qp, N = self.qp, self.N
+        dss = d[: qp.n_s].reshape(N + 1, self.nx)
+        dqs = d[qp.n_s: qp.n_s + qp.n_q].reshape(N, self.nu)
+        z = np.concatenate([dss[:-1], dqs], axis=1)
+        st.stat = self._qp_stationarity(z, dss[-1])
+        st.step = float(np.abs(d[: qp.n_s + qp.n_q]).max(initial=0.0))
+        if st.stat <= opts.tolerance and st.step <= opts.step_tolerance:
+            return self._at_stationary_point(st, dss, dqs)
+        if elastic > opts.constraint_tolerance:
+            st.rho_e = min(10.0 * st.rho_e, opts.elastic_penalty_max)
+        ds, dq = dss * self.Dx, dqs * self.Du
+        alpha, trial = 1.0, None
+        st.point = None
+        if st.line_search:
+            alpha, trial = self._line_search(st, d, z, dss, ds, dq, soft, hard, elastic)
+        st.history.append({"objective": st.objective, "stationarity": st.stat,
+                           "violation": st.viol, "step": st.step, "alpha": alpha,
+                           "mu": st.mu, "rho_e": st.rho_e})
+        st.s, st.q = st.s + alpha * ds, st.q + alpha * dq
+        st.full_step = alpha == 1.0 and st.step <= opts.step_tolerance
+        if st.line_search:
+            st.at_trial = trial
+            if alpha <= opts.min_step_length:
+                return self._after_short_step(st)
+        return False
+
+    def _solve_qp(self, st: _Solve):
+        """(d, elastic slack sum) of the QP as set up, or (None, 0) with the failure."""
+        t0 = time.perf_counter()
+        result = self.qp.solve(self._solver, self._solver_options)
+        st.qp_time += time.perf_counter() - t0
+        st.qp_iterations += int(result.get_solver_details().iterations)
+        st.result = result
+        if not result.is_success():
+            # The terminal sets are elastic: an infeasible QP has inconsistent hard
+            # constraints (e.g. a state bound out of reach of the input bounds).
+            code = result.get_solution_result()
+            infeasible = code in (SolutionResult.kInfeasibleConstraints,
+                                  SolutionResult.kInfeasibleOrUnbounded)
+            st.status = SQPStatus.QP_INFEASIBLE if infeasible else SQPStatus.QP_FAILED
+            st.message = f"{st.status.value} ({code.name})"
+            return None, 0.0
+        st.duals = self.qp.duals(result) if st.read_duals else None
+        if self.options.hessian is Hessian.EXACT:  # the next iteration's constraint curvature
+            st.lam_dyn = st.duals[0].reshape(self.N, self.nx)
+            st.lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)
+                            for c, nodes, b in self.qp.node_constraints]
+        return self.qp.step(result)
+
+    def _qp_stationarity(self, z, dxN) -> float:
+        """||H d||_inf / max(1, ||g||_inf): the Lagrangian gradient at the linearisation
+        point with the QP's multipliers (= -H d at the QP's solution)."""
+        Hs, HNs = self.qp.hessian
+        gs, gNs = self.qp.gradient
+        Hd = max(np.abs(np.einsum("kij,kj->ki", Hs, z)).max(initial=0.0),
+                 np.abs(HNs @ dxN).max(initial=0.0))
+        gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gNs).max(initial=0.0), 1.0)
+        return float(Hd) / gnorm
+
+    def _at_stationary_point(self, st: _Solve, dss, dqs) -> bool:
+        """A stationary linearisation point: converged where feasible; else the elastic
+        weight is raised (with a full step) until it reaches its limit (infeasible)."""
+        opts = self.options
+        if st.viol <= opts.constraint_tolerance:
+            st.status = SQPStatus.CONVERGED
+            return True
+        if st.rho_e >= opts.elastic_penalty_max:
+            st.status = SQPStatus.INFEASIBLE  # a stationary point of the violation
+            return True
+        st.rho_e = min(10.0 * st.rho_e, opts.elastic_penalty_max)
+        st.s, st.q = st.s + dss * self.Dx, st.q + dqs * self.Du
+        st.point, st.full_step = None, False
+        return False
+
+    def _line_search(self, st: _Solve, d, z, dss, ds, dq, soft, hard, elastic):
+        """Backtracking on the exact-penalty merit with a filter; (alpha, (J, violation)
+        at the accepted point)."""
+        opts, qp = self.options, self.qp
+        st.mu = max(st.mu, 1.5 * qp.dual_bound(st.duals) + 1e-8)
+        phi0 = st.objective + st.mu * hard
+        gs, gNs = qp.gradient
+        sig = d[qp.n_s + qp.n_q:]
+        grad_dir = float(np.sum(gs * z) + gNs @ dss[-1])
+        dphi = min(grad_dir + self.ocp.soft_penalty * (float(np.sum(sig)) - soft)
+                   + st.mu * (elastic - hard), 0.0)
+        noise = 1e-13 * max(1.0, abs(phi0))  # merit changes below rounding
+        alpha, trial_point = 1.0, None
+        while True:
+            # The full step, after a full step: the next QP set up there, kept if taken
+            # (where steps were cut, a trial costs only the merit function).
+            if alpha == 1.0 and st.last_alpha == 1.0:
+                trial_point = self._linearize(st, st.s + ds, st.q + dq)
+                J_t, _, h_t, vmax_t = trial_point
+                trial = J_t + st.mu * h_t
             else:
-                raise TypeError(f"unknown terminal set {type(ts).__name__}")
-            elastic_boxes.append(prog.AddBoundingBoxConstraint(0.0, np.inf, e))
-            cost = prog.AddLinearCost(np.ones(e.size), 0.0, e)
-            self._terminal.append((ts, binding, e, cost))
-        # The elastic slacks follow w in the program's variables: one read of the solution.
-        self._elastic = slice(nw, prog.num_vars())
-        # Every constraint binding, whether the merit's hard part weights it (the elastic
-        # and soft slacks' rows are priced by their costs), and its variables' indices;
-        # the continuity rows first (their multipliers are duals[0]).
-        rows = [(self._dyn, True), (self._init, False), (self._input_box, True)]
-        if self._soft_rows is not None:
-            rows += [(self._soft_rows, False), (self._sigma_box, False)]
-        if self._state_box is not None:
-            rows.append((self._state_box, True))
-        rows += [(b, True) for *_, b in self._node_constraints]
-        rows += [(b, True) for _, b, *_ in self._terminal]
-        rows += [(b, False) for b in elastic_boxes]
-        self._A[id(self._dyn)] = self._dyn_csc
-        self._A[id(self._init)] = np.eye(nx)
-        self._rows = []
-        for binding, hard in rows:
-            e = binding.evaluator()
-            kind = ("box" if isinstance(e, BoundingBoxConstraint) else
-                    "equality" if isinstance(e, LinearEqualityConstraint) else
-                    "cone" if isinstance(e, LorentzConeConstraint) else "linear")
-            self._rows.append((binding, kind, hard,
-                               prog.FindDecisionVariableIndices(binding.variables())))
-        if len(self._rows) != len(prog.GetAllConstraints()):
-            raise AssertionError("a constraint of the QP is missing from its rows")
+                trial, J_t, h_t, vmax_t = self._merit(st, st.s + alpha * ds, st.q + alpha * dq,
+                                                      st.mu)
+            if trial <= phi0 + opts.armijo * alpha * dphi + noise or (
+                    alpha <= opts.min_step_length):
+                break
+            # Filter acceptance (Wächter & Biegler 2006): progress in the objective or in
+            # the violation against every stored pair, which avoids the short steps of
+            # the Maratos effect near a solution.
+            if all(h_t <= (1 - 1e-5) * hf or J_t <= Jf - 1e-5 * hf
+                   for hf, Jf in st.filter + [(hard, st.objective)]):
+                if J_t > st.objective - 1e-5 * hard:
+                    st.filter.append((hard, st.objective))
+                break
+            alpha *= opts.backtrack
+        if alpha == 1.0 and trial_point is not None:
+            st.point = trial_point
+        st.last_alpha = alpha
+        return alpha, (J_t, vmax_t)
 
-    def _dyn_matrix(self, At, Bt):
-        """The continuity rows [A_k B_k -I] in their fixed sparsity pattern."""
-        data = np.concatenate([At.reshape(-1), Bt.reshape(-1), -np.ones(self.N * self.nx)])
-        self._dyn_csc.data[:] = data[self._dyn_perm]
-        return self._dyn_csc
+    def _after_short_step(self, st: _Solve) -> bool:
+        """No decrease of the merit within rounding: a KKT point if the residuals say so,
+        else a retry with the terminal sets weighted higher, else a failure."""
+        opts = self.options
+        if st.viol <= opts.constraint_tolerance and st.stat <= opts.tolerance:
+            st.status = SQPStatus.CONVERGED
+        elif st.viol > opts.constraint_tolerance and st.rho_e < opts.elastic_penalty_max:
+            st.rho_e = min(10.0 * st.rho_e, opts.elastic_penalty_max)
+            return False
+        elif st.stat <= opts.tolerance:
+            st.status = SQPStatus.INFEASIBLE  # stationary for the elastic problem
+        else:
+            st.status = SQPStatus.LINE_SEARCH_FAILED
+        return True
+
+    def _finish(self, st: _Solve, elapsed: float) -> OCPSolution:
+        opts = self.options
+        objective, viol = st.objective, st.viol
+        if (st.result is not None and st.iterations == st.limit
+                and st.status is SQPStatus.MAX_ITERATIONS):
+            # Objective and violation at the returned point: the line search's last trial,
+            # else evaluated here; a full-step real-time iteration keeps those of its
+            # linearisation point (as its stationarity).
+            if st.at_trial is not None:
+                objective, viol = st.at_trial
+            elif st.line_search or st.limit > 1:
+                _, objective, _, viol = self._merit(st, st.s, st.q, 0.0)
+        multipliers = {}
+        if st.result is not None and st.result.is_success():
+            lam = st.duals[0] if st.duals is not None else st.result.GetDualSolution(
+                self.qp.dynamics_binding)
+            multipliers["dynamics"] = lam.reshape(self.N, self.nx)
+        q = self.ocp.input_bounds.clip(st.q)  # the QP's steps keep the box up to 1e-15
+        return OCPSolution(
+            x=st.s, u=q, status=st.status, iterations=st.iterations,
+            objective=float(objective), kkt_residual=float(max(st.stat, st.comp, viol)),
+            stationarity=float(st.stat), constraint_violation=float(viol),
+            soft_violation=self._soft_violation(st.s), step_norm=float(st.step),
+            solve_time=elapsed, qp_time=st.qp_time, qp_iterations=st.qp_iterations,
+            message=st.message or st.status.value, multipliers=multipliers,
+            history=st.history, tolerance=opts.constraint_tolerance)
 
     # ------------------------------------------------------------------ evaluation
-    def _stage(self, x, u, params, derivatives: bool):
-        c = self.ocp.stage_cost
+    def _stage(self, st: _Solve, x, u, derivatives: bool):
+        c, h = self.ocp.stage_cost, st.h
         if not derivatives:
-            r = c.value(x, u, params)
-            return float(np.sum(self._h[:, None] * r * (r @ c.weights.T))), None, None
-        r, rx, ru = c.residual(x, u, params)
+            r = c.value(x, u, st.params)
+            return float(np.sum(h[:, None] * r * (r @ c.weights.T))), None, None
+        r, rx, ru = c.residual(x, u, st.params)
         Wr = r @ c.weights.T
-        value = float(np.sum(self._h[:, None] * r * Wr))
-        h = self._h[:, None, None]
+        value = float(np.sum(h[:, None] * r * Wr))
+        h3 = h[:, None, None]
         J = np.concatenate([rx, ru], axis=2)
-        g = 2.0 * h[:, 0] * np.einsum("kri,kr->ki", J, Wr)
-        H = 2.0 * h * (np.swapaxes(J, 1, 2) @ (c.weights @ J))
+        g = 2.0 * h3[:, 0] * np.einsum("kri,kr->ki", J, Wr)
+        H = 2.0 * h3 * (np.swapaxes(J, 1, 2) @ (c.weights @ J))
         if c.curvature is not None:
-            Hxx, Hxu, Huu = c.curvature(x, u, params, Wr)
+            Hxx, Hxu, Huu = c.curvature(x, u, st.params, Wr)
             C = np.concatenate([np.concatenate([Hxx, Hxu], 2),
                                 np.concatenate([np.swapaxes(Hxu, 1, 2), Huu], 2)], 1)
-            H = _project_psd(H + 2.0 * h * C)
+            H = _project_psd(H + 2.0 * h3 * C)
         return value, g, H
 
-    def _terminal_value(self, xN, derivatives: bool):
+    def _terminal_value(self, st: _Solve, xN):
         tc = self.ocp.terminal_cost
         if tc is None:
             return 0.0, np.zeros(self.nx), np.zeros((self.nx, self.nx))
-        v, g, H = tc.fun(xN)
+        v, g, H = tc.fun(xN) if st.p_end is None else tc.fun(xN, st.p_end)
         return float(v), np.asarray(g, float), _project_psd(np.asarray(H, float)[None])[0]
 
-    def _violations(self, s, q, Phi, terminal=None):
+    def _box_violation(self, s, b):
+        o = self.ocp
+        lo, up, xs = o.state_bounds.lower[b], o.state_bounds.upper[b], s[1:, b]
+        return (np.maximum(lo - xs, 0) + np.maximum(xs - up, 0)) / self.Dx[b]
+
+    def _soft_violation(self, s) -> float:
+        return float(np.max(self._box_violation(s, self.qp.soft_states), initial=0.0))
+
+    def _violations(self, st: _Solve, s, q, Phi, terminal=None):
         """(soft violation in scaled units, hard violation, max hard violation);
         ``terminal``: the terminal sets' violations at s[-1] where already known."""
         o = self.ocp
@@ -325,104 +498,51 @@ class SQPSolver:
         ib = o.input_bounds
         hard.append((np.maximum(ib.lower - q, 0) + np.maximum(q - ib.upper, 0)).reshape(-1)
                     / np.tile(self.Du, self.N))
-        def box_violation(b):
-            lo, up, xs = o.state_bounds.lower[b], o.state_bounds.upper[b], s[1:, b]
-            return (np.maximum(lo - xs, 0) + np.maximum(xs - up, 0)) / self.Dx[b]
-
-        soft = float(np.sum(box_violation(self._soft)))
-        hard.append(box_violation(self._hard).reshape(-1))
-        for c, nodes, _ in self._node_constraints:
+        soft = float(np.sum(self._box_violation(s, self.qp.soft_states)))
+        hard.append(self._box_violation(s, self.qp.hard_states).reshape(-1))
+        for c, nodes, _ in self.qp.node_constraints:
             val = c.fun(s[nodes], q[nodes])[0]
             hard.append((np.maximum(c.lower - val, 0) + np.maximum(val - c.upper, 0)).reshape(-1))
         if terminal is None:
-            terminal = [np.abs(ts.fun(s[-1])[0]) if isinstance(ts, TerminalEquality)
-                        else np.atleast_1d(ts.violation(s[-1])) for ts, *_ in self._terminal]
+            terminal = [np.abs(ts.evaluate(s[-1], st.p_end)[0])
+                        if isinstance(ts, TerminalEquality)
+                        else np.atleast_1d(ts.violation(s[-1], st.p_end))
+                        for ts, *_ in self.qp.terminal_rows]
         hard = np.concatenate(hard + list(terminal))
         return soft, float(np.sum(hard)), float(np.max(hard, initial=0.0))
 
-    def _merit(self, s, q, params, mu, parts: bool = False):
-        """phi = J + rho * soft violation + mu * hard violation
-        (and J + rho soft, the hard violation, its largest entry)."""
-        Phi = rk4(self.ocp.dynamics, s[:-1], q, self._h, self.ocp.substeps)
-        J = self._stage(s[:-1], q, params, False)[0] + self._terminal_value(s[-1], False)[0]
-        soft, hard, hard_max = self._violations(s, q, Phi)
+    def _merit(self, st: _Solve, s, q, mu):
+        """(phi = J + rho soft + mu hard, J + rho soft, hard violation, its largest entry)."""
+        Phi = rk4(self.ocp.dynamics, s[:-1], q, st.h, self.ocp.substeps)
+        J = self._stage(st, s[:-1], q, False)[0] + self._terminal_value(st, s[-1])[0]
+        soft, hard, hard_max = self._violations(st, s, q, Phi)
         J += self.ocp.soft_penalty * soft
-        return (J + mu * hard, J, hard, hard_max) if parts else J + mu * hard
+        return J + mu * hard, J, hard, hard_max
 
     # ------------------------------------------------------------------ QP update
-    def _linearize(self, x0, s, q, params):
+    def _linearize(self, st: _Solve, s, q):
         """Set the QP up at (s, q); the OCP there: (J + rho soft violation, soft violation,
         hard violation, its largest entry), the line search's merit function in parts."""
-        Phi, J, terminal = self._update_qp(x0, s, q, params)
-        soft, hard, viol = self._violations(s, q, Phi, terminal)
-        return J + self.ocp.soft_penalty * soft, soft, hard, viol
-
-    def _update_qp(self, x0, s, q, params):
-        o, nx, nu = self.ocp, self.nx, self.nu
+        o, nx = self.ocp, self.nx
         Dx, Du = self.Dx, self.Du
-        Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, self._h, o.substeps)
-        J, g, H = self._stage(s[:-1], q, params, True)
-        JN, gN, HN = self._terminal_value(s[-1], True)
+        Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, st.h, o.substeps)
+        J, g, H = self._stage(st, s[:-1], q, True)
+        JN, gN, HN = self._terminal_value(st, s[-1])
         D = np.concatenate([Dx, Du])
-        if self.options.hessian == "exact" and np.any(self._lam_dyn):
-            H = _project_psd(H + self._lagrangian_curvature(s[:-1], q, D))
+        if self.options.hessian is Hessian.EXACT and np.any(st.lam_dyn):
+            H = _project_psd(H + self._lagrangian_curvature(st, s[:-1], q, D))
         reg = self.options.regularization
-        Hs = H * D[None, :, None] * D[None, None, :] + reg * np.eye(nx + nu)
-        gs = g * D
-        for k, binding in enumerate(self._stage_costs):
-            binding.evaluator().UpdateCoefficients(Hs[k], gs[k], 0.0, True)
-        HNs = HN * Dx[:, None] * Dx[None, :] + reg * np.eye(nx)
-        self._terminal_cost.evaluator().UpdateCoefficients(HNs, gN * Dx, 0.0, True)
-        self._hessian = (Hs, HNs)
-        self._gradient = (gs, gN * Dx)
-        At = A * (Dx[None, None, :] / Dx[None, :, None])
-        Bt = B * (Du[None, None, :] / Dx[None, :, None])
-        defect = (Phi - s[1:]) / Dx
-        self._dyn.evaluator().UpdateCoefficients(self._dyn_matrix(At, Bt), -defect.reshape(-1))
-        self._init.evaluator().UpdateCoefficients(np.eye(nx), (x0 - s[0]) / Dx)
-        ib = o.input_bounds
-        self._input_box.evaluator().set_bounds(((ib.lower - q) / Du).reshape(-1),
-                                               ((ib.upper - q) / Du).reshape(-1))
-        def box_bounds(b):
-            return (((o.state_bounds.lower[b] - s[1:, b]) / Dx[b]).reshape(-1),
-                    ((o.state_bounds.upper[b] - s[1:, b]) / Dx[b]).reshape(-1))
+        self.qp.set_costs(H * D[None, :, None] * D[None, None, :] + reg * np.eye(nx + self.nu),
+                          g * D, HN * Dx[:, None] * Dx[None, :] + reg * np.eye(nx), gN * Dx)
+        terminal = self.qp.set_constraints(st.x0, s, q, Phi, A, B, st.rho_e, st.p_end)
+        soft, hard, viol = self._violations(st, s, q, Phi, terminal)
+        return J + JN + o.soft_penalty * soft, soft, hard, viol
 
-        if self._soft_rows is not None:
-            lo, up = box_bounds(self._soft)
-            inf = np.full(lo.size, np.inf)
-            self._soft_rows.evaluator().set_bounds(np.r_[lo, -inf], np.r_[inf, up])
-        if self._state_box is not None:
-            self._state_box.evaluator().set_bounds(*box_bounds(self._hard))
-        for c, nodes, binding in self._node_constraints:
-            val, cx, cu = c.fun(s[nodes], q[nodes])
-            blocks = np.concatenate([cx * Dx[None, None, :], cu * Du[None, None, :]], axis=2)
-            A = self._A[id(binding)] = sp.block_diag([sp.csc_matrix(b) for b in blocks],
-                                                     format="csc")
-            binding.evaluator().UpdateCoefficients(
-                A, (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
-        terminal = []  # the sets' violations at s[-1], for `_violations`
-        for ts, binding, e, cost in self._terminal:
-            cost.evaluator().UpdateCoefficients(np.full(e.size, self._rho_e), 0.0)
-            if isinstance(ts, TerminalEquality):
-                gv, G = ts.fun(s[-1])
-                A = self._A[id(binding)] = np.hstack([G * Dx[None, :], np.eye(ts.size),
-                                                      -np.eye(ts.size)])
-                binding.evaluator().UpdateCoefficients(A, -np.asarray(gv))
-                terminal.append(np.abs(np.asarray(gv, dtype=float)).reshape(-1))
-            elif isinstance(ts, TerminalEllipsoid):
-                r, R = ts.fun(s[-1])
-                Aq = np.zeros((ts.size + 1, nx + 1))
-                Aq[0, nx] = 1.0
-                Aq[1:, :nx] = ts.L @ R * Dx[None, :]
-                Lr = ts.L @ r
-                self._A[id(binding)] = Aq, np.r_[ts.radius, Lr]
-                binding.evaluator().UpdateCoefficients(*self._A[id(binding)])
-                terminal.append(np.atleast_1d(max(float(np.linalg.norm(Lr)) - ts.radius, 0.0)))
-            else:
-                binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
-                                               ts.b - ts.A @ s[-1])
-                terminal.append(np.atleast_1d(ts.violation(s[-1])))
-        return Phi, J + JN, terminal
+    def set_up_at(self, x0, x, u, params=None, steps=None, terminal_params=None):
+        """Set the QP up at the point (x, u) (for tests that check a solution's KKT
+        conditions from the program itself, `QPSubproblem.stationarity_from_duals`)."""
+        st = self._start(x0, x, u, params, 1, steps, terminal_params)
+        return self._linearize(st, st.s, st.q)
 
     def _constraint_curvature(self, jacobians, x, u, mult, D, rel: float = 1e-5):
         """-d/dw (C_x^T nu, C_u^T nu): the Hessian of -nu^T c(x, u) per node (M, m, m).
@@ -446,272 +566,22 @@ class SQPSolver:
         Hc = -np.transpose(dG, (1, 2, 0))
         return 0.5 * (Hc + np.swapaxes(Hc, 1, 2))
 
-    def _lagrangian_curvature(self, x, u, D):
+    def _lagrangian_curvature(self, st: _Solve, x, u, D):
         """Curvature of the shooting rows (Phi - x_{k+1}) / D_x and of the node
         constraints, weighted by the last QP's multipliers (Newton-type SQP)."""
         o = self.ocp
-        h = np.tile(self._h, 2 * (self.nx + self.nu))  # the perturbed copies' intervals
+        h = np.tile(st.h, 2 * (self.nx + self.nu))  # the perturbed copies' intervals
 
         def shooting(xp, up):
             _, A, B = rk4_with_sensitivities(o.dynamics, xp, up, h, o.substeps)
             return A, B
 
-        H = self._constraint_curvature(shooting, x, u, self._lam_dyn / self.Dx, D)
-        for (c, nodes, _), nu in zip(self._node_constraints, self._lam_nodes):
+        H = self._constraint_curvature(shooting, x, u, st.lam_dyn / self.Dx, D)
+        for (c, nodes, _), nu in zip(self.qp.node_constraints, st.lam_nodes):
             if np.any(nu):
                 H[nodes] += self._constraint_curvature(
                     lambda xp, up: c.fun(xp, up)[1:], x[nodes], u[nodes], nu, D)
         return H
-
-    def _dual_bound(self, duals):
-        """Largest multiplier of the QP's hard constraints (for the merit's mu)."""
-        return max((float(np.max(np.abs(lam), initial=0.0))
-                    for (_, _, hard, _), lam in zip(self._rows, duals) if hard), default=0.0)
-
-    def _duals(self, result) -> list:
-        """The QP's multipliers, one array per entry of ``self._rows``."""
-        return [result.GetDualSolution(binding) for binding, *_ in self._rows]
-
-    def _kkt_with(self, duals) -> tuple[float, float]:
-        """(stationarity, complementarity) of the OCP at the current linearisation point
-        with the multipliers ``duals`` of an earlier QP; both relative to
-        max(1, ||grad J||_inf) like the QP-based measure.
-
-        Stationarity: ||grad J - sum_i A_i^T lambda_i||_inf over w (the gradient of the
-        current QP's Lagrangian at d = 0, Drake's convention L = J - lambda^T (A w + b)).
-        Complementarity: sum_i |lambda_i| times the distance of row i (0 at d = 0) to the
-        bound its multiplier's sign says is active; lambda^T b for the cone.
-        """
-        gs, gN = self._gradient
-        nx, n_s, n_q = self.nx, self.n_s, self.n_q
-        grad = np.zeros(self.prog.num_vars())
-        grad[: n_s - nx] = gs[:, :nx].reshape(-1)
-        grad[n_s - nx: n_s] = gN
-        grad[n_s: n_s + n_q] = gs[:, nx:].reshape(-1)
-        grad[n_s + n_q: self.w.size] = self.ocp.soft_penalty
-        comp = 0.0
-        for (binding, kind, _, idx), lam in zip(self._rows, duals):
-            if kind == "cone":  # A w + b in K, lambda in the dual cone
-                A, b = self._A[id(binding)]
-                grad[idx] -= A.T @ lam
-                comp += abs(float(lam @ b))
-                continue
-            grad[idx] -= lam if kind == "box" else self._A[id(binding)].T @ lam
-            if kind != "equality":  # Drake: lambda > 0 at the lower bound, < 0 at the upper
-                e = binding.evaluator()
-                pos, neg = lam > 0, lam < 0
-                comp -= float(lam[pos] @ e.lower_bound()[pos] + lam[neg] @ e.upper_bound()[neg])
-        gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gN).max(initial=0.0), 1.0)
-        return float(np.abs(grad[: self.w.size]).max(initial=0.0)) / gnorm, abs(comp) / gnorm
-
-    def stationarity_from_duals(self, result) -> np.ndarray:
-        """grad J - sum_i A_i^T lambda_i of the last QP at its linearisation point.
-
-        Drake's convention: L = f - lambda^T (A w (+ b)); at the QP's solution this
-        equals -H d (used by the tests to check the reported KKT residual).
-        """
-        prog = self.prog
-        grad = np.zeros(prog.num_vars())
-        for cost in prog.GetAllCosts():
-            idx = prog.FindDecisionVariableIndices(cost.variables())
-            e = cost.evaluator()
-            grad[idx] += e.b() if hasattr(e, "Q") else e.a()
-        for c in prog.GetAllConstraints():
-            idx = prog.FindDecisionVariableIndices(c.variables())
-            e = c.evaluator()
-            lam = result.GetDualSolution(c)
-            if hasattr(e, "GetDenseA"):
-                A = e.GetDenseA()
-            elif hasattr(e, "A"):  # a cone A w + b; its dual lies in the dual cone
-                A = e.A().toarray()
-            else:
-                A = np.eye(len(idx))
-            grad[idx] -= A.T @ lam
-        return grad
-
-    # ------------------------------------------------------------------ solve
-    def solve(self, x0, x_guess=None, u_guess=None, params=None,
-              max_iterations: int | None = None, steps=None) -> OCPSolution:
-        """Solve from the measured state x0, warm-started at (x_guess, u_guess).
-
-        ``steps``: the N interval lengths (default all h = T_p / N), e.g. a grid fixed
-        in time whose first interval ends at the next grid instant.
-        """
-        o, N, nx, nu = self.ocp, self.N, self.nx, self.nu
-        opts = self.options
-        x0 = np.asarray(x0, dtype=float).reshape(-1)
-        if x0.size != nx or not np.all(np.isfinite(x0)):
-            raise ValueError(f"x0 must be {nx} finite numbers, got {x0}")
-        self._h = np.full(N, o.step) if steps is None else np.array(steps, dtype=float)
-        if self._h.shape != (N,) or not np.all(np.isfinite(self._h)) or np.any(self._h <= 0):
-            raise ValueError(f"steps must be {N} positive interval lengths")
-        q = (np.tile(o.input_bounds.clip(np.zeros(nu)), (N, 1)) if u_guess is None
-             else np.array(u_guess, dtype=float).reshape(N, nu))
-        q = o.input_bounds.clip(q)
-        s = (np.tile(x0, (N + 1, 1)) if x_guess is None
-             else np.array(x_guess, dtype=float).reshape(N + 1, nx))
-        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(q))):
-            raise ValueError("initial guess must be finite")
-        if o.n_params:
-            params = np.asarray(params, dtype=float).reshape(N, o.n_params)
-        iters = max_iterations or opts.max_iterations
-        line_search = opts.line_search and not (iters == 1 and opts.real_time_full_step)
-        # Multipliers serve what follows a step: the line search, the KKT check, the exact
-        # Hessian; a real-time iteration needs none of them.
-        read_duals = line_search or iters > 1 or opts.hessian == "exact"
-        t_start = time.perf_counter()
-        qp_time, qp_iters, mu = 0.0, 0, 0.0
-        status, success = "max_iterations", False
-        stat = viol = step = np.inf
-        comp = 0.0
-        objective = np.nan
-        self._rho_e = opts.elastic_penalty
-        filter_ = []  # (violation, objective) pairs the iterates must improve on
-        self._lam_dyn = np.zeros((N, nx))  # the first iteration is Gauss–Newton
-        self._lam_nodes = [np.zeros((len(nodes), c.size)) for c, nodes, _ in
-                           self._node_constraints]
-        history = []
-        result = None
-        it = 0
-        at_trial = None  # (J + rho soft, largest violation) at the current (s, q)
-        last_alpha = 1.0
-        full_step, duals = False, None  # whether the last iteration took its whole small
-        # QP step, and that QP's multipliers
-        point = None  # (J + rho soft, soft, hard, largest violation) where the QP is set up
-        for it in range(1, iters + 1):
-            if point is None:
-                point = self._linearize(x0, s, q, params)
-            objective, soft, hard, viol = point
-            at_trial = None
-            if full_step:
-                # The KKT conditions at the new point with the last QP's multipliers: when
-                # they hold, the QP here (whose step would vanish) need not be solved.
-                stat_k, comp_k = self._kkt_with(duals)
-                if max(stat_k, comp_k) <= opts.tolerance and viol <= opts.constraint_tolerance:
-                    stat, comp = stat_k, comp_k
-                    status, success = "converged", True
-                    it -= 1  # QPs solved
-                    break
-            t0 = time.perf_counter()
-            result = self._solver.Solve(self.prog, None, self._solver_options)
-            qp_time += time.perf_counter() - t0
-            qp_iters += int(result.get_solver_details().iterations)
-            if not result.is_success():
-                # The terminal sets are elastic: an infeasible QP has inconsistent hard
-                # constraints (e.g. a state bound out of reach of the input bounds).
-                code = result.get_solution_result()
-                status = ("qp_infeasible" if code in (SolutionResult.kInfeasibleConstraints,
-                                                      SolutionResult.kInfeasibleOrUnbounded)
-                          else f"qp_failed ({code.name})")
-                break
-            solution = result.get_x_val()
-            d = solution[: self.w.size]
-            duals = self._duals(result) if read_duals else None
-            if opts.hessian == "exact":  # the next iteration's constraint curvature
-                self._lam_dyn = duals[0].reshape(N, nx)
-                self._lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)
-                                   for c, nodes, b in self._node_constraints]
-            dss = d[: self.n_s].reshape(N + 1, nx)
-            dqs = d[self.n_s: self.n_s + self.n_q].reshape(N, nu)
-            Hs, HNs = self._hessian
-            gs, gNs = self._gradient
-            z = np.concatenate([dss[:-1], dqs], axis=1)
-            Hd = max(np.abs(np.einsum("kij,kj->ki", Hs, z)).max(initial=0.0),
-                     np.abs(HNs @ dss[-1]).max(initial=0.0))
-            gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gNs).max(initial=0.0), 1.0)
-            stat = float(Hd) / gnorm
-            step = float(np.abs(d[: self.n_s + self.n_q]).max(initial=0.0))
-            elastic = float(np.sum(solution[self._elastic]))
-            if stat <= opts.tolerance and step <= opts.step_tolerance:
-                if viol <= opts.constraint_tolerance:
-                    status, success = "converged", True
-                    break
-                if self._rho_e >= opts.elastic_penalty_max:
-                    status = "infeasible"  # a stationary point of the violation
-                    break
-                # Stationary but infeasible: a full step at a higher elastic weight.
-                self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
-                s, q = s + dss * self.Dx, q + dqs * self.Du
-                point, full_step = None, False
-                continue
-            if elastic > opts.constraint_tolerance:
-                self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
-            ds, dq = dss * self.Dx, dqs * self.Du
-            alpha = 1.0
-            point = None
-            if line_search:
-                mu = max(mu, 1.5 * self._dual_bound(duals) + 1e-8)
-                phi0 = objective + mu * hard
-                sig = d[self.n_s + self.n_q:]
-                grad_dir = float(np.sum(gs * z) + gNs @ dss[-1])
-                dphi = (grad_dir + o.soft_penalty * (float(np.sum(sig)) - soft)
-                        + mu * (elastic - hard))
-                dphi = min(dphi, 0.0)
-                noise = 1e-13 * max(1.0, abs(phi0))  # merit changes below rounding
-                trial_point = None
-                while True:
-                    # The full step, after a full step: the next QP set up there, kept if
-                    # taken (where steps were cut, a trial costs only the merit function).
-                    if alpha == 1.0 and last_alpha == 1.0:
-                        trial_point = self._linearize(x0, s + ds, q + dq, params)
-                        J_t, _, h_t, vmax_t = trial_point
-                        trial = J_t + mu * h_t
-                    else:
-                        trial, J_t, h_t, vmax_t = self._merit(s + alpha * ds, q + alpha * dq,
-                                                              params, mu, parts=True)
-                    if trial <= phi0 + opts.armijo * alpha * dphi + noise or (
-                            alpha <= opts.min_step_length):
-                        break
-                    # Filter acceptance (Wächter & Biegler 2006): progress in the objective
-                    # or in the violation against every stored pair, which avoids the
-                    # short steps of the Maratos effect near a solution.
-                    if all(h_t <= (1 - 1e-5) * hf or J_t <= Jf - 1e-5 * hf
-                           for hf, Jf in filter_ + [(hard, objective)]):
-                        if J_t > objective - 1e-5 * hard:
-                            filter_.append((hard, objective))
-                        break
-                    alpha *= opts.backtrack
-                if alpha == 1.0 and trial_point is not None:
-                    point = trial_point
-                last_alpha = alpha
-            history.append({"objective": objective, "stationarity": stat, "violation": viol,
-                            "step": step, "alpha": alpha, "mu": mu, "rho_e": self._rho_e})
-            s, q = s + alpha * ds, q + alpha * dq
-            full_step = alpha == 1.0 and step <= opts.step_tolerance
-            if line_search:
-                at_trial = (J_t, vmax_t)
-            if line_search and alpha <= opts.min_step_length:
-                # No decrease of the merit within rounding: a KKT point if the residuals say so.
-                if viol <= opts.constraint_tolerance and stat <= opts.tolerance:
-                    status, success = "converged", True
-                elif viol > opts.constraint_tolerance and self._rho_e < opts.elastic_penalty_max:
-                    self._rho_e = min(10.0 * self._rho_e, opts.elastic_penalty_max)
-                    continue  # retry with the terminal sets weighted higher
-                elif stat <= opts.tolerance:
-                    status = "infeasible"  # stationary for the elastic problem
-                else:
-                    status = "line_search_failed"
-                break
-        if result is not None and it == iters and status == "max_iterations":
-            # Objective and violation at the returned point: the line search's last trial,
-            # else evaluated here; a full-step real-time iteration keeps those of its
-            # linearisation point (as its stationarity).
-            if at_trial is not None:
-                objective, viol = at_trial
-            elif line_search or iters > 1:
-                objective, viol = self._merit(s, q, params, 0.0, parts=True)[1::2]
-        multipliers = {}
-        if result is not None and result.is_success():
-            lam = duals[0] if duals is not None else result.GetDualSolution(self._dyn)
-            multipliers["dynamics"] = lam.reshape(N, nx)
-        self._last_result = result
-        q = o.input_bounds.clip(q)  # the QP's steps keep the box up to rounding (1e-15)
-        return OCPSolution(
-            x=s, u=q, success=success, status=status, iterations=it, objective=float(objective),
-            kkt_residual=float(max(stat, comp, viol)), stationarity=float(stat),
-            constraint_violation=float(viol), step_norm=float(step),
-            solve_time=time.perf_counter() - t_start, qp_time=qp_time, qp_iterations=qp_iters,
-            multipliers=multipliers, history=history)
 
 
 def _project_psd(H, floor: float = 0.0):

@@ -465,24 +465,32 @@ def _status_field(record, name: str, index: int):
 def solver_summary(statuses) -> dict:
     """Aggregate solver status records (e.g. `SolverStatus`) of a run.
 
-    Each record has ``success``, ``fallback``, ``solve_time`` (s) and ``iterations``
-    (attributes or keys). Returns samples, failures (not success), fallbacks,
-    solve_ms_median, solve_ms_p99 and iterations_mean (NaN when there are none).
+    Each record has ``success``, ``converged``, ``fallback``, ``solve_time`` (s) and
+    ``iterations`` (attributes or keys). Returns samples; failures (samples whose solve
+    failed, so the controller fell back; also ``fallbacks``); converged (KKT conditions
+    to tolerance); solved (converged with every soft bound held: ``success``);
+    unconverged (applied without converging: the iteration limit, as every real-time
+    iteration by design); solve_ms_median, solve_ms_p99 and iterations_mean (NaN when
+    there are none).
     """
     statuses = list(statuses)
     n = len(statuses)
-    success = np.array([bool(_status_field(s, "success", i)) for i, s in enumerate(statuses)],
-                       dtype=bool)
-    fallback = np.array([bool(_status_field(s, "fallback", i))
-                         for i, s in enumerate(statuses)], dtype=bool)
-    solve_ms = 1e3 * np.array([float(_status_field(s, "solve_time", i))
-                               for i, s in enumerate(statuses)], dtype=float)
-    iterations = np.array([float(_status_field(s, "iterations", i))
-                           for i, s in enumerate(statuses)], dtype=float)
+
+    def column(name, kind):
+        return np.array([kind(_status_field(s, name, i)) for i, s in enumerate(statuses)],
+                        dtype=kind)
+
+    success, converged = column("success", bool), column("converged", bool)
+    fallback = column("fallback", bool)
+    solve_ms = 1e3 * column("solve_time", float)
+    iterations = column("iterations", float)
     return {
         "samples": n,
-        "failures": int(n - success.sum()),
+        "failures": int(fallback.sum()),
         "fallbacks": int(fallback.sum()),
+        "converged": int(converged.sum()),
+        "solved": int(success.sum()),
+        "unconverged": int(np.sum(~converged & ~fallback)),
         "solve_ms_median": float(np.median(solve_ms)) if n else math.nan,
         "solve_ms_p99": float(np.percentile(solve_ms, 99)) if n else math.nan,
         "iterations_mean": float(iterations.mean()) if n else math.nan,

@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem, ZeroPathTerminal
+from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.paths import car_path
 from drake_mpfc.plants.car import Car, CarModel
+from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
 from drake_mpfc.timing import FirstOrderTimingLaw
 
 from .base import Result, simulate
@@ -103,7 +104,7 @@ def problem(config: Config) -> MPFCProblem:
         Q=np.diag(config.q_hat), R=np.diag(config.r), horizon=config.horizon,
         intervals=config.intervals, u_offset=np.array(config.u_offset),
         v_bounds=(0.0, config.v_max),
-        terminal=ZeroPathTerminal() if config.terminal is Terminal.ZERO_PATH else None,
+        terminal=ZeroTerminalConstraint() if config.terminal is Terminal.ZERO_PATH else None,
         end_penalty=end_penalty(config))
 
 

@@ -23,18 +23,13 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.decision_log import DecisionLogger
-from drake_mpfc.controllers.tracking import (
-    TerminalConstraint,
-    TrackingNMPC,
-    TrackingProblem,
-    TwoDofController,
-    TwoDofLaw,
-)
+from drake_mpfc.controllers.tracking import TrackingNMPC, TwoDofController, TwoDofLaw
 from drake_mpfc.design.level_sets import compare_with_constant_level, design_level_sets
 from drake_mpfc.design.reference import cstr_reference
 from drake_mpfc.design.riccati import design_riccati
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.cstr import Cstr, CstrModel
+from drake_mpfc.problems import TimeVaryingTerminalRegion, TrackingProblem, ZeroTerminalConstraint
 
 from .base import Result, simulate, solver_summary
 
@@ -44,6 +39,14 @@ INITIAL_STATES = ((0.5, 360.0), (0.8, 330.0), (0.4, 320.0), (0.7, 350.0), (0.3, 
 """(c_A [mol/l], T [K]) at t = 0, off x_r(0) = (0.6, 344.4). From (0.5, 360) the clipped
 2-DoF loop runs away thermally above T = 400 K (the state constraint violation of Fig. 3.6);
 the others converge under both controllers, the 2-DoF loop slowly."""
+
+
+class Terminal(enum.Enum):
+    LEVEL_SET = "level_set"
+    """e(t_k + T_p) in the level set (3.44) of the solve's end time (3.15e)."""
+    EQUALITY = "equality"
+    """Zero terminal constraint e(t_k + T_p) = 0."""
+    NONE = "none"
 
 
 class Controller(enum.Enum):
@@ -79,7 +82,7 @@ class Config:
     """δ [min]."""
     intervals: int = 20
     """OCP intervals (inputs piecewise constant on T_p / intervals)."""
-    terminal: TerminalConstraint = TerminalConstraint.LEVEL_SET
+    terminal: Terminal = Terminal.LEVEL_SET
     end_penalty_weight: float = 0.0
     """η of (3.50); 0 drops the end penalty (Lemma 3.5)."""
     max_iterations: int = 50
@@ -189,10 +192,19 @@ def problem(config: Config, d: Design | None = None) -> TrackingProblem:
     d = design(config) if d is None else d
     return TrackingProblem(
         model=d.model, reference=d.reference, Q=np.array(config.q_f), R=np.array([[config.r_f]]),
-        horizon=config.horizon, intervals=config.intervals, terminal=config.terminal,
-        terminal_region=d.level_sets.terminal_region,
+        horizon=config.horizon, intervals=config.intervals, terminal=terminal_set(config, d),
         end_penalty_weight=config.end_penalty_weight, terminal_law=two_dof_law(d),
         state_scale=[0.1, 10.0], input_scale=[10.0])
+
+
+def terminal_set(config: Config, d: Design):
+    """The terminal set of the configuration: the level sets of the design, e = 0 or none."""
+    if config.terminal is Terminal.LEVEL_SET or config.end_penalty_weight > 0:
+        # (3.50)'s end penalty uses the level sets' matrix as well.
+        if config.terminal is not Terminal.LEVEL_SET:
+            raise ValueError("end_penalty_weight > 0 needs terminal=level_set (3.50)")
+        return TimeVaryingTerminalRegion(d.level_sets.terminal_region)
+    return ZeroTerminalConstraint() if config.terminal is Terminal.EQUALITY else None
 
 
 def controller(config: Config, d: Design | None = None) -> TrackingNMPC:
@@ -260,7 +272,7 @@ def simulate_loop(config: Config, x0, kind: Controller, duration: float,
             iterations=np.array([dd.status.iterations for dd in ds]),
             success=np.array([dd.status.success for dd in ds]),
             fallback=np.array([dd.status.fallback for dd in ds]),
-            converged=np.array([dd.status.message == "converged" for dd in ds]),
+            converged=np.array([dd.status.converged for dd in ds]),
             terminal_violation=np.array([h.controller.terminal_violation(dd) for dd in ds]),
             sample_u=np.array([dd.u for dd in ds]),
             x_end=np.array([dd.x_pred[-1] for dd in ds]),
@@ -305,21 +317,21 @@ def loop_metrics(config: Config, loop: dict) -> dict:
 
 
 def solver_metrics(loop: dict) -> dict:
-    """`solver_summary` of the NMPC's per-sample records (and samples not converged)."""
-    statuses = [{"success": bool(s), "fallback": bool(f), "solve_time": 1e-3 * ms,
-                 "iterations": int(i)} for s, f, ms, i in zip(
-                     loop["success"], loop["fallback"], loop["solve_ms"], loop["iterations"])]
-    return {**solver_summary(statuses),
-            "unconverged": int(np.sum(~loop["converged"] & loop["success"]))}
+    """`solver_summary` of the NMPC's per-sample records."""
+    statuses = [{"success": bool(s), "converged": bool(c), "fallback": bool(f),
+                 "solve_time": 1e-3 * ms, "iterations": int(i)} for s, c, f, ms, i in zip(
+                     loop["success"], loop["converged"], loop["fallback"], loop["solve_ms"],
+                     loop["iterations"])]
+    return solver_summary(statuses)
 
 
 def nmpc_metrics(loop: dict) -> dict:
     """Solver records, feasibility and the terminal constraint of the accepted predictions."""
-    accepted = loop["success"] & ~loop["fallback"]
+    accepted = ~loop["fallback"]
     return {
         "solver": solver_metrics(loop),
-        "first_sample_feasible": bool(loop["success"][0]),
-        "infeasible_samples_after_first": int(np.sum(~loop["success"][1:])),
+        "first_sample_feasible": bool(accepted[0]),
+        "infeasible_samples_after_first": int(np.sum(~accepted[1:])),
         "max_terminal_violation": float(np.max(loop["terminal_violation"][accepted],
                                                initial=0.0)),
     }

@@ -14,8 +14,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from drake_mpfc.controllers.decision_log import DecisionLogger
-from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem
+from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.problems import MPFCProblem
 from drake_mpfc.timing import TimingLawSystem
 
 from .base import solver_summary
@@ -97,7 +98,7 @@ def collect_logs(handles: LoopHandles, context) -> dict[str, np.ndarray]:
         "kkt": np.array([d.status.kkt_residual for d in ds]),
         "objective": np.array([d.solution.objective if d.solution else np.nan for d in ds]),
         "success": np.array([d.status.success for d in ds]),
-        "converged": np.array([d.status.message == "converged" for d in ds]),
+        "converged": np.array([d.status.converged for d in ds]),
         "fallback": np.array([d.status.fallback for d in ds]),
         "branch_offset": (ds[0].memory.get("offset", np.zeros(handles.controller.nx))
                           if ds else np.zeros(handles.controller.nx)),
@@ -121,9 +122,10 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict,
     input_violation = max(
         float(np.max(pb.plant.input_bounds.violation(u), initial=0.0)),
         float(np.max(np.maximum(pb.v_bounds[0] - v, v - pb.v_bounds[1]), initial=0.0)))
-    statuses = [{"success": bool(s), "fallback": bool(f), "solve_time": 1e-3 * ms,
-                 "iterations": int(i)} for s, f, ms, i in zip(
-                     logs["success"], logs["fallback"], logs["solve_ms"], logs["iterations"])]
+    statuses = [{"success": bool(s), "converged": bool(c), "fallback": bool(f),
+                 "solve_time": 1e-3 * ms, "iterations": int(i)} for s, c, f, ms, i in zip(
+                     logs["success"], logs["converged"], logs["fallback"], logs["solve_ms"],
+                     logs["iterations"])]
     return {
         "scenario": name,
         "sim_time": float(logs["t"][-1]),
@@ -134,6 +136,5 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict,
         "max_input_violation": input_violation,
         "max_state_violation": float(np.max(pb.plant.state_bounds.violation(logs["x"]),
                                             initial=0.0)),
-        "solver": {**solver_summary(statuses),
-                   "unconverged": int(np.sum(~logs["converged"] & logs["success"]))},
+        "solver": solver_summary(statuses),
     }

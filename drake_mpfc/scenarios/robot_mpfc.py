@@ -14,10 +14,11 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
-from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
+from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.design.terminal_regions import robot_terminal_region
 from drake_mpfc.paths import robot_path
 from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmParams
+from drake_mpfc.problems import EllipsoidTerminalRegion, MPFCProblem
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, simulate
@@ -93,7 +94,7 @@ def problem(config: Config) -> MPFCProblem:
         region = region.with_radius(config.terminal_radius)
     terminal = None
     if config.terminal_region:
-        terminal = EllipsoidTerminal(region.P_xi, region.c, region.A_z, region.b_z)
+        terminal = EllipsoidTerminalRegion(region.P_xi, region.c, region.A_z, region.b_z)
     return MPFCProblem(
         plant=model, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
         R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,

@@ -185,7 +185,7 @@ def simulate_feedforward(config: Config, timed: dict, duration=None) -> Result:
             "strong" if sol.problem.consistency.strong else
             "weak" if sol.problem.consistency.weak else "none")
         metrics["solver"][name] = {
-            "status": sol.ocp.status, "iterations": sol.iterations,
+            "status": sol.ocp.status.value, "iterations": sol.iterations,
             "kkt_residual": sol.ocp.kkt_residual, "solve_time_s": solve_time,
             "initial_duration": sol.initial_duration,
             "max_backoff": float(np.max(sol.problem.backoff, initial=0.0)),

@@ -8,17 +8,18 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from drake_mpfc.controllers.setpoint import SetPointNMPC
 from drake_mpfc.plants.cstr import Cstr, CstrModel
+from drake_mpfc.problems import EllipsoidTerminalRegion, SetPointProblem, ZeroTerminalConstraint
 
 MODEL = CstrModel()
 T_S, TC_S = MODEL.steady_state(0.6)
 X_S, U_S = np.array([0.6, float(T_S)]), np.array([float(TC_S)])
 
 
-def make_controller(**kw):
-    args = dict(Q=np.diag([60.7, 2.5]), R=[1e-3], horizon=1.0, period=0.05, intervals=20,
+def make_controller(period=0.05, **kw):
+    args = dict(Q=np.diag([60.7, 2.5]), R=[1e-3], horizon=1.0, intervals=20,
                 P=np.diag([600.0, 25.0]), state_scale=[0.1, 10.0], input_scale=[10.0])
     args.update(kw)
-    return SetPointNMPC(MODEL, X_S, U_S, **args)
+    return SetPointNMPC(SetPointProblem(MODEL, X_S, U_S, **args), period)
 
 
 def test_closed_loop_converges_with_bounds_held():
@@ -47,7 +48,7 @@ def test_closed_loop_converges_with_bounds_held():
 
 
 def test_object_face_and_zero_terminal_constraint():
-    ctrl = make_controller(terminal="equality")
+    ctrl = make_controller(terminal=ZeroTerminalConstraint())
     d = ctrl.solve([0.55, 346.0])
     assert d.status.success
     np.testing.assert_allclose(d.x_pred[-1], X_S, atol=1e-6)
@@ -56,7 +57,7 @@ def test_object_face_and_zero_terminal_constraint():
 
 def test_failed_solve_falls_back_without_raising():
     # A zero terminal constraint unreachable from far away in a short horizon.
-    ctrl = make_controller(terminal="equality", horizon=0.05, intervals=2, period=0.05)
+    ctrl = make_controller(terminal=ZeroTerminalConstraint(), horizon=0.05, intervals=2, period=0.05)
     d = ctrl.solve([0.2, 390.0])
     assert d.status.fallback and not d.status.success
     np.testing.assert_allclose(d.u, U_S)
@@ -64,20 +65,21 @@ def test_failed_solve_falls_back_without_raising():
     assert d2.status.fallback
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(Q=np.diag([-1.0, 1.0])), "positive semidefinite"),
-    (dict(R=[0.0]), "positive definite"),
-    (dict(period=2.0), "must not exceed"),
-    (dict(terminal="box"), "terminal must be"),
+@pytest.mark.parametrize("kw, error, match", [
+    (dict(Q=np.diag([-1.0, 1.0])), ValueError, "positive semidefinite"),
+    (dict(R=[0.0]), ValueError, "positive definite"),
+    (dict(period=2.0), ValueError, "must not exceed"),
+    (dict(terminal="box"), TypeError, "terminal must be"),
+    (dict(terminal=EllipsoidTerminalRegion(np.eye(3), 1.0)), ValueError, "2x2"),
 ])
-def test_bad_input_refused(kw, match):
-    with pytest.raises(ValueError, match=match):
+def test_bad_input_refused(kw, error, match):
+    with pytest.raises(error, match=match):
         make_controller(**kw)
 
 
 def test_not_a_steady_state_refused():
     with pytest.raises(ValueError, match="steady state"):
-        SetPointNMPC(MODEL, [0.6, 300.0], U_S, Q=np.eye(2), R=[1.0], horizon=1, period=0.1)
+        SetPointProblem(MODEL, [0.6, 300.0], U_S, Q=np.eye(2), R=[1.0], horizon=1)
 
 
 def test_nan_measurement_refused_by_object_face():

@@ -16,22 +16,20 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_mpfc.bounds import Box
-from drake_mpfc.controllers.tracking import (
-    TerminalConstraint,
-    Tracking,
-    TrackingNMPC,
-    TrackingProblem,
-    TwoDofController,
-    TwoDofLaw,
-    output_trackable,
-)
-from drake_mpfc.design.followability import SymbolicPath, double_integrator_system
+from drake_mpfc.controllers.tracking import TrackingNMPC, TwoDofController, TwoDofLaw
+from drake_mpfc.design.followability import SymbolicPath, double_integrator_system, output_trackable
 from drake_mpfc.design.level_sets import design_level_sets
 from drake_mpfc.design.riccati import CSTR_Q_F, CSTR_R_F, cstr_riccati
 from drake_mpfc.ocp.shooting import rk4, simulate
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.plants.cstr import Cstr
+from drake_mpfc.problems import (
+    TimeVaryingTerminalRegion,
+    Tracking,
+    TrackingProblem,
+    ZeroTerminalConstraint,
+)
 
 SCALES = dict(state_scale=[0.1, 10.0], input_scale=[10.0])
 
@@ -46,7 +44,7 @@ def make_problem(design, **kw):
     riccati, ls = design
     ref = riccati.reference
     args = dict(model=ref.model, reference=ref, Q=CSTR_Q_F, R=CSTR_R_F, horizon=1.0,
-                intervals=20, terminal_region=ls.terminal_region,
+                intervals=20, terminal=TimeVaryingTerminalRegion(ls.terminal_region),
                 terminal_law=TwoDofLaw(ref, riccati.K_at, ref.model.input_bounds), **SCALES)
     args.update(kw)
     return TrackingProblem(**args)
@@ -154,10 +152,9 @@ def test_state_dependent_end_penalty(design):
 
 def test_without_terminal_constraint_or_with_a_zero_one(design):
     ref = design[0].reference
-    d = make_nmpc(design, terminal=TerminalConstraint.NONE,
-                  terminal_region=None, terminal_law=None).solve((0.5, 355.0), t=1.0)
+    d = make_nmpc(design, terminal=None, terminal_law=None).solve((0.5, 355.0), t=1.0)
     assert d.status.success
-    ctrl = make_nmpc(design, terminal=TerminalConstraint.EQUALITY)
+    ctrl = make_nmpc(design, terminal=ZeroTerminalConstraint())
     d = ctrl.solve((0.55, 347.0), t=1.0)
     assert d.status.success
     np.testing.assert_allclose(d.x_pred[-1], ref.state(np.array(2.0)), atol=1e-6)
@@ -219,7 +216,7 @@ def test_example_3_1_is_not_output_trackable():
 def output_problem(**kw):
     args = dict(model=DoubleIntegrator(), reference=Ramp(), Q=[[10.0]], R=[[0.1]],
                 horizon=1.0, intervals=20, tracking=Tracking.OUTPUT,
-                terminal=TerminalConstraint.EQUALITY)
+                terminal=ZeroTerminalConstraint())
     args.update(kw)
     return TrackingProblem(**args)
 
@@ -341,21 +338,20 @@ def test_bad_input_is_refused(design):
         make_problem(design, Q=np.eye(3))
     with pytest.raises(ValueError, match="horizon"):
         make_problem(design, horizon=0.0)
-    with pytest.raises(ValueError, match="needs terminal_region"):
-        make_problem(design, terminal_region=None)
-    with pytest.raises(ValueError, match="radius > 0"):
-        make_problem(design, terminal_region=lambda t: (np.eye(2), 0.0))
+    with pytest.raises(ValueError, match="needs the terminal region"):
+        make_problem(design, terminal=None, end_penalty_weight=1.0)
+    with pytest.raises(ValueError, match="radius .*must be positive"):
+        make_problem(design, terminal=TimeVaryingTerminalRegion(lambda t: (np.eye(2), 0.0)))
     with pytest.raises(ValueError, match="positive definite"):
-        make_problem(design, terminal_region=lambda t: (-np.eye(2), 1.0))
+        make_problem(design, terminal=TimeVaryingTerminalRegion(lambda t: (-np.eye(2), 1.0)))
     with pytest.raises(ValueError, match="η"):
         make_problem(design, end_penalty_weight=-1.0)
     with pytest.raises(TypeError, match="state"):
         make_problem(design, reference=object())
-    with pytest.raises(TypeError, match="TerminalConstraint"):
+    with pytest.raises(TypeError, match="terminal must be"):
         make_problem(design, terminal="level_set")
     with pytest.raises(ValueError, match="state tracking"):
-        output_problem(terminal=TerminalConstraint.LEVEL_SET,
-                       terminal_region=lambda t: (np.eye(2), 1.0))
+        output_problem(terminal=TimeVaryingTerminalRegion(lambda t: (np.eye(2), 1.0)))
     with pytest.raises(ValueError, match="exceeds the horizon"):
         TrackingNMPC(make_problem(design), period=2.0)
     with pytest.raises(ValueError, match="shape"):

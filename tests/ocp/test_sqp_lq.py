@@ -8,7 +8,7 @@ from drake_mpfc.bounds import Box
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.ocp.shooting import rk4_with_sensitivities, simulate
-from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
+from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 
 
 class DoubleIntegrator:
@@ -81,9 +81,9 @@ def test_reported_kkt_residual_equals_dual_stationarity():
     solver = SQPSolver(ocp, SQPOptions(max_iterations=1))
     x0 = np.array([2.0, 0.0])
     solver.solve(x0)
-    grad_l = solver.stationarity_from_duals(solver._last_result)
-    d = solver._last_result.GetSolution(solver.w)
-    Hs, HNs = solver._hessian
+    grad_l = solver.qp.stationarity_from_duals(solver.qp.last_result)
+    d = solver.qp.last_result.GetSolution(solver.qp.w)
+    Hs, HNs = solver.qp.hessian
     N, nx = ocp.intervals, 2
     Hd = np.zeros_like(d)
     z = np.concatenate([d[: (N + 1) * nx].reshape(N + 1, nx)[:-1],
@@ -112,7 +112,7 @@ def test_infeasible_problem_is_reported():
         TerminalEquality(lambda x: (x, np.eye(2)), 2)])
     sol = SQPSolver(ocp).solve(np.array([5.0, 0.0]))
     assert not sol.success
-    assert sol.status == "infeasible"
+    assert sol.status is SQPStatus.INFEASIBLE
 
 
 def test_terminal_ellipsoid_holds():

@@ -140,9 +140,9 @@ def test_convergence_certified_with_the_last_multipliers():
     assert sol.success, sol.status
     # every QP solved was a step: the last one led to the returned point
     assert len(sol.history) == sol.iterations and sol.history[-1]["alpha"] == 1.0
-    solver._update_qp(x0, sol.x, sol.u, None)  # the QP data at the returned point
-    grad = solver.stationarity_from_duals(solver._last_result)[: solver.w.size]
-    gs, gN = solver._gradient
+    solver.set_up_at(x0, sol.x, sol.u)  # the QP data at the returned point
+    grad = solver.qp.stationarity_from_duals(solver.qp.last_result)[: solver.qp.w.size]
+    gs, gN = solver.qp.gradient
     gnorm = max(np.abs(gs).max(), np.abs(gN).max(), 1.0)
     assert np.abs(grad).max() / gnorm == pytest.approx(sol.stationarity, rel=1e-6, abs=1e-14)
     assert sol.stationarity <= tol and sol.kkt_residual <= tol

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from drake_mpfc.bounds import Box
-from drake_mpfc.controllers.mpfc import MPFCProblem, ZeroPathTerminal
 from drake_mpfc.paths import car_path
 from drake_mpfc.plants.car import CarModel
+from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
 from drake_mpfc.scenarios import car_mpfc as car
 from drake_mpfc.scenarios.base import simulate
 from drake_mpfc.timing import FirstOrderTimingLaw
@@ -117,7 +117,7 @@ def problem_kwargs(**overrides):
     kw = dict(plant=CarModel(), path=car_path(), timing=FirstOrderTimingLaw(1e-3),
               Q=np.diag([8e4, 8e5, 8e4, 0.5]), R=np.diag([10.0, 10.0, 1.0]), horizon=1.0,
               intervals=20, u_offset=[0.0, -0.0288], v_bounds=(0.0, 6.0),
-              terminal=ZeroPathTerminal())
+              terminal=ZeroTerminalConstraint())
     kw.update(overrides)
     return kw
 

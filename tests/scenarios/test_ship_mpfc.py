@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from drake_mpfc.controllers.mpfc import MPFCProblem
+from drake_mpfc.problems import MPFCProblem
 from drake_mpfc.scenarios import describe, get_scenario
 from drake_mpfc.scenarios import ship_mpfc as ship
 

@@ -1,0 +1,324 @@
+"""The QP subproblem of the SQP: one `MathematicalProgram`, built once, updated in place.
+
+Variables: the scaled steps (dx_0..dx_N, du_0..du_{N-1}), one slack per node and soft
+state bound, and the elastic slacks of the terminal sets. Costs: one quadratic per node
+block (x_k, u_k) and one on x_N, the L1 penalties of the soft bounds and elastic slacks.
+Constraints: the multiple-shooting continuity in a fixed sparsity pattern, the measured
+initial state, the input box, soft or hard state bounds at nodes 1..N (not at the
+measured node 0), node constraints, and the terminal sets (equality, second-order cone,
+polytope), each with elastic slacks (Sl1QP) so a QP linearised far from the solution
+stays feasible. Each iteration only updates coefficients and bounds of the bindings kept
+here (`UpdateCoefficients`, `set_bounds`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from pydrake.solvers import (
+    BoundingBoxConstraint,
+    LinearEqualityConstraint,
+    LorentzConeConstraint,
+    MathematicalProgram,
+)
+
+from .problem import OCP
+from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
+
+
+class QPSubproblem:
+    """The QP of one SQP iteration of an `OCP`, in the scaled step variables ``w``."""
+
+    def __init__(self, ocp: OCP):
+        self.ocp = o = ocp
+        nx, nu, N = o.dynamics.nx, o.dynamics.nu, o.intervals
+        self.nx, self.nu, self.N = nx, nu, N
+        self.Dx, self.Du = o.state_scale, o.input_scale
+        lo, up = o.state_bounds.lower, o.state_bounds.upper
+        bounded = np.isfinite(lo) | np.isfinite(up)
+        soft_mask = np.broadcast_to(np.asarray(o.soft_state_bounds, dtype=bool), (nx,))
+        self.soft_states = np.flatnonzero(bounded & soft_mask)   # exact L1 penalty
+        self.hard_states = np.flatnonzero(bounded & ~soft_mask)  # bounding box
+        nsoft = N * self.soft_states.size
+        self.n_s, self.n_q = (N + 1) * nx, N * nu
+        nw = self.n_s + self.n_q + nsoft
+        prog = MathematicalProgram()
+        w = prog.NewContinuousVariables(nw, "w")
+        self.prog, self.w = prog, w
+        ds = w[: self.n_s].reshape(N + 1, nx)
+        dq = w[self.n_s: self.n_s + self.n_q].reshape(N, nu)
+        sigma = w[self.n_s + self.n_q:]
+        self._ds, self._dq, self._sigma = ds, dq, sigma
+        # The current A (and b of a cone) of every constraint binding that is not a box,
+        # by id of the binding held here (for `_kkt_with`).
+        self._A = {}
+
+        # Costs: one quadratic per node block (x_k, u_k) and one on x_N.
+        m = nx + nu
+        self._stage_costs = [
+            prog.AddQuadraticCost(np.eye(m), np.zeros(m), np.concatenate([ds[k], dq[k]]),
+                                  is_convex=True)
+            for k in range(N)
+        ]
+        self._terminal_cost = prog.AddQuadraticCost(np.eye(nx), np.zeros(nx), ds[N],
+                                                    is_convex=True)
+        # Multiple-shooting continuity, one sparse equality with a fixed pattern (6.x):
+        #   A_k dx_k + B_k du_k - dx_{k+1} = -(Phi_k - x_{k+1})   (scaled rows)
+        rows, cols = [], []
+        for k in range(N):
+            r = k * nx + np.arange(nx)
+            rows.append(np.repeat(r, nx))
+            cols.append(np.tile(k * nx + np.arange(nx), nx))
+        for k in range(N):
+            r = k * nx + np.arange(nx)
+            rows.append(np.repeat(r, nu))
+            cols.append(np.tile(self.n_s + k * nu + np.arange(nu), nx))
+        rows.append(np.arange(N * nx))
+        cols.append(nx + np.arange(N * nx))
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        self._dyn_perm = np.lexsort((rows, cols))
+        pattern = sp.csc_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)),
+                                shape=(N * nx, self.n_s + self.n_q))
+        if not np.array_equal(pattern.data.astype(int) - 1, self._dyn_perm):
+            raise AssertionError("continuity pattern has duplicate entries")
+        self._dyn_csc = pattern  # refilled in place each iteration (Drake copies it)
+        self.dynamics_binding = prog.AddLinearEqualityConstraint(
+            self._dyn_matrix(np.zeros((N, nx, nx)), np.zeros((N, nx, nu))),
+            np.zeros(N * nx), w[: self.n_s + self.n_q])
+        self._init = prog.AddLinearEqualityConstraint(np.eye(nx), np.zeros(nx), ds[0])
+        self._input_box = prog.AddBoundingBoxConstraint(
+            np.full(self.n_q, -np.inf), np.full(self.n_q, np.inf), dq.reshape(-1))
+        # State bounds at nodes 1..N (not at the measured node 0).
+        b = self.soft_states
+        self._state_box = self._soft_rows = None
+        if b.size:
+            nb = N * b.size
+            E = sp.csc_matrix((np.ones(nb), (np.arange(nb), (np.arange(1, N + 1)[:, None] * nx
+                                                               + b[None, :]).reshape(-1))),
+                              shape=(nb, self.n_s))
+            I = sp.identity(nb, format="csc")
+            A = sp.vstack([sp.hstack([E, I]), sp.hstack([E, -I])]).tocsc()
+            self._soft_rows = prog.AddLinearConstraint(
+                A, np.full(2 * nb, -np.inf), np.full(2 * nb, np.inf),
+                np.concatenate([w[: self.n_s], sigma]))
+            self._A[id(self._soft_rows)] = A
+            self._sigma_box = prog.AddBoundingBoxConstraint(0.0, np.inf, sigma)
+            prog.AddLinearCost(np.full(nb, o.soft_penalty), 0.0, sigma)
+        if self.hard_states.size:
+            self._state_box = prog.AddBoundingBoxConstraint(
+                np.full(N * self.hard_states.size, -np.inf),
+                np.full(N * self.hard_states.size, np.inf),
+                ds[1:, self.hard_states].reshape(-1))
+        # Nonlinear node constraints: one linear constraint per description.
+        self.node_constraints = []
+        for c in o.constraints:
+            nodes = np.arange(N) if c.nodes is None else np.asarray(c.nodes)
+            vars_ = np.concatenate([np.concatenate([ds[k], dq[k]]) for k in nodes])
+            M = nodes.size * c.size
+            A = sp.csc_matrix((M, nodes.size * m))
+            binding = prog.AddLinearConstraint(A, np.full(M, -np.inf), np.full(M, np.inf),
+                                               vars_)
+            self._A[id(binding)] = A
+            self.node_constraints.append((c, nodes, binding))
+        # Terminal sets on dx_N, elastic (Sl1QP): each row gets a slack e >= 0 with cost
+        # rho_e * e, so a QP linearised far from the solution stays feasible; rho_e grows
+        # while a slack is needed, and a point is accepted only if the set holds.
+        self.terminal_rows = []
+        elastic_boxes = []
+        for ts in o.terminal_sets:
+            if isinstance(ts, TerminalEquality):
+                e = prog.NewContinuousVariables(2 * ts.size, "e")
+                A = np.hstack([np.zeros((ts.size, nx)), np.eye(ts.size), -np.eye(ts.size)])
+                binding = prog.AddLinearEqualityConstraint(A, np.zeros(ts.size),
+                                                           np.concatenate([ds[N], e]))
+            elif isinstance(ts, TerminalEllipsoid):
+                e = prog.NewContinuousVariables(1, "e")  # ||L r|| <= c + e
+                binding = prog.AddLorentzConeConstraint(
+                    np.zeros((ts.size + 1, nx + 1)), np.r_[1.0, np.zeros(ts.size)],
+                    np.concatenate([ds[N], e]))
+            elif isinstance(ts, TerminalPolytope):
+                e = prog.NewContinuousVariables(ts.b.size, "e")
+                A = np.hstack([ts.A * self.Dx[None, :], -np.eye(ts.b.size)])
+                binding = prog.AddLinearConstraint(A, np.full(ts.b.size, -np.inf), ts.b,
+                                                   np.concatenate([ds[N], e]))
+                self._A[id(binding)] = A
+            else:
+                raise TypeError(f"unknown terminal set {type(ts).__name__}")
+            elastic_boxes.append(prog.AddBoundingBoxConstraint(0.0, np.inf, e))
+            cost = prog.AddLinearCost(np.ones(e.size), 0.0, e)
+            self.terminal_rows.append((ts, binding, e, cost))
+        # The elastic slacks follow w in the program's variables: one read of the solution.
+        self._elastic = slice(nw, prog.num_vars())
+        # Every constraint binding, whether the merit's hard part weights it (the elastic
+        # and soft slacks' rows are priced by their costs), and its variables' indices;
+        # the continuity rows first (their multipliers are duals[0]).
+        rows = [(self.dynamics_binding, True), (self._init, False), (self._input_box, True)]
+        if self._soft_rows is not None:
+            rows += [(self._soft_rows, False), (self._sigma_box, False)]
+        if self._state_box is not None:
+            rows.append((self._state_box, True))
+        rows += [(b, True) for *_, b in self.node_constraints]
+        rows += [(b, True) for _, b, *_ in self.terminal_rows]
+        rows += [(b, False) for b in elastic_boxes]
+        self._A[id(self.dynamics_binding)] = self._dyn_csc
+        self._A[id(self._init)] = np.eye(nx)
+        self._rows = []
+        for binding, hard in rows:
+            e = binding.evaluator()
+            kind = ("box" if isinstance(e, BoundingBoxConstraint) else
+                    "equality" if isinstance(e, LinearEqualityConstraint) else
+                    "cone" if isinstance(e, LorentzConeConstraint) else "linear")
+            self._rows.append((binding, kind, hard,
+                               prog.FindDecisionVariableIndices(binding.variables())))
+        if len(self._rows) != len(prog.GetAllConstraints()):
+            raise AssertionError("a constraint of the QP is missing from its rows")
+
+    def _dyn_matrix(self, At, Bt):
+        """The continuity rows [A_k B_k -I] in their fixed sparsity pattern."""
+        data = np.concatenate([At.reshape(-1), Bt.reshape(-1), -np.ones(self.N * self.nx)])
+        self._dyn_csc.data[:] = data[self._dyn_perm]
+        return self._dyn_csc
+
+    def dual_bound(self, duals):
+        """Largest multiplier of the QP's hard constraints (for the merit's mu)."""
+        return max((float(np.max(np.abs(lam), initial=0.0))
+                    for (_, _, hard, _), lam in zip(self._rows, duals) if hard), default=0.0)
+
+    def duals(self, result) -> list:
+        """The QP's multipliers, one array per entry of ``self._rows``."""
+        return [result.GetDualSolution(binding) for binding, *_ in self._rows]
+
+    def kkt_with(self, duals) -> tuple[float, float]:
+        """(stationarity, complementarity) of the OCP at the current linearisation point
+        with the multipliers ``duals`` of an earlier QP; both relative to
+        max(1, ||grad J||_inf) like the QP-based measure.
+
+        Stationarity: ||grad J - sum_i A_i^T lambda_i||_inf over w (the gradient of the
+        current QP's Lagrangian at d = 0, Drake's convention L = J - lambda^T (A w + b)).
+        Complementarity: sum_i |lambda_i| times the distance of row i (0 at d = 0) to the
+        bound its multiplier's sign says is active; lambda^T b for the cone.
+        """
+        gs, gN = self.gradient
+        nx, n_s, n_q = self.nx, self.n_s, self.n_q
+        grad = np.zeros(self.prog.num_vars())
+        grad[: n_s - nx] = gs[:, :nx].reshape(-1)
+        grad[n_s - nx: n_s] = gN
+        grad[n_s: n_s + n_q] = gs[:, nx:].reshape(-1)
+        grad[n_s + n_q: self.w.size] = self.ocp.soft_penalty
+        comp = 0.0
+        for (binding, kind, _, idx), lam in zip(self._rows, duals):
+            if kind == "cone":  # A w + b in K, lambda in the dual cone
+                A, b = self._A[id(binding)]
+                grad[idx] -= A.T @ lam
+                comp += abs(float(lam @ b))
+                continue
+            grad[idx] -= lam if kind == "box" else self._A[id(binding)].T @ lam
+            if kind != "equality":  # Drake: lambda > 0 at the lower bound, < 0 at the upper
+                e = binding.evaluator()
+                pos, neg = lam > 0, lam < 0
+                comp -= float(lam[pos] @ e.lower_bound()[pos] + lam[neg] @ e.upper_bound()[neg])
+        gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gN).max(initial=0.0), 1.0)
+        return float(np.abs(grad[: self.w.size]).max(initial=0.0)) / gnorm, abs(comp) / gnorm
+    # ------------------------------------------------------------------ coefficients
+    def set_costs(self, Hs, gs, HNs, gNs):
+        """The QP's Hessian blocks (N, m, m), (nx, nx) and gradients, scaled."""
+        for k, binding in enumerate(self._stage_costs):
+            binding.evaluator().UpdateCoefficients(Hs[k], gs[k], 0.0, True)
+        self._terminal_cost.evaluator().UpdateCoefficients(HNs, gNs, 0.0, True)
+        self.hessian = (Hs, HNs)
+        self.gradient = (gs, gNs)
+
+    def set_constraints(self, x0, s, q, Phi, A, B, rho_e: float, p_end=None) -> list:
+        """Continuity, initial state, boxes, node constraints and the (elastic) terminal
+        sets linearised at (s, q); returns the terminal sets' violations at s[-1]."""
+        o, nx = self.ocp, self.nx
+        Dx, Du = self.Dx, self.Du
+        At = A * (Dx[None, None, :] / Dx[None, :, None])
+        Bt = B * (Du[None, None, :] / Dx[None, :, None])
+        defect = (Phi - s[1:]) / Dx
+        self.dynamics_binding.evaluator().UpdateCoefficients(self._dyn_matrix(At, Bt),
+                                                             -defect.reshape(-1))
+        self._init.evaluator().UpdateCoefficients(np.eye(nx), (x0 - s[0]) / Dx)
+        ib = o.input_bounds
+        self._input_box.evaluator().set_bounds(((ib.lower - q) / Du).reshape(-1),
+                                               ((ib.upper - q) / Du).reshape(-1))
+
+        def box_bounds(b):
+            return (((o.state_bounds.lower[b] - s[1:, b]) / Dx[b]).reshape(-1),
+                    ((o.state_bounds.upper[b] - s[1:, b]) / Dx[b]).reshape(-1))
+
+        if self._soft_rows is not None:
+            lo, up = box_bounds(self.soft_states)
+            inf = np.full(lo.size, np.inf)
+            self._soft_rows.evaluator().set_bounds(np.r_[lo, -inf], np.r_[inf, up])
+        if self._state_box is not None:
+            self._state_box.evaluator().set_bounds(*box_bounds(self.hard_states))
+        for c, nodes, binding in self.node_constraints:
+            val, cx, cu = c.fun(s[nodes], q[nodes])
+            blocks = np.concatenate([cx * Dx[None, None, :], cu * Du[None, None, :]], axis=2)
+            Ac = self._A[id(binding)] = sp.block_diag([sp.csc_matrix(b) for b in blocks],
+                                                      format="csc")
+            binding.evaluator().UpdateCoefficients(
+                Ac, (c.lower[None, :] - val).reshape(-1), (c.upper[None, :] - val).reshape(-1))
+        terminal = []
+        for ts, binding, e, cost in self.terminal_rows:
+            cost.evaluator().UpdateCoefficients(np.full(e.size, rho_e), 0.0)
+            if isinstance(ts, TerminalEquality):
+                gv, G = ts.evaluate(s[-1], p_end)
+                Ae = self._A[id(binding)] = np.hstack([G * Dx[None, :], np.eye(ts.size),
+                                                       -np.eye(ts.size)])
+                binding.evaluator().UpdateCoefficients(Ae, -np.asarray(gv))
+                terminal.append(np.abs(np.asarray(gv, dtype=float)).reshape(-1))
+            elif isinstance(ts, TerminalEllipsoid):
+                r, R = ts.evaluate(s[-1], p_end)
+                L, radius = ts.factor(p_end)
+                Aq = np.zeros((ts.size + 1, nx + 1))
+                Aq[0, nx] = 1.0
+                Aq[1:, :nx] = L @ R * Dx[None, :]
+                Lr = L @ r
+                self._A[id(binding)] = Aq, np.r_[radius, Lr]
+                binding.evaluator().UpdateCoefficients(*self._A[id(binding)])
+                terminal.append(np.atleast_1d(max(float(np.linalg.norm(Lr)) - radius, 0.0)))
+            else:
+                binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
+                                               ts.b - ts.A @ s[-1])
+                terminal.append(np.atleast_1d(ts.violation(s[-1])))
+        return terminal
+
+    # ------------------------------------------------------------------ solution
+    def solve(self, solver, options):
+        """Clarabel on the program as it stands; the result is kept as ``last_result``."""
+        self.last_result = solver.Solve(self.prog, None, options)
+        return self.last_result
+
+    def step(self, result):
+        """(d, elastic slack sum) of a solved QP: d = (ds (N+1, nx), dq (N, nu), sigma),
+        scaled."""
+        solution = result.get_x_val()
+        d = solution[: self.w.size]
+        return d, float(np.sum(solution[self._elastic]))
+
+    def stationarity_from_duals(self, result) -> np.ndarray:
+        """grad J - sum_i A_i^T lambda_i of the last QP at its linearisation point.
+
+        Drake's convention: L = f - lambda^T (A w (+ b)); at the QP's solution this
+        equals -H d (used by the tests to check the reported KKT residual).
+        """
+        prog = self.prog
+        grad = np.zeros(prog.num_vars())
+        for cost in prog.GetAllCosts():
+            idx = prog.FindDecisionVariableIndices(cost.variables())
+            e = cost.evaluator()
+            grad[idx] += e.b() if hasattr(e, "Q") else e.a()
+        for c in prog.GetAllConstraints():
+            idx = prog.FindDecisionVariableIndices(c.variables())
+            e = c.evaluator()
+            lam = result.GetDualSolution(c)
+            if hasattr(e, "GetDenseA"):
+                A = e.GetDenseA()
+            elif hasattr(e, "A"):  # a cone A w + b; its dual lies in the dual cone
+                A = e.A().toarray()
+            else:
+                A = np.eye(len(idx))
+            grad[idx] -= A.T @ lam
+        return grad

@@ -1,0 +1,25 @@
+"""Problem descriptions between the OCP core and the controllers.
+
+Each problem is data (no solver state) sharing one `Discretisation` (horizon, grid,
+substeps, scaling, soft penalty), and one vocabulary of terminal sets; ``*_ocp`` turns
+it into the discretised `drake_mpfc.ocp.OCP` a controller's solver is built from.
+"""
+
+from drake_mpfc.ocp.discretisation import Discretisation
+
+from .mpfc import MPFCProblem, PathErrorResidual, mpfc_ocp
+from .set_point import SetPointProblem, quadratic_stage_residual, set_point_ocp
+from .terminal import (
+    EllipsoidTerminalRegion,
+    TimeVaryingTerminalRegion,
+    ZeroTerminalConstraint,
+    check_region,
+)
+from .tracking import Tracking, TrackingProblem, tracking_ocp, tracking_residual
+
+__all__ = [
+    "Discretisation", "EllipsoidTerminalRegion", "MPFCProblem", "PathErrorResidual",
+    "SetPointProblem", "TimeVaryingTerminalRegion", "Tracking", "TrackingProblem",
+    "ZeroTerminalConstraint", "check_region", "mpfc_ocp", "quadratic_stage_residual",
+    "set_point_ocp", "tracking_ocp", "tracking_residual",
+]

@@ -1,0 +1,318 @@
+"""The MPFC problem: state-space MPFC (5.6) and output MPFC (5.19) as a description.
+
+The path parameter θ is the first state of a timing law z' = l(z, v); the OCP
+optimises the real input u and the virtual input v together on the augmented system
+(5.17) x_a = (x, z), u_a = (u, v):
+
+    min  int_0^Tp F(e, [e'], θ, u - ũ, v) dt + E(θ(Tp))                      (5.5)/(5.19a)
+    s.t. x' = f(x, u), z' = l(z, v), x in X, u in U, z in Z, v in V          (5.6b-h)
+         e = h(x) - p(θ)  (h = identity for a state-space path)
+         (x, z)(Tp) in E  (zero path, ellipsoid + polytope, or none)
+
+F is quadratic (5.11), Remark 5.2: ||(e, e', θ)||^2_Q + ||(u - ũ, v)||^2_R with the
+input offset ũ (the steady input at the path's end). The residuals' curvature along
+θ (p'', p''' θ') enters the SQP Hessian: the problem is flat in the direction of
+progress and plain Gauss–Newton crawls along it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drake_mpfc.bounds import Box, check_psd
+from drake_mpfc.ocp.discretisation import Discretisation
+from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost
+from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
+from drake_mpfc.ocp.shooting import linearize
+from drake_mpfc.paths import Path
+from drake_mpfc.plants.base import PlantModel
+from drake_mpfc.timing import FirstOrderTimingLaw, IntegratorChainTimingLaw, TimingLaw
+
+from .terminal import EllipsoidTerminalRegion, ZeroTerminalConstraint
+
+
+@dataclass
+class MPFCProblem(Discretisation):
+    """Description of an MPFC problem (the thesis's data, no solver state).
+
+    Attributes:
+        plant: the plant model (f, Jacobians, h, bounds).
+        path: the path p on [θ0, θ1] (in the output space, or the state space).
+        timing: the timing law; θ = z1.
+        Q: weights on (e, [e'], θ): size ny+1 (state-space / no e') or 2 ny+1.
+        R: weights on (u - ũ, v), size nu+1.
+        u_offset: ũ (default zeros).
+        horizon, intervals, substeps, state_scale, input_scale, soft_penalty: the
+            `Discretisation` (keyword-only): T_p, the OCP grid, RK4 steps per interval,
+            the solver's scaling of (x, z) and (u, v), the soft bounds' penalty.
+        error_derivative: put e' = dh/dx f - p'(θ) θ' in the cost (output MPFC, Remark 5.2).
+        v_bounds, z_bounds: V and Z (Z defaults to θ in the path's domain, θ' >= 0 for chains).
+        terminal: None, `ZeroTerminalConstraint()` (e(T_p) = 0, Corollary 5.1) or an
+            `EllipsoidTerminalRegion` (5.25), e.g. the region of Appendix F.
+        end_penalty: callable E(θ) -> (value, dE/dθ, d2E/dθ2) or None.
+        periodic_states: indices of plant states that are angles (q ≡ q + 2π).
+        input_weight_semidefinite: accept an R that is only positive semidefinite on u
+            (e.g. R = 0). The stability results of 5.1-5.2 assume R > 0; the ship of
+            5.2.3 puts no weight on u, v, θ, since on the zero-path-error manifold the
+            inputs are unique, (4.47). The SQP's QPs stay strictly convex through its
+            Hessian regularisation.
+    """
+
+    plant: PlantModel
+    path: Path
+    timing: TimingLaw
+    Q: np.ndarray
+    R: np.ndarray
+    u_offset: np.ndarray | None = None
+    error_derivative: bool = False
+    v_bounds: tuple[float, float] = (-np.inf, np.inf)
+    z_bounds: Box | None = None
+    terminal: object | None = None
+    end_penalty: object | None = None
+    periodic_states: tuple[int, ...] = ()
+    hard_state_bounds: bool = False
+    """Impose the plant's state bounds as hard constraints at nodes 1..N; otherwise they
+    are soft (exact L1 penalty ``soft_penalty``, one slack per node and bound), which
+    keeps the QP feasible from any start but adds variables and rows to every QP."""
+    hard_path_state_bounds: bool = False
+    """Impose z in Z as hard constraints: fewer QP variables, and θ' >= 0, θ <= θ1
+    exactly at the nodes. The timing law is linear, so the QP stays feasible wherever
+    the previous plan is a plan on the new grid: with δ = h, or with δ < h on the
+    MPFC's grid fixed in time. A grid shifted by δ < h may have no successor for a plan
+    that stopped exactly at a bound of Z (θ <= 0 with θ' >= 0 at the end of the path).
+    With θ' >= 0 hard, θ never decreases along a prediction, so θ in [θ0, θ1] is
+    imposed as θ <= θ1 at the last node only."""
+    state_bounds: Box | None = None
+    """Bounds on x used in the OCP (default: the plant's), e.g. tightened by a margin."""
+    terminal_law: object | None = None
+    """Optional (x, z) -> (u, v), the safe law applied when no prediction is left."""
+    input_weight_semidefinite: bool = False
+    output_constant_jacobian: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        super().__post_init__()
+        pl = self.plant
+        if self.path.dim != pl.ny:
+            raise ValueError(f"path dimension {self.path.dim} != plant output dimension {pl.ny}")
+        if self.error_derivative and not isinstance(self.timing, IntegratorChainTimingLaw):
+            raise ValueError("e' in the cost needs θ' as a state: an integrator-chain timing law")
+        ne = pl.ny * (2 if self.error_derivative else 1)
+        self.Q = check_psd(self.Q, "Q", ne + 1)
+        self.R = check_psd(self.R, "R", pl.nu + 1)
+        if np.linalg.eigvalsh(self.Q[:ne, :ne]).min() <= 0:
+            raise ValueError("Q must be positive definite on the path error")
+        if (not self.input_weight_semidefinite
+                and np.linalg.eigvalsh(self.R[: pl.nu, : pl.nu]).min() <= 0):
+            raise ValueError("R must be positive definite on the input (or set "
+                             "input_weight_semidefinite)")
+        self.u_offset = (np.zeros(pl.nu) if self.u_offset is None
+                         else pl.check_input(self.u_offset, "u_offset"))
+        lo, hi = map(float, self.v_bounds)
+        if not lo <= hi:
+            raise ValueError(f"v_bounds inverted: {self.v_bounds}")
+        self.v_bounds = (lo, hi)
+        if self.z_bounds is None:
+            self.z_bounds = self.timing.state_bounds(*self.path.domain)
+        if self.z_bounds.size != self.timing.nz:
+            raise ValueError(f"z_bounds must have {self.timing.nz} entries")
+        # e' = C f(x, u) - p'(θ) θ' needs y = C x (true for the robot and the ship).
+        xs = np.random.default_rng(0).normal(size=(3, pl.nx))
+        C = pl.output_jacobian(xs)
+        if not np.allclose(C, C[0]):
+            raise ValueError("MPFC needs a linear output map y = C x")
+        self.output_constant_jacobian = C[0]
+        if isinstance(self.timing, FirstOrderTimingLaw):
+            self._check_state_space_assumptions()
+        for i in self.periodic_states:
+            if not 0 <= i < pl.nx:
+                raise ValueError(f"periodic state index {i} out of range")
+        if not (isinstance(self.terminal, (ZeroTerminalConstraint, EllipsoidTerminalRegion))
+                or self.terminal is None):
+            raise TypeError("terminal must be None, a ZeroTerminalConstraint or an "
+                            f"EllipsoidTerminalRegion, got {type(self.terminal).__name__}")
+        if self.terminal_law is None and isinstance(self.terminal, EllipsoidTerminalRegion):
+            self.terminal_law = self.terminal.terminal_law
+
+    def _check_state_space_assumptions(self, samples: int = 2001):
+        """Assumptions 5.1-5.3 of the state-space MPFC (5.6), checked on a grid."""
+        theta0, theta1 = self.path.domain
+        self.timing.check_forward_motion(theta0, self.v_bounds[0], theta1)  # Assumption 5.2
+        if np.linalg.eigvalsh(self.Q).min() <= 0:
+            raise ValueError("Assumption 5.3: Q^ must be positive definite on (x - p(θ), θ)")
+        if np.allclose(self.output_constant_jacobian, np.eye(self.plant.nx)):
+            th = np.linspace(theta0, theta1, samples)
+            out = self.plant.state_bounds.violation(self.path(th))
+            if np.any(out > 0):
+                k = int(np.argmax(out))
+                raise ValueError(f"Assumption 5.1: the path leaves the state constraints at "
+                                 f"θ = {th[k]:.4g} (by {out[k]:.3g})")
+
+    @property
+    def nx(self):
+        return self.plant.nx
+
+    @property
+    def nz(self):
+        return self.timing.nz
+
+
+class PathErrorResidual:
+    """The residual r = (e, [e'], θ, u - ũ, v) of (5.11)/Remark 5.2 with its θ-curvature."""
+
+    def __init__(self, problem: MPFCProblem):
+        self.pb = problem
+        self.C = problem.output_constant_jacobian
+        self.ny = self.C.shape[0]
+        self.size = self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu + 1
+
+    def path_derivatives(self, theta, order):
+        """p and its derivatives, extended beyond the domain by the Taylor polynomial
+        of degree ``order`` at the end it leaves (soft bounds let iterates step over)."""
+        path = self.pb.path
+        lo, hi = path.domain
+        tc = np.clip(theta, lo, hi)
+        P = path.derivatives(tc, order)
+        d = theta - tc
+        if np.any(d != 0):
+            ext = np.zeros_like(P)
+            for k in range(order + 1):
+                for j in range(order + 1 - k):
+                    ext[k] += P[k + j] * (d ** j / math.factorial(j))[:, None]
+            P = ext
+        return P
+
+    def errors(self, xa, ua=None, order=1, fx=None):
+        """e, (e'), and the path derivatives up to ``order`` + 1 (+ 2 with e').
+
+        ``fx``: f(x, u) where the caller has it already (e' = C f - p'(θ) θ').
+        """
+        pb, nx = self.pb, self.pb.nx
+        x, z = xa[:, :nx], xa[:, nx:]
+        P = self.path_derivatives(z[:, 0], order + (2 if pb.error_derivative else 1))
+        e = x @ self.C.T - P[0]
+        if not pb.error_derivative:
+            return e, None, P
+        if fx is None:
+            fx = pb.plant.f(x, ua[:, : pb.plant.nu])
+        e_dot = fx @ self.C.T - P[1] * z[:, 1:2]
+        return e, e_dot, P
+
+    def _stack(self, xa, ua, e, e_dot):
+        nx, nu = self.pb.nx, self.pb.plant.nu
+        parts = [e] + ([e_dot] if e_dot is not None else [])
+        return np.concatenate(parts + [xa[:, nx:nx + 1], ua[:, :nu] - self.pb.u_offset,
+                                       ua[:, nu:]], 1)
+
+    def value(self, xa, ua, params):
+        """r alone (the line search's merit function)."""
+        e, e_dot, _ = self.errors(xa, ua, order=1)
+        return self._stack(xa, ua, e, e_dot)
+
+    def __call__(self, xa, ua, params):
+        pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
+        nu = pb.plant.nu
+        n = xa.shape[0]
+        fx = A = B = None
+        if pb.error_derivative:  # f, A, B in one evaluation (one B(q)^-1)
+            fx, A, B = linearize(pb.plant, xa[:, :nx], ua[:, :nu])
+        # One order more than needed here: `curvature` then finds p''' in the path's memo.
+        e, e_dot, P = self.errors(xa, ua, order=1, fx=fx)
+        r = self._stack(xa, ua, e, e_dot)
+        rx = np.zeros((n, self.size, nx + nz))
+        ru = np.zeros((n, self.size, nu + 1))
+        rx[:, :ny, :nx] = self.C
+        rx[:, :ny, nx] = -P[1]
+        row = ny
+        if e_dot is not None:
+            rx[:, ny:2 * ny, :nx] = self.C @ A
+            rx[:, ny:2 * ny, nx] = -P[2] * xa[:, nx + 1:nx + 2]
+            rx[:, ny:2 * ny, nx + 1] = -P[1]
+            ru[:, ny:2 * ny, :nu] = self.C @ B
+            row = 2 * ny
+        rx[:, row, nx] = 1.0
+        ru[:, row + 1:, :] = np.eye(nu + 1)
+        return r, rx, ru
+
+    def curvature(self, xa, ua, params, lam):
+        """sum_i lam_i Hess(r_i) in (θ, θ'): -p'' for e, -p''' θ' and -p'' for e'."""
+        pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
+        n = xa.shape[0]
+        P = self.path_derivatives(xa[:, nx], 3 if pb.error_derivative else 2)
+        Hxx = np.zeros((n, nx + nz, nx + nz))
+        Hxx[:, nx, nx] = -np.sum(lam[:, :ny] * P[2], axis=1)
+        if pb.error_derivative:
+            le = lam[:, ny:2 * ny]
+            Hxx[:, nx, nx] -= np.sum(le * P[3], axis=1) * xa[:, nx + 1]
+            cross = -np.sum(le * P[2], axis=1)
+            Hxx[:, nx, nx + 1] = Hxx[:, nx + 1, nx] = cross
+        nu = pb.plant.nu + 1
+        return Hxx, np.zeros((n, nx + nz, nu)), np.zeros((n, nu, nu))
+
+
+def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
+    """The discretised OCP (5.6)/(5.19) of an MPFC problem."""
+    residual = PathErrorResidual(pb)
+    W = np.zeros((residual.size, residual.size))
+    nq = pb.Q.shape[0]
+    W[:nq, :nq], W[nq:, nq:] = pb.Q, pb.R
+    cost = ResidualCost(residual, residual.size, W, curvature=residual.curvature,
+                        value=residual.value)
+    nx, nz = pb.nx, pb.nz
+    sets = []
+    if isinstance(pb.terminal, ZeroTerminalConstraint):
+        def zero_path(xa):
+            e, e_dot, P = residual.errors(xa[None, :], np.zeros((1, pb.plant.nu + 1)), order=1)
+            G = np.zeros((residual.ny, nx + nz))
+            G[:, :nx] = residual.C
+            G[:, nx] = -P[1, 0]
+            return e[0], G
+        sets.append(TerminalEquality(zero_path, residual.ny))
+    elif isinstance(pb.terminal, EllipsoidTerminalRegion):
+        m = 2 * residual.ny if pb.error_derivative else residual.ny
+        u_hold = np.r_[pb.u_offset, 0.0][None, :]
+
+        def xi(xa):
+            r, rx, _ = residual(xa[None, :], u_hold, None)
+            return r[0, :m], rx[0, :m]
+
+        def xi_value(xa):
+            e, e_dot, _ = residual.errors(xa[None, :], u_hold, order=1)
+            return np.concatenate([e[0]] + ([e_dot[0]] if e_dot is not None else []))
+
+        sets.append(TerminalEllipsoid(xi, pb.terminal.P, pb.terminal.radius, xi_value))
+        if pb.terminal.A_z is not None:
+            A = np.zeros((len(pb.terminal.b_z), nx + nz))
+            A[:, nx:] = pb.terminal.A_z
+            sets.append(TerminalPolytope(A, pb.terminal.b_z))
+    terminal_cost = None
+    if pb.end_penalty is not None:
+        def end_penalty(xa):
+            value, d1, d2 = pb.end_penalty(xa[nx])
+            g = np.zeros(nx + nz)
+            H = np.zeros((nx + nz, nx + nz))
+            g[nx], H[nx, nx] = d1, d2
+            return float(value), g, H
+        terminal_cost = TerminalCost(end_penalty)
+    pl = pb.plant
+    xb = pb.state_bounds or pl.state_bounds
+    z_lower, z_upper = pb.z_bounds.lower.copy(), pb.z_bounds.upper.copy()
+    if pb.hard_path_state_bounds and nz > 1 and z_lower[1] >= 0.0:
+        # With θ' >= 0 hard at the nodes (and, v held, between them) θ never decreases
+        # along a prediction: θ >= θ(t_k) >= θ0 holds by itself and θ <= θ1 is needed at
+        # the last node only. Fewer rows in every QP, the same OCP.
+        A = np.zeros((1, nx + nz))
+        A[0, nx] = 1.0
+        sets.append(TerminalPolytope(A, [z_upper[0]]))
+        z_lower[0], z_upper[0] = -np.inf, np.inf
+    state_bounds = Box(np.r_[xb.lower, z_lower], np.r_[xb.upper, z_upper])
+    input_bounds = Box(np.r_[pl.input_bounds.lower, pb.v_bounds[0]],
+                       np.r_[pl.input_bounds.upper, pb.v_bounds[1]])
+    ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), **pb.discretisation(), stage_cost=cost,
+              input_bounds=input_bounds, state_bounds=state_bounds,
+              soft_state_bounds=tuple([not pb.hard_state_bounds] * nx
+                                      + [not pb.hard_path_state_bounds] * nz),
+              terminal_cost=terminal_cost, terminal_sets=sets)
+    return ocp, residual

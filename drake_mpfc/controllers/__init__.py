@@ -1,0 +1,14 @@
+"""Sampled-data predictive controllers as Drake systems: MPFC, tracking and set-point NMPC."""
+
+from .base import Decision, SampledDataController, shift_prediction, usable
+from .decision_log import DecisionLogger
+from .mpfc import MPFC
+from .setpoint import SetPointNMPC
+from .status import SolverStatus
+from .tracking import TrackingNMPC, TwoDofController, TwoDofLaw
+
+__all__ = [
+    "MPFC", "Decision", "DecisionLogger", "SampledDataController", "SetPointNMPC",
+    "SolverStatus", "TrackingNMPC", "TwoDofController", "TwoDofLaw", "shift_prediction",
+    "usable",
+]

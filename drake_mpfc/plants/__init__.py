@@ -1,0 +1,22 @@
+"""Plant models (f, exact Jacobians, h, bounds) and their Drake systems, one file per plant."""
+
+from .base import PlantModel, PlantSystem, selection_output, selection_output_jacobian
+from .car import Car, CarModel, CarParameters
+from .cstr import Cstr, CstrModel, CstrParameters
+from .ship import Ship, ShipModel, ShipParameters
+from .two_link_arm import (
+    AddTwoLinkArm,
+    ConfigureParser,
+    TwoLinkArmHandles,
+    TwoLinkArmModel,
+    TwoLinkArmParams,
+)
+from .van_de_vusse import VanDeVusse, VanDeVusseModel, VanDeVusseParameters
+
+__all__ = [
+    "AddTwoLinkArm", "Car", "CarModel", "CarParameters", "ConfigureParser", "Cstr",
+    "CstrModel", "CstrParameters", "PlantModel", "PlantSystem", "Ship", "ShipModel",
+    "ShipParameters", "TwoLinkArmHandles", "TwoLinkArmModel", "TwoLinkArmParams",
+    "VanDeVusse", "VanDeVusseModel", "VanDeVusseParameters", "selection_output",
+    "selection_output_jacobian",
+]

@@ -20,15 +20,11 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_mpfc.controllers.base import Decision
-from drake_mpfc.controllers.mpfc import (
-    MPFC,
-    EllipsoidTerminal,
-    PathErrorResidual,
-    ZeroPathTerminal,
-)
+from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.controllers.status import SolverStatus
 from drake_mpfc.ocp.shooting import rk4
 from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.problems import EllipsoidTerminalRegion, PathErrorResidual, ZeroTerminalConstraint
 from drake_mpfc.scenarios import car_mpfc, robot_mpfc, ship_mpfc
 from drake_mpfc.testing import assert_jacobian_close, central_differences
 
@@ -204,10 +200,10 @@ def test_the_prediction_solves_the_ocp(run):
     x_end, z_end = d.x_pred[-1, :nx], d.x_pred[-1, nx:]
     P = pb.path.derivatives(z_end[0], 1)
     e = pb.output_constant_jacobian @ x_end - P[0]
-    if isinstance(pb.terminal, ZeroPathTerminal):
+    if isinstance(pb.terminal, ZeroTerminalConstraint):
         assert np.max(np.abs(e)) <= CONSTRAINT_TOLERANCE
     else:
-        assert isinstance(pb.terminal, EllipsoidTerminal)
+        assert isinstance(pb.terminal, EllipsoidTerminalRegion)
         # e' with the input held at (ũ, 0), as the region is defined
         e_dot = pb.output_constant_jacobian @ pb.plant.f(x_end, pb.u_offset) - P[1] * z_end[1]
         xi = np.r_[e, e_dot]
@@ -316,8 +312,7 @@ def test_residual_size(residual):
 def test_residual_jacobians_against_central_differences(residual):
     """r_x, r_u of the residual against differences of its first return, also for θ
     outside the domain, where p is extended by its Taylor polynomial at the end (the
-    differences are of __call__'s r, not of `value`: those two differ there, see the
-    xfail below)."""
+    differences are of __call__'s r; `value` is checked against it below)."""
     _, res, (xa, ua, k) = residual
     r, rx, ru = res(xa, ua, None)
     assert r.shape == (xa.shape[0], res.size)
@@ -339,11 +334,8 @@ def test_residual_value_equals_its_first_return_inside_the_domain(residual):
                                rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "value (the line search's merit) extends p beyond [θ0, θ1] by a Taylor polynomial one "
-    "degree lower than __call__ (errors(order=0) vs errors(order=1)): the merit is not the "
-    "residual the QP linearises; e differs by p''(θ1) d²/2 (by p'''(θ1) d³/6 with e')"))
 def test_residual_value_equals_its_first_return_outside_the_domain(residual):
+    # the merit (value) and the QP (__call__) extend p beyond [θ0, θ1] by the same polynomial
     _, res, (xa, ua, k) = residual
     np.testing.assert_allclose(res.value(xa[k:], ua[k:], None), res(xa[k:], ua[k:], None)[0],
                                rtol=1e-12, atol=1e-12)

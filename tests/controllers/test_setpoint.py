@@ -57,7 +57,8 @@ def test_object_face_and_zero_terminal_constraint():
 
 def test_failed_solve_falls_back_without_raising():
     # A zero terminal constraint unreachable from far away in a short horizon.
-    ctrl = make_controller(terminal=ZeroTerminalConstraint(), horizon=0.05, intervals=2, period=0.05)
+    ctrl = make_controller(terminal=ZeroTerminalConstraint(), horizon=0.05, intervals=2,
+                           period=0.05)
     d = ctrl.solve([0.2, 390.0])
     assert d.status.fallback and not d.status.success
     np.testing.assert_allclose(d.u, U_S)

@@ -294,7 +294,7 @@ def test_robot_and_ship_paths():
     robot = robot_path()
     assert robot.domain == (-5.3, 0.0)
     np.testing.assert_allclose(robot(0.0), [-np.pi / 3, 5 * np.cos(0.6 * np.pi / 3)])
-    np.testing.assert_allclose(robot(-5.3)[1], -3.929, atol=1e-3)  # EXAMPLES.md, 5.2.2
+    np.testing.assert_allclose(robot(-5.3)[1], -3.929, atol=1e-3)  # docs/thesis_examples.md "Robot"
     ship = ship_path()
     theta = np.linspace(*ship.domain, 11)
     np.testing.assert_allclose(ship(theta)[:, 1], -1e3 * np.sin(-1.5e-3 * theta), atol=1e-9)

@@ -21,7 +21,8 @@ only if the system is output trackable (Definition 3.1); `output_trackable` (fro
 integrator, y_r = t, x = (1, 0) at t = 1) as not output trackable.
 
 The 2-DoF comparison controller of 3.5.5 is u = clip(K(t)e + u_r(t)) with K(t) of (3.24)
-(P - I, EXAMPLES.md errata), `TwoDofLaw` as a function and `TwoDofController` as a system.
+(P - I, docs/thesis_examples.md, erratum ER1), `TwoDofLaw` as a function and
+`TwoDofController` as a system.
 """
 
 from __future__ import annotations

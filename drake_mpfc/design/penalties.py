@@ -376,7 +376,7 @@ def car_example_profile(v=0.0, theta_grid=None, Q_hat=CAR_Q_HAT, R=CAR_R,
                         lam: float = 1e-3) -> PathFollowingProfile:
     """Exact path following of the car along (5.14) with θ' = -λθ + v.
 
-    λ = +1e-3, not the -1e-3 printed in 5.1.4 (EXAMPLES.md errata: Assumption 5.2 and
+    λ = +1e-3, not the -1e-3 printed in 5.1.4 (docs/thesis_examples.md, ER6: Assumption 5.2 and
     Fig. 5.3 need θ' = -λθ > 0 for v = 0).
     """
     path = car_path()

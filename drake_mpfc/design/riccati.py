@@ -11,7 +11,7 @@ with P_T the stabilising solution of the ARE at t = T (3.22) gives the feedback
 
 under which V(t, e) = eᵀ(P(t) + I)e (3.25) decays as V' = -eᵀ Q~ e, by (3.27). The
 text of Section 3.5.5 writes K with (P + I); only (3.24)'s (P - I) makes (3.27) hold
-(EXAMPLES.md, errata). For t >= T everything is constant: P(t) = P_T.
+(docs/thesis_examples.md, erratum ER1). For t >= T everything is constant: P(t) = P_T.
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ Robot model interface: ``nu`` = n joints, ``nx`` = 2n, state x = (q, q'), vector
 ``mass_matrix(q)`` (..., n, n), ``coriolis(q, qd)`` (..., n, n) linear in qd,
 ``gravity(q)`` (..., n), ``input_bounds`` and ``state_bounds`` (Box) as in
 `drake_mpfc.plants.two_link_arm.TwoLinkArmModel`, whose consistent Coriolis matrix is
-used (EXAMPLES.md erratum on (5.21e)).
+used (docs/thesis_examples.md, erratum ER7 on (5.21e)).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """State-space MPFC of the kinematic car with end penalties E1, E2 (Section 5.1.4).
 
 The car (5.13) follows the path (5.14) with the first-order timing law θ' = -λθ + v
-(λ = +1e-3, erratum in EXAMPLES.md), the zero-path terminal constraint E = P
+(λ = +1e-3, docs/thesis_examples.md, erratum ER6), the zero-path terminal constraint E = P
 (Corollary 5.1) and an end penalty E1(θ) = -1900 θ, E2(θ) = 225 θ² or their sum
 (Lemma 5.1).
 """
@@ -46,7 +46,7 @@ class Terminal(enum.Enum):
 
 @dataclass(frozen=True)
 class Config:
-    """The thesis's settings of 5.1.4 (EXAMPLES.md)."""
+    """The thesis's settings of 5.1.4 (docs/thesis_examples.md, "Car")."""
 
     x0: tuple[float, float, float] = (-30.0, 1.0, 0.0)
     """Initial car state (x1, x2, x3) [m, m, rad]."""

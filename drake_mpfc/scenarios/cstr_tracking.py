@@ -53,7 +53,7 @@ class Controller(enum.Enum):
 
 @dataclass(frozen=True)
 class Config:
-    """The thesis's settings of 3.5.5 (EXAMPLES.md); time in minutes."""
+    """The thesis's settings of 3.5.5 (docs/thesis_examples.md, "CSTR"); time in minutes."""
 
     initial_states: tuple[tuple[float, float], ...] = INITIAL_STATES
     """The spread of initial states (c_A, T) at t = 0."""

@@ -31,8 +31,8 @@ from .path_following import (
 
 THESIS_SECTION = "5.2.2"
 
-# The URDF's link masses give g2 = 25 kg * 9.81 m/s^2 * 1 m = 245.25 N m (the data
-# sheet rounds to 245.3); the prediction model uses the plant's value.
+# The URDF's link masses give g2 = 25 kg * 9.81 m/s^2 * 1 m = 245.25 N m (Table 5.1
+# rounds to 245.3; docs/thesis_examples.md, D3); the prediction model uses the plant's value.
 PLANT_PARAMS = TwoLinkArmParams(g2=245.25)
 _speeds = np.array([0.0, 0.0, 1.0, 1.0])
 _w, _u = PLANT_PARAMS.joint_speed_limit, PLANT_PARAMS.torque_limit
@@ -43,7 +43,7 @@ the path's domain (fewer interior-point iterations than unit scales)."""
 
 @dataclass(frozen=True)
 class Config:
-    """The thesis's settings of 5.2.2 (EXAMPLES.md)."""
+    """The thesis's settings of 5.2.2 (docs/thesis_examples.md, "Robot")."""
 
     x0: tuple[float, float, float, float] = (-5.86, 2.43, 0.0, 0.0)
     """Initial (q1, q2, q1', q2') [rad, rad/s]; any 2π-branch (the controller picks one)."""

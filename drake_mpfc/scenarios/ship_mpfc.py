@@ -65,7 +65,8 @@ fifth head away from the path's direction, δ(x3, θ(0)) < 0, as in Fig. 5.11.""
 
 @dataclass(frozen=True)
 class Config:
-    """The thesis's settings of 5.2.3 (EXAMPLES.md); scaling and solver settings are ours."""
+    """The thesis's settings of 5.2.3 (docs/thesis_examples.md, "Ship MPFC"); scaling and
+    solver settings are ours."""
 
     x0: tuple[float, float, float, float] = INITIAL_CONDITIONS[0]
     """Initial ship state (x1, x2, x3, x4) [m, m, rad, rad/s]."""

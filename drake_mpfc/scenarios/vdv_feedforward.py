@@ -10,7 +10,7 @@ output is compared with the path. Time in hours.
 
 The thesis does not state the bound V on v; P1's time barely depends on it above
 |v| ~ 1e5, P2's does (|v| <= 1e6 gives the thesis's ≈ 0.06 h). P1 ends at y2 = 2.69 and P2
-starts at 2.696 (EXAMPLES.md, E1 erratum), so each path is simulated from its own
+starts at 2.696 (docs/thesis_examples.md, erratum ER3), so each path is simulated from its own
 consistent initial state (Lemma 4.2 ii), in one diagram with a reactor per path.
 """
 
@@ -43,7 +43,8 @@ THESIS_TIMES = {"P1": "< 0.2", "P2": 0.06, "total": 0.26, "heuristic": 1.0}
 
 @dataclass(frozen=True)
 class Config:
-    """Settings of Section 4.4.2 (EXAMPLES.md) and of the discretisation."""
+    """Settings of Section 4.4.2 (docs/thesis_examples.md, "Van de Vusse") and of the
+    discretisation."""
 
     v_max_p1: float = 1e6
     """|v| = |θ'''| <= v_max on P1 [1/h³] (V is not given in the thesis)."""

@@ -25,7 +25,7 @@ from drake_mpfc.paths import car_path
 from drake_mpfc.plants.car import CarModel
 from drake_mpfc.timing import FirstOrderTimingLaw
 
-LAM = 1e-3  # λ = +1e-3 (EXAMPLES.md errata: the thesis prints -1e-3)
+LAM = 1e-3  # λ = +1e-3 (docs/thesis_examples.md, erratum ER6: the thesis prints -1e-3)
 Q_HAT_UNSCALED = np.diag([1e4, 1e5, 1e4, 1.0 / 16.0])  # Q^ of 5.1.4 without the factor 8
 
 

@@ -24,7 +24,7 @@ from drake_mpfc.plants.two_link_arm import TwoLinkArmModel, TwoLinkArmParams
 MODEL = TwoLinkArmModel()
 PATH = robot_path()
 
-# Data sheet (5.25)/(F.10), two to three digits.
+# (5.25)/(F.10) as printed, two to three digits (docs/thesis_examples.md, "Robot").
 P_THESIS = np.array([[1.73, 0, 1, 0], [0, 1.73, 0, 1], [1, 0, 1.73, 0], [0, 1, 0, 1.73]])
 K_THESIS = np.array([[1, 0, 1.73, 0], [0, 1, 0, 1.73]])  # printed without the minus sign
 K_ETA_THESIS = (-0.1, -1.33)

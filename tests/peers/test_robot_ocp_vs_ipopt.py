@@ -55,7 +55,7 @@ def solved():
 
 
 def test_initial_state_is_on_the_paths_branch(solved):
-    # EXAMPLES.md erratum on the initial condition: q2 = 2.43 - 2π.
+    # docs/thesis_examples.md, erratum ER9 on the initial condition: q2 = 2.43 - 2π.
     np.testing.assert_allclose(solved["xa0"], [-5.86, 2.43 - 2 * np.pi, 0, 0, -5.3, 0],
                                atol=1e-12)
 

@@ -122,7 +122,8 @@ def test_f_matches_the_plant_forward_dynamics():
         M = plant.CalcMassMatrix(context)
         rhs = u[k] - plant.CalcBiasTerm(context) + plant.CalcGravityGeneralizedForces(context)
         np.testing.assert_allclose(xdot[k, 2:], np.linalg.solve(M, rhs), rtol=0, atol=1e-9)
-    # The data sheet's rounded g2 changes the accelerations by less than 1e-3 rad/s^2.
+    # Table 5.1's rounded g2 (docs/thesis_examples.md, D3) changes the accelerations by
+    # less than 1e-3 rad/s^2.
     assert np.max(np.abs(MODEL.f(x, u) - xdot)) < 1e-3
 
 

@@ -5,7 +5,8 @@ state tracking (or (3.5) of output tracking) with the terminal region of the sol
 time t_k + T_p.
 
 The 2-DoF comparison controller of 3.5.5 is u = clip(K(t)e + u_r(t)) with K(t) of (3.24)
-(P - I, EXAMPLES.md errata), `TwoDofLaw` as a function and `TwoDofController` as a system.
+(P - I, docs/thesis_examples.md, erratum ER1), `TwoDofLaw` as a function and
+`TwoDofController` as a system.
 """
 
 from __future__ import annotations

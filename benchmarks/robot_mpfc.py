@@ -1,8 +1,8 @@
 """Compute times of the robot's output MPFC (Section 5.2.2, (5.19)) in closed loop.
 
 Three controllers run the same closed loop from the thesis's initial state
-x(0) = (-5.86, 2.43, 0, 0), z(0) = (-5.3, 0) (angles on the path's 2π-branch, EXAMPLES.md
-erratum) with δ = 5 ms on the OCP grid N = 30, T_p = 0.75 s (h = 25 ms):
+x(0) = (-5.86, 2.43, 0, 0), z(0) = (-5.3, 0) (angles on the path's 2π-branch,
+docs/thesis_examples.md erratum ER9) with δ = 5 ms on the OCP grid N = 30, T_p = 0.75 s (h = 25 ms):
 
 - ``sqp``: our `MPFC`, SQP with Clarabel iterated to convergence each sample;
 - ``rti``: our `MPFC` as a real-time iteration (one SQP iteration per sample; the

@@ -12,10 +12,10 @@ times. Augmented state xa = (q1, q2, q1', q2', θ, θ'), input ua = (u1, u2, v):
           θ_k in [-5.3, 0], θ_k' >= 0,  k = 1..N                              Z (4.13)
           ξ_N^T P_ξ ξ_N <= c^2,  A_z z_N <= b_z                              (5.25)
 
-with B(q) q'' + C(q, q') q' + g(q) = u (5.21a, consistent Coriolis matrix, EXAMPLES.md
-erratum on (5.21e)), θ'' = v, h = T_p / N, r = (e, e', θ, u - ũ, v), e = q - p(θ),
+with B(q) q'' + C(q, q') q' + g(q) = u (5.21a, consistent Coriolis matrix,
+docs/thesis_examples.md erratum ER7 on (5.21e)), θ'' = v, h = T_p / N, r = (e, e', θ, u - ũ, v), e = q - p(θ),
 e' = q' - p'(θ) θ', ξ = (e, e'), p(θ) = (θ - π/3, 5 cos(0.6 (θ - π/3))) (5.23),
-ũ = g(p(0)) (EXAMPLES.md erratum: computed, not the printed numbers),
+ũ = g(p(0)) (docs/thesis_examples.md erratum ER10: computed, not the printed numbers),
 W = diag(Q, R), Q = diag(1e5, 1e5, 10, 10, 5), R = diag(1e-6, 1e-6, 1e-4).
 All constraints are hard; there is no terminal cost. The interval lengths h_k are a parameter
 (default T_p / N): our MPFC keeps its nodes fixed in time, so between two grid instants

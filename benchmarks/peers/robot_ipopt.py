@@ -13,7 +13,8 @@ times. Augmented state xa = (q1, q2, q1', q2', θ, θ'), input ua = (u1, u2, v):
           ξ_N^T P_ξ ξ_N <= c^2,  A_z z_N <= b_z                              (5.25)
 
 with B(q) q'' + C(q, q') q' + g(q) = u (5.21a, consistent Coriolis matrix,
-docs/thesis_examples.md erratum ER7 on (5.21e)), θ'' = v, h = T_p / N, r = (e, e', θ, u - ũ, v), e = q - p(θ),
+docs/thesis_examples.md erratum ER7 on (5.21e)), θ'' = v, h = T_p / N,
+r = (e, e', θ, u - ũ, v), e = q - p(θ),
 e' = q' - p'(θ) θ', ξ = (e, e'), p(θ) = (θ - π/3, 5 cos(0.6 (θ - π/3))) (5.23),
 ũ = g(p(0)) (docs/thesis_examples.md erratum ER10: computed, not the printed numbers),
 W = diag(Q, R), Q = diag(1e5, 1e5, 10, 10, 5), R = diag(1e-6, 1e-6, 1e-4).

@@ -260,22 +260,26 @@ def test_logs_round_trip(tmp_path):
 
 
 def test_solver_summary():
-    statuses = [SolverStatus(True, False, 3, 1e-9, 0.002),
-                SolverStatus(True, False, 5, 1e-9, 0.004),
-                SolverStatus(False, True, 50, 1e-2, 0.010, message="max iterations")]
+    statuses = [SolverStatus(True, False, 3, 1e-9, 0.002, converged=True),
+                SolverStatus(False, False, 1, 1e-3, 0.001, message="max_iterations"),
+                SolverStatus(False, False, 5, 1e-9, 0.004, converged=True),  # soft bound missed
+                SolverStatus(False, True, 50, 1e-2, 0.010, message="qp_failed")]
     summary = solver_summary(statuses)
-    assert summary["samples"] == 3
-    assert summary["failures"] == 1
-    assert summary["fallbacks"] == 1
-    assert summary["solve_ms_median"] == pytest.approx(4.0)
-    assert summary["solve_ms_p99"] == pytest.approx(np.percentile([2.0, 4.0, 10.0], 99))
-    assert summary["iterations_mean"] == pytest.approx(58 / 3)
-    as_dicts = [{"success": True, "fallback": False, "solve_time": 0.001, "iterations": 2}]
+    assert summary["samples"] == 4
+    assert summary["failures"] == summary["fallbacks"] == 1
+    assert summary["converged"] == 2 and summary["solved"] == 1
+    assert summary["unconverged"] == 1  # applied at its iteration limit
+    assert summary["solve_ms_median"] == pytest.approx(3.0)
+    assert summary["solve_ms_p99"] == pytest.approx(np.percentile([1.0, 2.0, 4.0, 10.0], 99))
+    assert summary["iterations_mean"] == pytest.approx(59 / 4)
+    as_dicts = [{"success": True, "converged": True, "fallback": False, "solve_time": 0.001,
+                 "iterations": 2}]
     assert solver_summary(as_dicts)["solve_ms_median"] == pytest.approx(1.0)
     empty = solver_summary([])
     assert empty["samples"] == 0 and math.isnan(empty["solve_ms_median"])
     with pytest.raises(TypeError, match="no field 'solve_time'"):
-        solver_summary([{"success": True, "fallback": False, "iterations": 1}])
+        solver_summary([{"success": True, "converged": True, "fallback": False,
+                         "iterations": 1}])
 
 
 def test_result_defaults():

@@ -97,7 +97,7 @@ def closed_loop(config: ct.Config, x0, steps: int, options: SQPOptions) -> dict:
         sqp.append(dec.status.solve_time)
         qp.append(dec.solution.qp_time if dec.solution is not None else 0.0)
         its.append(dec.status.iterations)
-        fails += not dec.status.success
+        fails += dec.status.fallback
         terminal = max(terminal, ctrl.terminal_violation(dec))
         for _ in range(PLANT_SUBSTEPS):
             x = rk4(model, x, dec.u, config.period / PLANT_SUBSTEPS)
@@ -169,7 +169,7 @@ def markdown(info, args, times, modes) -> str:
         for name, loops in modes.items())
     lines += ["", f"Where the time goes (summed over the samples) — {shares}. The rest of the "
               "SQP is the linearisation, the QP update and the line search in Python; outside "
-              "the SQP, the reference and terminal-set update of `TrackingNMPC.prepare`.",
+              "the SQP, the node and terminal parameters of `TrackingNMPC.parameters`.",
               "", END]
     return "\n".join(lines)
 

@@ -96,8 +96,7 @@ def run_ours(name, rp, options, steps):
         if d.solution is not None:
             loop.qp_time += d.solution.qp_time
             loop.sqp_time += d.solution.solve_time
-        loop.advance(k, np.r_[d.u, d.v], elapsed, d.status.iterations,
-                     d.status.success and not d.status.fallback)
+        loop.advance(k, np.r_[d.u, d.v], elapsed, d.status.iterations, not d.status.fallback)
         previous = d
     return loop
 

@@ -37,11 +37,11 @@ from drake_mpfc.design.level_sets import (
     level_set_coefficients,
     solve_level_set_lp,
 )
-from drake_mpfc.design.reference import cstr_reference
 from drake_mpfc.design.riccati import design_riccati
 from drake_mpfc.ocp.shooting import rk4
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.scenarios import cstr_tracking as ct
+from drake_mpfc.thesis.cstr import cstr_reference
 
 START, END = common.markers("cstr_tracking")
 PLANT_SUBSTEPS = 10

@@ -1,10 +1,9 @@
-"""Regular curves p: [θ0, θ1] → R^n with exact derivatives, and the paths of the thesis.
+"""Regular curves p: [θ0, θ1] → R^n with exact derivatives.
 
 A path (5.2) is data: a domain and `derivatives(theta, order)` returning p, p', ..., p^(k),
 vectorised over θ. `FunctionPath` differentiates a formula exactly by Taylor arithmetic
-(`drake_mpfc.jets`), `SplinePath` interpolates waypoints by a quintic (C^4) spline. The thesis's
-paths are built by `car_path` (5.14), `robot_path` (5.23), `ship_path` (4.48) and
-`vdv_path_p1`, `vdv_path_p2` (Section 4.4.2).
+(`drake_mpfc.jets`), `SplinePath` interpolates waypoints by a quintic (C^4) spline. The
+thesis's paths are in `drake_mpfc.thesis`.
 """
 
 from __future__ import annotations
@@ -14,18 +13,9 @@ from numbers import Integral
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from drake_mpfc.jets import SUPPORTED_UFUNCS, Jet, derivative
+from drake_mpfc.jets import SUPPORTED_UFUNCS, Jet
 
-__all__ = [
-    "Path",
-    "FunctionPath",
-    "SplinePath",
-    "car_path",
-    "robot_path",
-    "ship_path",
-    "vdv_path_p1",
-    "vdv_path_p2",
-]
+__all__ = ["Path", "FunctionPath", "SplinePath"]
 
 
 _MEMO_SIZE = 8  # results remembered per path
@@ -273,70 +263,3 @@ class SplinePath(Path):
         for j in range(min(order, self.degree) + 1):
             out[j] = self._splines[j](theta)
         return out
-
-
-def car_path(alpha=6.0, beta=5.0, gamma=20.0, omega=0.35, theta0=-30.0) -> FunctionPath:
-    """(5.14): p(θ) = (θ, ρ(θ), arctan ρ'(θ)), ρ(θ) = -α log(γ/(β+|θ|)) sin(ωθ), θ ∈ [θ0, 0].
-
-    On θ ≤ 0, |θ| = -θ, so ρ is written with β - θ: smooth up to the end θ = 0 (left-sided),
-    and -log(γ/(β - θ)) as log(β - θ) - log γ: the log of a linear function has a closed-form
-    series in `drake_mpfc.jets`, cheaper than the general recurrence.
-    """
-    if not theta0 < 0:
-        raise ValueError(f"theta0 must be < 0, got {theta0}")
-    log_gamma = np.log(gamma)
-
-    def rho(th):
-        return alpha * (np.log(beta - th) - log_gamma) * np.sin(omega * th)
-
-    def fn(th):
-        r = rho(th)
-        return th, r, np.arctan(derivative(r))
-
-    return FunctionPath(fn, (theta0, 0.0), dim=3, name="car (5.14)")
-
-
-def robot_path(omega1=5.0, omega2=0.6, theta0=-5.3) -> FunctionPath:
-    """(5.23): p(θ) = (θ - π/3, ω1 cos(ω2 (θ - π/3))), θ ∈ [θ0, 0], in joint space (q1, q2)."""
-
-    def fn(th):
-        s = th - np.pi / 3.0
-        return s, omega1 * np.cos(omega2 * s)
-
-    return FunctionPath(fn, (theta0, 0.0), dim=2, name="robot (5.23)")
-
-
-def ship_path(c1=-1e3, c2=-1.5e-3, theta0=0.0, theta1=2e4) -> FunctionPath:
-    """(4.48): p(θ) = (θ, c1 sin(c2 θ)) in metres.
-
-    The thesis leaves θ unbounded (θ grows along the zero dynamics, Fig. 4.3); the default
-    domain [0, 2e4] m covers 2e4 |c2| / (2π) ≈ 4.8 periods of 2π/|c2| ≈ 4189 m.
-    """
-
-    def fn(th):
-        return th, c1 * np.sin(c2 * th)
-
-    return FunctionPath(fn, (theta0, theta1), dim=2, name="ship (4.48)")
-
-
-def vdv_path_p1(T=110.0, theta0=2.2, theta1=2.69) -> FunctionPath:
-    """Van de Vusse P1 (4.4.2): θ ∈ [2.2, 2.69] ↦ (T, θ), flat output y = (T [°C], y2) (4.63)."""
-    return FunctionPath(lambda th: (T, th), (theta0, theta1), dim=2, name="Van de Vusse P1")
-
-
-def vdv_path_p2(
-    theta0=110.0, theta1=114.21, c_in=5.1, k10=1.287e12, k20=9.043e9, E1=9758.3, E2=8560.0
-) -> FunctionPath:
-    """Van de Vusse P2 (4.4.2): θ ∈ [110, 114.21] °C ↦ (θ, 2 sqrt((k1(θ) + c_In k2(θ)) / k1(θ))).
-
-    k_i(T) = k_i0 exp(-E_i / (T + 273.15)); mol/l units (c_In = 5.1 mol/l, k20 = 9.043e9
-    l/(mol h)). E1 = 9758.3 K, not the 9578.3 of Table 4.1: only this value makes P2(110 °C)
-    ≈ 2.696 meet the end 2.69 of P1.
-    """
-
-    def fn(th):
-        k1 = k10 * np.exp(-E1 / (th + 273.15))
-        k2 = k20 * np.exp(-E2 / (th + 273.15))
-        return th, 2.0 * np.sqrt((k1 + c_in * k2) / k1)
-
-    return FunctionPath(fn, (theta0, theta1), dim=2, name="Van de Vusse P2")

@@ -34,11 +34,10 @@ import casadi as ca
 import numpy as np
 
 from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
-from drake_mpfc.design.terminal_regions import robot_terminal_region
 from drake_mpfc.ocp.sqp import SQPOptions
-from drake_mpfc.paths import robot_path
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel, TwoLinkArmParams
 from drake_mpfc.scenarios.robot_mpfc import SCALE
+from drake_mpfc.thesis.robot import robot_path, robot_terminal_region
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 Q_WEIGHTS = (1e5, 1e5, 10.0, 10.0, 5.0)

@@ -17,7 +17,7 @@ dropped (Lemma 3.5); the state-dependent η eᵀ(P + I)e of (3.50) is an option 
 Output tracking (Section 3.3). With e = h(x) - y_r(t) the OCP (3.5) has the zero terminal
 constraint h(x(t_k + T_p)) = y_r(t_k + T_p) of Corollary 3.1, which guarantees convergence
 only if the system is output trackable (Definition 3.1); `output_trackable` (from
-`drake_mpfc.design.followability`) checks that at a point and reports Example 3.1 (double
+`drake_mpfc.design.trackability`) checks that at a point and reports Example 3.1 (double
 integrator, y_r = t, x = (1, 0) at t = 1) as not output trackable.
 
 The 2-DoF comparison controller of 3.5.5 is u = clip(K(t)e + u_r(t)) with K(t) of (3.24)
@@ -51,7 +51,7 @@ def __getattr__(name):
     # `output_trackable` lives with the other followability checks (pydrake.symbolic);
     # re-exported lazily so that importing the controllers does not load them.
     if name == "output_trackable":
-        from drake_mpfc.design.followability import output_trackable
+        from drake_mpfc.design.trackability import output_trackable
 
         return output_trackable
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,8 +8,9 @@ reduces to one in θ alone,
 
 which for E_k(θ) = η (-1)^k θ^k / k (5.12b) is a lower bound on η. `PowerEndPenalty` and
 `SumOfEndPenalties` are the penalties; `path_following_profile` evaluates the exact path
-following along P and `PathFollowingProfile.eta_range` returns the admissible η. The car
-of Section 5.1.4 (exact inputs of Example 4.3, weights, Figs. 5.3 and 5.4) is at the end.
+following along P (the plant enters through its exact path-following inputs u_P) and
+`PathFollowingProfile.eta_range` returns the admissible η (Section 5.1.4 checks it for the
+car).
 
 Tracking NMPC (Section 3.5.4): `LevelSetEndPenalty` is the purely time-dependent E(t) of
 (3.45) and `quadratic_tracking_end_penalty` the state-dependent η e^T (P + I) e of (3.50),
@@ -25,15 +26,13 @@ import numpy as np
 
 from drake_mpfc.bounds import check_psd, check_symmetric
 from drake_mpfc.ocp.problem import TerminalCost
-from drake_mpfc.paths import Path, car_path
-from drake_mpfc.timing import FirstOrderTimingLaw, LinearTimingLaw, TimingLaw
+from drake_mpfc.paths import Path
+from drake_mpfc.timing import LinearTimingLaw, TimingLaw
 
 __all__ = [
     "EndPenalty", "PowerEndPenalty", "SumOfEndPenalties", "EtaRange", "admissible_eta",
     "path_following_stage_cost", "PathFollowingProfile", "path_following_profile",
     "end_penalty_eta_range", "PathFollowingTrajectory", "path_following_trajectory",
-    "car_path_following_inputs", "car_input_offset", "CAR_Q_HAT", "CAR_R", "car_stage_cost",
-    "car_example_profile", "car_fig_5_3_data", "car_fig_5_4_data",
     "LevelSetEndPenalty", "quadratic_tracking_end_penalty",
 ]
 
@@ -202,12 +201,14 @@ def admissible_eta(stage_cost, unit_rate, theta=None, atol: float | None = None)
     return EtaRange(lower, upper, theta_lower)
 
 
-def path_following_stage_cost(path: Path, Q_hat, R, u_offset):
+def path_following_stage_cost(path: Path, Q_hat, R, u_offset, path_inputs=None):
     """F(x, θ, u, v) = ||(x - p(θ), θ)||²_Q^ + ||(u - ũ, v)||²_R of (5.11), u shifted by ũ.
 
     Q^ > 0 is (n+1)x(n+1) for the path dimension n, R >= 0 is (nu+1)x(nu+1) with
     nu = len(ũ) (Section 5.1.4 penalises u - ũ). Returns F, vectorised over leading axes
-    of x (..., n), θ (...), u (..., nu), v (...).
+    of x (..., n), θ (...), u (..., nu), v (...). ``path_inputs(path, θ, θ')``, the plant's
+    exact path-following inputs u_P (ũ is usually u_P at the path's end), is kept as
+    ``F.path_inputs`` for `path_following_profile`.
     """
     n = path.dim
     u_offset = np.asarray(u_offset, dtype=float).reshape(-1)
@@ -221,7 +222,16 @@ def path_following_stage_cost(path: Path, Q_hat, R, u_offset):
                             np.asarray(v, float)[..., None]], axis=-1)
         return np.einsum("...i,ij,...j->...", y, Qh, y) + np.einsum("...i,ij,...j->...", w, Rm, w)
 
+    F.path_inputs = path_inputs
     return F
+
+
+def _path_inputs(path_inputs, stage_cost=None):
+    path_inputs = getattr(stage_cost, "path_inputs", None) if path_inputs is None else path_inputs
+    if not callable(path_inputs):
+        raise ValueError("give path_inputs(path, theta, theta_dot), the plant's exact "
+                         "path-following inputs u_P (Corollary 5.1)")
+    return path_inputs
 
 
 def _first_order_g(timing_law: TimingLaw, theta, v):
@@ -267,10 +277,10 @@ def path_following_profile(path: Path, timing_law: TimingLaw, stage_cost, v=0.0,
 
     ``v`` is a number, an array on the grid or a function v(θ); ``theta_grid`` defaults
     to 3001 points on the path's domain; ``path_inputs(path, θ, θ')`` gives u_P (default:
-    the car, `car_path_following_inputs`); ``stage_cost(x, θ, u, v)`` is F of (5.11).
-    Raises ValueError where θ' = g(θ, v) <= 0 before the path's end (Corollary 5.1 i)).
+    ``stage_cost.path_inputs``, see `path_following_stage_cost`); ``stage_cost(x, θ, u, v)``
+    is F of (5.11). Raises ValueError where θ' = g(θ, v) <= 0 before the path's end
+    (Corollary 5.1 i)).
     """
-    path_inputs = car_path_following_inputs if path_inputs is None else path_inputs
     th = np.linspace(*path.domain, 3001) if theta_grid is None else _theta_array(theta_grid)
     if th.ndim != 1 or th.size < 2 or np.any(np.diff(th) <= 0):
         raise ValueError("theta_grid must be a strictly increasing 1-D array of >= 2 points")
@@ -284,7 +294,7 @@ def path_following_profile(path: Path, timing_law: TimingLaw, stage_cost, v=0.0,
     if bad.any():
         raise ValueError(f"θ' = g(θ, v) = {g[bad][0]:.3g} <= 0 at θ = {th[bad][0]:.6g}: no "
                          f"forward motion along the path (Corollary 5.1 i), Assumption 5.2)")
-    u = np.asarray(path_inputs(path, th, g), dtype=float)
+    u = np.asarray(_path_inputs(path_inputs, stage_cost)(path, th, g), dtype=float)
     F = np.asarray(stage_cost(x, th, u, vv), dtype=float)
     return PathFollowingProfile(th, vv, g, x, u, F)
 
@@ -310,8 +320,9 @@ class PathFollowingTrajectory:
 
 def path_following_trajectory(path: Path, timing_law: LinearTimingLaw, times, v=0.0,
                               theta0=None, path_inputs=None) -> PathFollowingTrajectory:
-    """θ(t) of θ' = aθ + b v (constant v) from θ0 (default the path's start), and u_P(t)."""
-    path_inputs = car_path_following_inputs if path_inputs is None else path_inputs
+    """θ(t) of θ' = aθ + b v (constant v) from θ0 (default the path's start), and u_P(t)
+    from ``path_inputs(path, θ, θ')``, the plant's exact path-following inputs."""
+    path_inputs = _path_inputs(path_inputs)
     if not isinstance(timing_law, LinearTimingLaw) or timing_law.nz != 1:
         raise ValueError(f"need a one-state linear timing law, got {timing_law!r}")
     t = _theta_array(times).reshape(-1)
@@ -329,80 +340,6 @@ def path_following_trajectory(path: Path, timing_law: LinearTimingLaw, times, v=
     x = path(th)
     return PathFollowingTrajectory(t, th, g, x, np.asarray(path_inputs(path, th, g)))
 
-
-# -- The car of Example 4.3 / Section 5.1.4 ---------------------------------------------------
-
-def car_path_following_inputs(path: Path, theta, theta_dot) -> np.ndarray:
-    """Exact path-following inputs of the car (4.61) along the planar part (p1, p2) of P.
-
-    u1 = θ' |(p1', p2')|, u2 = arctan κ, κ = (p1' p2'' - p2' p1'') / |(p1', p2')|^3, heading
-    x3 = atan2(p2', p1'). For p = (θ, ρ(θ), ...) this is Example 4.3:
-    u1 = θ' sqrt(1 + ρ'^2), u2 = arctan((1 + ρ'^2)^(-3/2) ρ''). Returns (..., 2) = (u1, u2).
-    """
-    if path.dim < 2:
-        raise ValueError(f"the car needs a planar path, got dimension {path.dim}")
-    d = path.derivatives(theta, 2)  # refuses θ outside the domain
-    d1, d2 = d[1][..., :2], d[2][..., :2]
-    speed = np.hypot(d1[..., 0], d1[..., 1])
-    kappa = (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]) / speed**3
-    theta_dot = np.asarray(theta_dot, dtype=float)
-    if not np.all(np.isfinite(theta_dot)):
-        raise ValueError("theta_dot must be finite")
-    u1 = theta_dot * speed
-    return np.stack(np.broadcast_arrays(u1, np.arctan(kappa)), axis=-1)
-
-
-def car_input_offset(path: Path | None = None) -> np.ndarray:
-    """ũ = (0, u2_P(0)) of Section 5.1.4: the steering that holds the end of P, ≈ (0, -0.0288)."""
-    path = car_path() if path is None else path
-    return np.array([0.0, car_path_following_inputs(path, path.domain[1], 0.0)[1]])
-
-
-CAR_Q_HAT = 8.0 * np.diag([1e4, 1e5, 1e4, 1.0 / 16.0])
-"""Q^ of Section 5.1.4 on (x - p(θ), θ): q^ = 8/16 = 0.5 on θ."""
-CAR_R = np.diag([10.0, 10.0, 1.0])
-"""R of Section 5.1.4 on (u - ũ, v)."""
-CAR_Q_HAT.setflags(write=False)
-CAR_R.setflags(write=False)
-
-
-def car_stage_cost(path: Path | None = None, Q_hat=CAR_Q_HAT, R=CAR_R):
-    """F of (5.11) for the car with ũ from `car_input_offset` (Section 5.1.4)."""
-    path = car_path() if path is None else path
-    return path_following_stage_cost(path, Q_hat, R, car_input_offset(path))
-
-
-def car_example_profile(v=0.0, theta_grid=None, Q_hat=CAR_Q_HAT, R=CAR_R,
-                        lam: float = 1e-3) -> PathFollowingProfile:
-    """Exact path following of the car along (5.14) with θ' = -λθ + v.
-
-    λ = +1e-3, not the -1e-3 printed in 5.1.4 (EXAMPLES.md errata: Assumption 5.2 and
-    Fig. 5.3 need θ' = -λθ > 0 for v = 0).
-    """
-    path = car_path()
-    return path_following_profile(path, FirstOrderTimingLaw(lam), car_stage_cost(path, Q_hat, R),
-                                  v, theta_grid)
-
-
-def car_fig_5_3_data(times, v=0.0, lam: float = 1e-3) -> PathFollowingTrajectory:
-    """Fig. 5.3: u1_P(t), u2_P(t) along (5.14) for v = 0, θ(t) = θ0 e^(-λt), θ0 = -30."""
-    return path_following_trajectory(car_path(), FirstOrderTimingLaw(lam), times, v)
-
-
-def car_fig_5_4_data(penalties=None, theta_grid=None, Q_hat=CAR_Q_HAT, R=CAR_R,
-                     lam: float = 1e-3):
-    """Fig. 5.4: (θ, F along P, dE/dθ·g(θ, 0) for each penalty, shape (len, M)).
-
-    Default penalties: the thesis's E1 = -1900 θ (η = 1900, k = 1) and
-    E2 = (450/2) θ² (η = 450, k = 2).
-    """
-    if penalties is None:
-        penalties = (PowerEndPenalty(1900.0, 1), PowerEndPenalty(450.0, 2))
-    prof = car_example_profile(0.0, theta_grid, Q_hat, R, lam)
-    return prof.theta, prof.stage_cost, np.array([prof.penalty_rate(p) for p in penalties])
-
-
-# -- Tracking NMPC, Section 3.5.4 -------------------------------------------------------------
 
 class LevelSetEndPenalty:
     """The time-dependent end penalty E(t) of (3.45) on a grid 0 = t_0 < ... < t_M = T.

@@ -18,9 +18,8 @@ import numpy as np
 
 from drake_mpfc.jets import Jet
 from drake_mpfc.plants.base import PlantModel
-from drake_mpfc.plants.cstr import CstrModel
 
-__all__ = ["Smoothstep", "FlatOutputTransition", "Reference", "cstr_reference"]
+__all__ = ["Smoothstep", "FlatOutputTransition", "Reference"]
 
 
 class Smoothstep:
@@ -185,32 +184,3 @@ class Reference:
         """A(t), B(t) of the error system (3.17)/(3.18) along the reference."""
         x, u = self.state_and_input(t)
         return self.model.jacobians(x, u)
-
-
-def cstr_reference(model: CstrModel | None = None, c_A_start: float = 0.6,
-                   c_A_end: float = 0.45, duration: float = 18.0,
-                   degree: int = 7) -> Reference:
-    """The set-point change of Section 3.5.5: c_A from 0.6 to 0.45 mol/l in 18 min.
-
-    Both ends are steady states, (c_A, T) = (0.6, 344.4) with T_C = 301.7 K and
-    (0.45, 352.8) with T_C = 299.2 K. The thesis does not give its transition (only
-    Fig. 3.4); any smooth one works, and the default degree-7 smoothstep makes c_A C³,
-    so x_r is C² and u_r C¹. Time in minutes.
-    """
-    model = CstrModel() if model is None else model
-    if not isinstance(model, CstrModel):
-        raise TypeError(f"model must be a CstrModel, got {type(model).__name__}")
-    p = model.params
-    dilution = model.dilution
-
-    def inverse(y):
-        return model.flat_inverse(y[0, ..., 0], y[1, ..., 0], y[2, ..., 0])
-
-    def state_map(y):
-        # (3.53a) gives k = q/V (c_Af - c_A) - c_A', the Arrhenius law then T.
-        c_A, c_A_dot = y[0][..., 0], y[1][..., 0]
-        k = dilution * (p.c_f - c_A) - c_A_dot
-        return [c_A, p.E_over_R / np.log(p.k0 * c_A / k)]
-
-    transition = FlatOutputTransition(c_A_start, c_A_end, duration, Smoothstep(degree))
-    return Reference(model, transition, inverse, state_map, order=2)

@@ -24,15 +24,9 @@ from scipy.interpolate import CubicHermiteSpline
 from scipy.linalg import solve_continuous_are
 
 from drake_mpfc.bounds import check_spd
-from drake_mpfc.design.reference import Reference, cstr_reference
+from drake_mpfc.design.reference import Reference
 
-__all__ = ["RiccatiDesign", "design_riccati", "cstr_riccati", "weight_matrix_Q", "riccati_rhs",
-           "time_grid", "CSTR_Q_F", "CSTR_R_F"]
-
-CSTR_Q_F = np.array([[60.7, -6.5], [-6.5, 2.5]])
-"""Stage-cost weight Q_F of Section 3.5.5, also Q~ of (3.29)."""
-CSTR_R_F = np.array([[1e-3]])
-"""Stage-cost weight R_F of Section 3.5.5, also R of (3.21)."""
+__all__ = ["RiccatiDesign", "design_riccati", "weight_matrix_Q", "riccati_rhs", "time_grid"]
 
 
 def time_grid(T: float, dt: float) -> np.ndarray:
@@ -205,9 +199,3 @@ def design_riccati(reference: Reference, Q_tilde, R, dt: float = 1e-3,
     K = -0.5 * R_inv @ np.swapaxes(B, -1, -2) @ (P - np.eye(nx))  # (3.24)
     spline = CubicHermiteSpline(t, P.reshape(-1, nx * nx), P_dot.reshape(-1, nx * nx))
     return RiccatiDesign(reference, Q_tilde, R, t, A, B, Q, P, P_dot, K, sol.nfev, spline)
-
-
-def cstr_riccati(reference: Reference | None = None, dt: float = 1e-3) -> RiccatiDesign:
-    """The design of Section 3.5.5: Q~ = Q_F, R = R_F along the CSTR reference."""
-    reference = cstr_reference() if reference is None else reference
-    return design_riccati(reference, CSTR_Q_F, CSTR_R_F, dt=dt)

@@ -15,8 +15,8 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem, ZeroPathTerminal
-from drake_mpfc.paths import car_path
 from drake_mpfc.plants.car import Car, CarModel
+from drake_mpfc.thesis.car import car_path
 from drake_mpfc.timing import FirstOrderTimingLaw
 
 from .base import Result, simulate
@@ -183,7 +183,7 @@ def plot_run(runs: dict, out_dir) -> list:
 
 def plot_exact_path_following(out_dir) -> list:
     """Fig. 5.3 (exact path-following inputs for v = 0) and Fig. 5.4 (F and dE_k/dθ·g)."""
-    from drake_mpfc.design.penalties import car_fig_5_3_data, car_fig_5_4_data
+    from drake_mpfc.thesis.car import car_fig_5_3_data, car_fig_5_4_data
     from drake_mpfc.viz.plots import pyplot, save
 
     plt = pyplot()

@@ -31,10 +31,10 @@ from drake_mpfc.controllers.tracking import (
     TwoDofLaw,
 )
 from drake_mpfc.design.level_sets import compare_with_constant_level, design_level_sets
-from drake_mpfc.design.reference import cstr_reference
 from drake_mpfc.design.riccati import design_riccati
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.cstr import Cstr, CstrModel
+from drake_mpfc.thesis.cstr import cstr_reference
 
 from .base import Result, simulate, solver_summary
 

@@ -15,9 +15,8 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
-from drake_mpfc.design.terminal_regions import robot_terminal_region
-from drake_mpfc.paths import robot_path
 from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmParams
+from drake_mpfc.thesis.robot import robot_path, robot_terminal_region
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, simulate

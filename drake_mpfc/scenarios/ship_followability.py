@@ -18,9 +18,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from drake_mpfc.design.followability import ShipPathFollowing
-from drake_mpfc.paths import ship_path
 from drake_mpfc.plants.ship import Ship, ShipModel
+from drake_mpfc.thesis.ship import ShipPathFollowing, ship_path
 
 from .base import Result
 

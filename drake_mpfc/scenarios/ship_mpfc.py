@@ -36,10 +36,9 @@ from pydrake.systems.primitives import LogVectorOutput
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem
-from drake_mpfc.design.followability import ShipPathFollowing
 from drake_mpfc.ocp.sqp import SQPOptions
-from drake_mpfc.paths import ship_path
 from drake_mpfc.plants.ship import Ship, ShipModel
+from drake_mpfc.thesis.ship import ShipPathFollowing, ship_path
 from drake_mpfc.timing import IntegratorChainTimingLaw, TimingLawSystem
 
 from .base import Result, simulate

@@ -25,13 +25,14 @@ from drake_mpfc.controllers.tracking import (
     TwoDofLaw,
     output_trackable,
 )
-from drake_mpfc.design.followability import SymbolicPath, double_integrator_system
 from drake_mpfc.design.level_sets import design_level_sets
-from drake_mpfc.design.riccati import CSTR_Q_F, CSTR_R_F, cstr_riccati
+from drake_mpfc.design.symbolic_systems import SymbolicPath
 from drake_mpfc.ocp.shooting import rk4, simulate
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.plants.cstr import Cstr
+from drake_mpfc.thesis.cstr import CSTR_Q_F, CSTR_R_F, cstr_riccati
+from drake_mpfc.thesis.double_integrator import double_integrator_system
 
 SCALES = dict(state_scale=[0.1, 10.0], input_scale=[10.0])
 

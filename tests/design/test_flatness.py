@@ -15,27 +15,24 @@ import pytest
 from scipy.optimize import brentq
 
 from drake_mpfc.bounds import Box
-from drake_mpfc.design.flatness import (
-    CarFlat,
-    FlatSystem,
-    ImplicitEquation,
-    MinimumTimeFeedforward,
+from drake_mpfc.design.consistency import input_scaling, steady_state_consistency
+from drake_mpfc.design.feedforward_solution import chain_flow
+from drake_mpfc.design.flat_systems import FlatSystem, ImplicitEquation, output_derivatives
+from drake_mpfc.design.minimum_time import MinimumTimeFeedforward
+from drake_mpfc.design.path_projection import (
     PathConsistencyError,
     PathProjection,
     PathValidityError,
-    TwoLinkArmFlat,
-    VanDeVusseFlat,
-    chain_flow,
-    input_scaling,
-    output_derivatives,
-    steady_state_consistency,
 )
 from drake_mpfc.jets import Jet
-from drake_mpfc.paths import FunctionPath, car_path, robot_path, vdv_path_p1, vdv_path_p2
+from drake_mpfc.paths import FunctionPath
 from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.plants.car import CarModel
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel
 from drake_mpfc.plants.van_de_vusse import VanDeVusseModel
+from drake_mpfc.thesis.car import CarFlat, car_path
+from drake_mpfc.thesis.robot import TwoLinkArmFlat, robot_path
+from drake_mpfc.thesis.van_de_vusse import VanDeVusseFlat, vdv_path_p1, vdv_path_p2
 
 RNG = np.random.default_rng(7)
 

@@ -19,7 +19,7 @@ from drake_mpfc.design.level_sets import (
     largest_level_below,
     level_set_coefficients,
 )
-from drake_mpfc.design.riccati import cstr_riccati
+from drake_mpfc.thesis.cstr import cstr_riccati
 
 T_END = 18.0
 

@@ -3,13 +3,9 @@
 import numpy as np
 import pytest
 
-from drake_mpfc.design.reference import (
-    FlatOutputTransition,
-    Reference,
-    Smoothstep,
-    cstr_reference,
-)
+from drake_mpfc.design.reference import FlatOutputTransition, Reference, Smoothstep
 from drake_mpfc.plants.cstr import CstrModel
+from drake_mpfc.thesis.cstr import cstr_reference
 
 T_END = 18.0
 

@@ -4,14 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drake_mpfc.design.reference import cstr_reference
-from drake_mpfc.design.riccati import (
-    CSTR_Q_F,
-    CSTR_R_F,
-    design_riccati,
-    riccati_rhs,
-    weight_matrix_Q,
-)
+from drake_mpfc.design.riccati import design_riccati, riccati_rhs, weight_matrix_Q
+from drake_mpfc.thesis.cstr import CSTR_Q_F, CSTR_R_F, cstr_reference
 
 T_END = 18.0
 

@@ -6,18 +6,15 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from drake_mpfc.design.terminal_regions import (
-    level_set_radius,
-    path_parameter_gain,
-    path_parameter_region,
-    robot_terminal_region,
-    transversal_chain,
-    transversal_lqr,
-)
-from drake_mpfc.paths import FunctionPath, car_path, robot_path
+from drake_mpfc.design.path_parameter_region import path_parameter_gain, path_parameter_region
+from drake_mpfc.design.robot_bounds import level_set_radius
+from drake_mpfc.design.terminal_regions import transversal_chain, transversal_lqr
+from drake_mpfc.paths import FunctionPath
 from drake_mpfc.plants.car import CarModel
 from drake_mpfc.plants.ship import ShipModel
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel, TwoLinkArmParams
+from drake_mpfc.thesis.car import car_path
+from drake_mpfc.thesis.robot import robot_path, robot_terminal_region
 
 # Table 5.1 rounds g2 = m2 l2 g = 245.25 to 245.3; the region uses the table's 245.3
 # (TwoLinkArmParams' default), which moves g_bar by 0.06 N m.

@@ -5,10 +5,10 @@ import pytest
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFCProblem, ZeroPathTerminal
-from drake_mpfc.paths import car_path
 from drake_mpfc.plants.car import CarModel
 from drake_mpfc.scenarios import car_mpfc as car
 from drake_mpfc.scenarios.base import simulate
+from drake_mpfc.thesis.car import car_path
 from drake_mpfc.timing import FirstOrderTimingLaw
 
 DURATION = 14.0

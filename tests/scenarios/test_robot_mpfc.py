@@ -10,8 +10,8 @@ path at the same time as the converged SQP.
 import numpy as np
 import pytest
 
-from drake_mpfc.paths import robot_path
 from drake_mpfc.scenarios import robot_mpfc as robot
+from drake_mpfc.thesis.robot import robot_path
 
 SPEED_LIMIT = 1.5 * np.pi
 

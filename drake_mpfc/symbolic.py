@@ -1,0 +1,237 @@
+"""`pydrake.symbolic` expressions compiled into vectorised numpy functions.
+
+- `NumpyFunction` compiles an array of expressions in ordered variables once; calling it
+  evaluates all of them over the leading axes of its argument.
+- `variables`, `named_variables`, `expression` and `expressions` build and check the
+  arrays of variables and expressions the compiler and the symbolic analyses take;
+  `variable_ids` and `check_depends_only` say what an expression depends on.
+- `is_zero`, `determinant` and `jacobian` are the small algebra the symbolic analyses
+  need (identically-zero tests where pydrake does not simplify, determinants of small
+  matrices, Jacobians with exact zeros).
+- `ignore_fp_errors` silences numpy's spurious floating-point flags raised while numpy
+  ufuncs act on expressions.
+
+A lowest layer: it imports numpy and pydrake.symbolic only.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from pydrake.symbolic import Expression, ExpressionKind, Variable
+
+__all__ = [
+    "NumpyFunction",
+    "ignore_fp_errors",
+    "variables",
+    "named_variables",
+    "expression",
+    "expressions",
+    "variable_ids",
+    "check_depends_only",
+    "is_zero",
+    "determinant",
+    "jacobian",
+]
+
+
+def _sum(*a):
+    return functools.reduce(np.add, a)
+
+
+def _prod(*a):
+    return functools.reduce(np.multiply, a)
+
+
+_OPS = {
+    ExpressionKind.Add: _sum, ExpressionKind.Mul: _prod, ExpressionKind.Div: np.divide,
+    ExpressionKind.Pow: np.power, ExpressionKind.Atan2: np.arctan2,
+    ExpressionKind.Min: np.minimum, ExpressionKind.Max: np.maximum,
+    ExpressionKind.Sin: np.sin, ExpressionKind.Cos: np.cos, ExpressionKind.Tan: np.tan,
+    ExpressionKind.Asin: np.arcsin, ExpressionKind.Acos: np.arccos,
+    ExpressionKind.Atan: np.arctan, ExpressionKind.Sinh: np.sinh, ExpressionKind.Cosh: np.cosh,
+    ExpressionKind.Tanh: np.tanh, ExpressionKind.Exp: np.exp, ExpressionKind.Log: np.log,
+    ExpressionKind.Sqrt: np.sqrt, ExpressionKind.Abs: np.abs, ExpressionKind.Ceil: np.ceil,
+    ExpressionKind.Floor: np.floor,
+}
+
+
+class NumpyFunction:
+    """An array of expressions over ordered variables as a vectorised numpy function.
+
+    ``fn(values)`` takes values of shape (..., n) in the order of ``variables`` and returns
+    shape (..., *exprs.shape). The expression trees are flattened once into a list of numpy
+    operations; equal operations on equal operands are computed once. (pydrake hashes
+    expressions by identity, so a shared subtree is walked once per occurrence: compile time
+    grows with the size of the tree.)
+    """
+
+    def __init__(self, exprs, variables):
+        exprs = np.asarray(exprs, dtype=object)
+        self.shape = exprs.shape
+        self.variables = tuple(variables)
+        self.n = len(self.variables)
+        self._slot_of_var = {v.get_id(): i for i, v in enumerate(self.variables)}
+        self._constants: dict[float, int] = {}
+        self._memo: dict[tuple, int] = {}
+        self._program: list[tuple[int, object, tuple[int, ...]]] = []
+        self._nslots = self.n
+        self._outputs = [self._compile(expression(e)) for e in exprs.reshape(-1)]
+        del self._memo
+
+    def _new_slot(self) -> int:
+        self._nslots += 1
+        return self._nslots - 1
+
+    def _constant(self, c: float) -> int:
+        if c not in self._constants:
+            self._constants[c] = self._new_slot()
+        return self._constants[c]
+
+    def _compile(self, e: Expression) -> int:
+        kind = e.get_kind()
+        _, args = e.Unapply()
+        if kind == ExpressionKind.Constant:
+            return self._constant(float(args[0]))
+        if kind == ExpressionKind.Var:
+            vid = args[0].get_id()
+            if vid not in self._slot_of_var:
+                raise ValueError(f"expression {e} depends on {args[0]}, not among the variables "
+                                 f"{[v.get_name() for v in self.variables]}")
+            return self._slot_of_var[vid]
+        if kind not in _OPS:
+            raise ValueError(f"cannot evaluate {kind} in numpy (expression {e})")
+        slots = tuple(self._compile(a) if isinstance(a, Expression) else self._constant(float(a))
+                      for a in args)
+        key = (kind, slots)
+        if key not in self._memo:
+            self._memo[key] = self._new_slot()
+            op = _OPS[kind]
+            if len(slots) == 2 and op in (_sum, _prod):  # the common binary case, no reduce
+                op = np.add if op is _sum else np.multiply
+            self._program.append((self._memo[key], op, slots))
+        return self._memo[key]
+
+    def __call__(self, values) -> np.ndarray:
+        w = np.asarray(values, dtype=float)
+        if w.ndim == 0 or w.shape[-1] != self.n:
+            raise ValueError(f"values must have shape (..., {self.n}) for the variables "
+                             f"{[v.get_name() for v in self.variables]}, got {w.shape}")
+        slots = [None] * self._nslots
+        for i in range(self.n):
+            slots[i] = w[..., i]
+        for c, i in self._constants.items():
+            slots[i] = c
+        for out, op, args in self._program:
+            slots[out] = op(*(slots[a] for a in args))
+        lead = w.shape[:-1]
+        out = np.empty(lead + (len(self._outputs),))
+        for j, i in enumerate(self._outputs):
+            out[..., j] = slots[i]
+        return out.reshape(lead + self.shape)
+
+
+# ----------------------------------------------------------------- variables and expressions
+
+def ignore_fp_errors(fn):
+    """Run fn with numpy's floating-point warnings off: numpy ufuncs on pydrake expressions
+    report spurious "invalid value" flags raised inside Drake's C++ code."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+def variables(vs, name: str) -> np.ndarray:
+    """``vs`` as a 1-D object array of distinct `Variable` objects (``name`` for errors)."""
+    vs = list(np.asarray(vs, dtype=object).reshape(-1))
+    if not all(isinstance(v, Variable) for v in vs):
+        raise TypeError(f"{name} must be pydrake.symbolic.Variable objects")
+    if len({v.get_id() for v in vs}) != len(vs):
+        raise ValueError(f"{name} has repeated variables: {[v.get_name() for v in vs]}")
+    return np.array(vs, dtype=object)
+
+
+def named_variables(names) -> list[Variable]:
+    """One new `Variable` per name, e.g. of a plant's ``state_names``."""
+    return [Variable(str(n)) for n in names]
+
+
+def expression(e) -> Expression:
+    """e as an `Expression` (from an expression, a variable or a number)."""
+    if isinstance(e, Expression):
+        return e
+    return Expression(e if isinstance(e, Variable) else float(e))
+
+
+def expressions(es, name: str) -> np.ndarray:
+    """``es`` as a 1-D object array of expressions (numbers allowed; ``name`` for errors)."""
+    es = np.asarray(es, dtype=object).reshape(-1)
+    try:
+        return np.array([expression(e) for e in es], dtype=object)
+    except TypeError as err:
+        raise TypeError(f"{name} must be symbolic expressions (or numbers): {err}") from None
+
+
+def variable_ids(e) -> set:
+    """The ids of the variables e depends on."""
+    return {v.get_id() for v in expression(e).GetVariables()}
+
+
+def check_depends_only(es, allowed, what: str):
+    """Raise ValueError naming the first of ``es`` that depends on a variable not allowed."""
+    ids = {v.get_id() for v in allowed}
+    for i, e in enumerate(es):
+        extra = [v.get_name() for v in expression(e).GetVariables() if v.get_id() not in ids]
+        if extra:
+            raise ValueError(f"{what}[{i}] = {e} depends on {extra}, which it must not")
+
+
+# ----------------------------------------------------------------- algebra
+
+_ZERO_TEST_POINTS = np.random.default_rng(20120101).normal(size=(8, 64))
+
+
+def is_zero(e) -> bool:
+    """Identically zero: structurally, or (unsimplified cancellations) at 8 random points."""
+    e = expression(e)
+    if e.get_kind() == ExpressionKind.Constant:
+        return float(e.Evaluate()) == 0.0
+    vs = list(e.GetVariables())
+    if len(vs) > _ZERO_TEST_POINTS.shape[1]:
+        return False
+    for p in _ZERO_TEST_POINTS:
+        val = e.Evaluate({v: float(p[i]) for i, v in enumerate(vs)})
+        if not abs(val) <= 1e-12:
+            return False
+    return True
+
+
+def determinant(m: np.ndarray) -> Expression:
+    """det of a small square matrix of expressions (Laplace expansion along the first row)."""
+    n = m.shape[0]
+    if n == 1:
+        return expression(m[0, 0])
+    if n == 2:
+        return m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    terms = [(-1) ** j * m[0, j] * determinant(np.delete(m[1:], j, axis=1))
+             for j in range(n) if not is_zero(m[0, j])]
+    return functools.reduce(lambda a, b: a + b, terms, Expression(0.0))
+
+
+@ignore_fp_errors
+def jacobian(es, vs) -> np.ndarray:
+    """∂e_i/∂v_j as an object array (len(es), len(vs)); identically zero entries are the
+    constant 0 (`is_zero`), so that compiled Jacobians keep their sparsity."""
+    es = expressions(es, "es")
+    vs = variables(vs, "vs")
+    out = np.empty((es.size, vs.size), dtype=object)
+    for i, e in enumerate(es):
+        for j, v in enumerate(vs):
+            d = e.Differentiate(v)
+            out[i, j] = Expression(0.0) if is_zero(d) else d
+    return out

@@ -37,14 +37,19 @@ from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel, TwoLinkArmParams
 from drake_mpfc.scenarios.robot_mpfc import SCALE
-from drake_mpfc.thesis.robot import robot_path, robot_terminal_region
+from drake_mpfc.thesis.robot import (
+    ROBOT_TERMINAL_RADIUS,
+    URDF_G2,
+    robot_path,
+    robot_terminal_region,
+)
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 Q_WEIGHTS = (1e5, 1e5, 10.0, 10.0, 5.0)
 R_WEIGHTS = (1e-6, 1e-6, 1e-4)
 X0 = np.array([-5.86, 2.43, 0.0, 0.0])
 Z0 = np.array([-5.3, 0.0])
-G2 = 245.25
+G2 = URDF_G2
 
 
 @dataclass
@@ -71,7 +76,7 @@ def robot_problem(intervals: int = 30, horizon: float = 0.75, region=None) -> Ro
     model = TwoLinkArmModel(params)
     path = robot_path()
     if region is None:
-        region = robot_terminal_region(model, path).with_radius(1.59)
+        region = robot_terminal_region(model, path).with_radius(ROBOT_TERMINAL_RADIUS)
     pb = MPFCProblem(
         plant=model, path=path, timing=IntegratorChainTimingLaw(2),
         Q=np.diag(Q_WEIGHTS), R=np.diag(R_WEIGHTS), horizon=horizon, intervals=intervals,

@@ -16,7 +16,15 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem, ZeroPathTerminal
 from drake_mpfc.plants.car import Car, CarModel
-from drake_mpfc.thesis.car import car_path
+from drake_mpfc.thesis.car import (
+    CAR_E1,
+    CAR_E2,
+    CAR_LAMBDA,
+    CAR_Q_HAT,
+    CAR_R,
+    car_input_offset,
+    car_path,
+)
 from drake_mpfc.timing import FirstOrderTimingLaw
 
 from .base import Result, simulate
@@ -54,11 +62,11 @@ class Config:
     """θ(0); None: the minimum-distance initialisation (5.7)."""
     terminal: Terminal = Terminal.ZERO_PATH
     end_penalty: EndPenalty = EndPenalty.E1
-    eta1: float = 1900.0
+    eta1: float = CAR_E1.eta
     """E1(θ) = -η1 θ."""
-    eta2: float = 225.0
-    """E2(θ) = η2 θ²."""
-    lam: float = 1e-3
+    eta2: float = CAR_E2.eta / 2
+    """E2(θ) = η2 θ² (η/2 of (5.12b) with k = 2)."""
+    lam: float = CAR_LAMBDA
     """λ of the timing law θ' = -λθ + v."""
     horizon: float = 1.0
     """T_p [s]."""
@@ -66,12 +74,12 @@ class Config:
     """δ [s]."""
     intervals: int = 20
     """OCP intervals (inputs piecewise constant on T_p / intervals = δ)."""
-    q_hat: tuple[float, ...] = (8e4, 8e5, 8e4, 0.5)
+    q_hat: tuple[float, ...] = tuple(np.diag(CAR_Q_HAT).tolist())
     """Q^ = 8 diag(1e4, 1e5, 1e4, 1/16) on (x - p(θ), θ)."""
-    r: tuple[float, float, float] = (10.0, 10.0, 1.0)
+    r: tuple[float, float, float] = tuple(np.diag(CAR_R).tolist())
     """R on (u - ũ, v)."""
-    u_offset: tuple[float, float] = (0.0, -0.0288)
-    """ũ = (0, u2E(0))."""
+    u_offset: tuple[float, float] = tuple(car_input_offset().tolist())
+    """ũ = (0, u2E(0)) ≈ (0, -0.0288)."""
     v_max: float = 6.0
     mode: Mode = Mode.SQP
     max_iterations: int = 50

@@ -34,7 +34,14 @@ from drake_mpfc.design.level_sets import compare_with_constant_level, design_lev
 from drake_mpfc.design.riccati import design_riccati
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.cstr import Cstr, CstrModel
-from drake_mpfc.thesis.cstr import cstr_reference
+from drake_mpfc.thesis.cstr import (
+    CSTR_C_A_END,
+    CSTR_C_A_START,
+    CSTR_Q_F,
+    CSTR_R_F,
+    CSTR_TRANSITION,
+    cstr_reference,
+)
 
 from .base import Result, simulate, solver_summary
 
@@ -57,15 +64,15 @@ class Config:
 
     initial_states: tuple[tuple[float, float], ...] = INITIAL_STATES
     """The spread of initial states (c_A, T) at t = 0."""
-    concentration_start: float = 0.6
+    concentration_start: float = CSTR_C_A_START
     """c_A of the reference before the transition [mol/l] (steady, T = 344.4 K)."""
-    concentration_end: float = 0.45
+    concentration_end: float = CSTR_C_A_END
     """c_A after the transition [mol/l] (steady, T = 352.8 K)."""
-    transition: float = 18.0
+    transition: float = CSTR_TRANSITION
     """Length T of the reference's transition [min]."""
-    q_f: tuple[tuple[float, float], tuple[float, float]] = ((60.7, -6.5), (-6.5, 2.5))
+    q_f: tuple[tuple[float, float], tuple[float, float]] = tuple(map(tuple, CSTR_Q_F.tolist()))
     """Q_F (= Q~ of (3.29))."""
-    r_f: float = 1e-3
+    r_f: float = float(CSTR_R_F[0, 0])
     """R_F (= R of (3.21))."""
     state_lower: tuple[float, float] = (0.1, 300.0)
     state_upper: tuple[float, float] = (0.9, 400.0)

@@ -15,8 +15,14 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC, EllipsoidTerminal, MPFCProblem
-from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmParams
-from drake_mpfc.thesis.robot import robot_path, robot_terminal_region
+from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel
+from drake_mpfc.thesis.robot import (
+    PLANT_PARAMS,
+    ROBOT_TERMINAL_RADIUS,
+    ROBOT_V_BOUND,
+    robot_path,
+    robot_terminal_region,
+)
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, simulate
@@ -30,9 +36,8 @@ from .path_following import (
 
 THESIS_SECTION = "5.2.2"
 
-# The URDF's link masses give g2 = 25 kg * 9.81 m/s^2 * 1 m = 245.25 N m (the data
-# sheet rounds to 245.3); the prediction model uses the plant's value.
-PLANT_PARAMS = TwoLinkArmParams(g2=245.25)
+# PLANT_PARAMS: the URDF's g2 = 245.25 N m (the data sheet rounds to 245.3); the prediction
+# model uses the plant's value.
 _speeds = np.array([0.0, 0.0, 1.0, 1.0])
 _w, _u = PLANT_PARAMS.joint_speed_limit, PLANT_PARAMS.torque_limit
 SCALE = ([1.0, 1.0, _w, _w, 5.3, 1.0], [_u, _u, 50.0])
@@ -57,13 +62,13 @@ class Config:
     """Q on (e, e', θ)."""
     r: tuple[float, float, float] = (1e-6, 1e-6, 1e-4)
     """R on (u - ũ, v); ũ = g(p(0))."""
-    v_bound: float = 50.0
+    v_bound: float = ROBOT_V_BOUND
     speed_margin: float = 0.01
     """Back-off of the joint-speed bound in the OCP [rad/s]: the bound is imposed at the
     nodes (every 25 ms), the plant may exceed a node value in between."""
     terminal_region: bool = True
     """Use the terminal region (5.25); otherwise no terminal constraint."""
-    terminal_radius: float | None = 1.59
+    terminal_radius: float | None = ROBOT_TERMINAL_RADIUS
     """c of (5.25); None: the radius (F.9) computed from the bounds (2.65 here)."""
     mode: Mode = Mode.SQP
     max_iterations: int = 50

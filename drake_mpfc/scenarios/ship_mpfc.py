@@ -38,7 +38,13 @@ from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.ship import Ship, ShipModel
-from drake_mpfc.thesis.ship import ShipPathFollowing, ship_path
+from drake_mpfc.thesis.ship import (
+    SHIP_C1,
+    SHIP_C2,
+    SHIP_PATH_PERIOD,
+    ShipPathFollowing,
+    ship_path,
+)
 from drake_mpfc.timing import IntegratorChainTimingLaw, TimingLawSystem
 
 from .base import Result, simulate
@@ -46,9 +52,9 @@ from .path_following import LoopHandles, collect_logs, path_following_metrics
 
 THESIS_SECTION = "5.2.3"
 
-C1, C2 = -1e3, -1.5e-3
+C1, C2 = SHIP_C1, SHIP_C2
 """The path (4.48)."""
-PATH_PERIOD = 2 * np.pi / abs(C2)
+PATH_PERIOD = SHIP_PATH_PERIOD
 """Period of p' in θ, ≈ 4189 m."""
 
 INITIAL_CONDITIONS = (

@@ -35,6 +35,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 from scipy.optimize import minimize
 
 from drake_mpfc.design.riccati import RiccatiDesign
+from drake_mpfc.problems.terminal import TimeVaryingTerminalRegion, check_region
 
 __all__ = ["LevelSetCoefficients", "ShrinkingOptions", "LevelSetDesign",
            "ConstantLevelComparison", "level_set_coefficients", "solve_level_set_lp",
@@ -314,9 +315,12 @@ class _ErrorDynamics:
 
 
 @dataclass(frozen=True, eq=False)
-class LevelSetDesign:
+class LevelSetDesign(TimeVaryingTerminalRegion):
     """π(t) of LP (3.39) and π~(t) of (3.44) on the grid of `riccati`, and the terminal
-    region L~_t = {e | eᵀ(P(t) + I)e <= π~²(t)} as a function of t >= 0."""
+    region L~_t = {e | eᵀ(P(t) + I)e <= π~²(t)} as a function of t >= 0.
+
+    A `TimeVaryingTerminalRegion`: a `TrackingProblem` takes it as its terminal set.
+    """
 
     riccati: RiccatiDesign
     coefficients: LevelSetCoefficients
@@ -349,6 +353,10 @@ class LevelSetDesign:
     def terminal_region(self, t) -> tuple[np.ndarray, np.ndarray]:
         """(P(t) + I, π~(t)): the set eᵀ(P(t) + I)e <= π~(t)²."""
         return self.riccati.shape_matrix(t), self.pi_tilde_at(t)
+
+    def at(self, t: float, n: int | None = None) -> tuple[np.ndarray, float]:
+        """(P(t) + I, π~(t)) at one time, checked (the terminal-set vocabulary)."""
+        return check_region(self.terminal_region(float(t)), float(t), n)
 
     def contains(self, t, e, tilde: bool = True) -> np.ndarray:
         """Whether V(t, e) <= π~²(t) (or π²(t) with tilde=False)."""

@@ -7,6 +7,12 @@ it into the discretised `drake_mpfc.ocp.OCP` a controller's solver is built from
 
 from drake_mpfc.ocp.discretisation import Discretisation
 
+from .end_penalties import (
+    EndPenalty,
+    PowerEndPenalty,
+    SumOfEndPenalties,
+    quadratic_tracking_end_penalty,
+)
 from .mpfc import MPFCProblem, PathErrorResidual, mpfc_ocp
 from .set_point import SetPointProblem, quadratic_stage_residual, set_point_ocp
 from .terminal import (
@@ -18,7 +24,8 @@ from .terminal import (
 from .tracking import Tracking, TrackingProblem, tracking_ocp, tracking_residual
 
 __all__ = [
-    "Discretisation", "EllipsoidTerminalRegion", "MPFCProblem", "PathErrorResidual",
+    "Discretisation", "EllipsoidTerminalRegion", "EndPenalty", "PowerEndPenalty",
+    "SumOfEndPenalties", "quadratic_tracking_end_penalty", "MPFCProblem", "PathErrorResidual",
     "SetPointProblem", "TimeVaryingTerminalRegion", "Tracking", "TrackingProblem",
     "ZeroTerminalConstraint", "check_region", "mpfc_ocp", "quadratic_stage_residual",
     "set_point_ocp", "tracking_ocp", "tracking_residual",

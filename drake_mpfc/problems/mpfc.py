@@ -24,13 +24,14 @@ import numpy as np
 
 from drake_mpfc.bounds import Box, check_psd
 from drake_mpfc.ocp.discretisation import Discretisation
-from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics, TerminalCost
+from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 from drake_mpfc.ocp.shooting import linearize
 from drake_mpfc.paths import Path
 from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.timing import FirstOrderTimingLaw, IntegratorChainTimingLaw, TimingLaw
 
+from .end_penalties import EndPenalty
 from .terminal import EllipsoidTerminalRegion, ZeroTerminalConstraint
 
 
@@ -52,7 +53,7 @@ class MPFCProblem(Discretisation):
         v_bounds, z_bounds: V and Z (Z defaults to θ in the path's domain, θ' >= 0 for chains).
         terminal: None, `ZeroTerminalConstraint()` (e(T_p) = 0, Corollary 5.1) or an
             `EllipsoidTerminalRegion` (5.25), e.g. the region of Appendix F.
-        end_penalty: callable E(θ) -> (value, dE/dθ, d2E/dθ2) or None.
+        end_penalty: an `EndPenalty` E(θ) (5.12), e.g. `PowerEndPenalty(η, k)`, or None.
         periodic_states: indices of plant states that are angles (q ≡ q + 2π).
         input_weight_semidefinite: accept an R that is only positive semidefinite on u
             (e.g. R = 0). The stability results of 5.1-5.2 assume R > 0; the ship of
@@ -71,7 +72,7 @@ class MPFCProblem(Discretisation):
     v_bounds: tuple[float, float] = (-np.inf, np.inf)
     z_bounds: Box | None = None
     terminal: object | None = None
-    end_penalty: object | None = None
+    end_penalty: EndPenalty | None = None
     periodic_states: tuple[int, ...] = ()
     hard_state_bounds: bool = False
     """Impose the plant's state bounds as hard constraints at nodes 1..N; otherwise they
@@ -133,6 +134,9 @@ class MPFCProblem(Discretisation):
                 or self.terminal is None):
             raise TypeError("terminal must be None, a ZeroTerminalConstraint or an "
                             f"EllipsoidTerminalRegion, got {type(self.terminal).__name__}")
+        if not (self.end_penalty is None or isinstance(self.end_penalty, EndPenalty)):
+            raise TypeError("end_penalty must be None or an EndPenalty (e.g. "
+                            f"PowerEndPenalty(eta, k)), got {type(self.end_penalty).__name__}")
         if self.terminal_law is None and isinstance(self.terminal, EllipsoidTerminalRegion):
             self.terminal_law = self.terminal.terminal_law
 
@@ -289,13 +293,7 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
             sets.append(TerminalPolytope(A, pb.terminal.b_z))
     terminal_cost = None
     if pb.end_penalty is not None:
-        def end_penalty(xa):
-            value, d1, d2 = pb.end_penalty(xa[nx])
-            g = np.zeros(nx + nz)
-            H = np.zeros((nx + nz, nx + nz))
-            g[nx], H[nx, nx] = d1, d2
-            return float(value), g, H
-        terminal_cost = TerminalCost(end_penalty)
+        terminal_cost = pb.end_penalty.as_terminal_cost(nx, nx + nz)  # E(θ(T_p)), θ = z1
     pl = pb.plant
     xb = pb.state_bounds or pl.state_bounds
     z_lower, z_upper = pb.z_bounds.lower.copy(), pb.z_bounds.upper.copy()

@@ -34,6 +34,7 @@ from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.plants.base import PlantModel
 
+from .end_penalties import quadratic_tracking_end_penalty
 from .terminal import TimeVaryingTerminalRegion, ZeroTerminalConstraint
 
 
@@ -190,9 +191,8 @@ def tracking_ocp(problem: TrackingProblem) -> OCP:
     if pb.end_penalty_weight > 0:
         def end_penalty(x, p):  # η eᵀ(P + I)e (3.50) at the solve's end time
             M, _ = pb.terminal_set_at(float(p[0]))
-            e = x - p[1:]
-            W = 2.0 * pb.end_penalty_weight * M
-            return 0.5 * e @ W @ e, W @ e, W
+            return quadratic_tracking_end_penalty(M - np.eye(nx), pb.end_penalty_weight,
+                                                  p[1:]).fun(x)
 
         terminal_cost = TerminalCost(end_penalty)
     return OCP(dynamics=m, **pb.discretisation(), stage_cost=tracking_residual(pb),

@@ -15,9 +15,23 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.paths import car_path
 from drake_mpfc.plants.car import Car, CarModel
-from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
+from drake_mpfc.problems import (
+    EndPenalty,
+    MPFCProblem,
+    PowerEndPenalty,
+    SumOfEndPenalties,
+    ZeroTerminalConstraint,
+)
+from drake_mpfc.thesis.car import (
+    CAR_E1,
+    CAR_E2,
+    CAR_LAMBDA,
+    CAR_Q_HAT,
+    CAR_R,
+    car_input_offset,
+    car_path,
+)
 from drake_mpfc.timing import FirstOrderTimingLaw
 
 from .base import Result, simulate
@@ -32,7 +46,9 @@ from .path_following import (
 THESIS_SECTION = "5.1.4"
 
 
-class EndPenalty(enum.Enum):
+class CarEndPenalty(enum.Enum):
+    """Which of the thesis's end penalties (5.12b) the car's OCP has (Lemma 5.1 for both)."""
+
     E1 = "E1"
     E2 = "E2"
     E1_E2 = "E1+E2"
@@ -54,12 +70,12 @@ class Config:
     theta0: float | None = -30.0
     """θ(0); None: the minimum-distance initialisation (5.7)."""
     terminal: Terminal = Terminal.ZERO_PATH
-    end_penalty: EndPenalty = EndPenalty.E1
-    eta1: float = 1900.0
+    end_penalty: CarEndPenalty = CarEndPenalty.E1
+    eta1: float = CAR_E1.eta
     """E1(θ) = -η1 θ."""
-    eta2: float = 225.0
-    """E2(θ) = η2 θ²."""
-    lam: float = 1e-3
+    eta2: float = CAR_E2.eta / 2
+    """E2(θ) = η2 θ² (η/2 of (5.12b) with k = 2)."""
+    lam: float = CAR_LAMBDA
     """λ of the timing law θ' = -λθ + v."""
     horizon: float = 1.0
     """T_p [s]."""
@@ -67,12 +83,12 @@ class Config:
     """δ [s]."""
     intervals: int = 20
     """OCP intervals (inputs piecewise constant on T_p / intervals = δ)."""
-    q_hat: tuple[float, ...] = (8e4, 8e5, 8e4, 0.5)
+    q_hat: tuple[float, ...] = tuple(np.diag(CAR_Q_HAT).tolist())
     """Q^ = 8 diag(1e4, 1e5, 1e4, 1/16) on (x - p(θ), θ)."""
-    r: tuple[float, float, float] = (10.0, 10.0, 1.0)
+    r: tuple[float, float, float] = tuple(np.diag(CAR_R).tolist())
     """R on (u - ũ, v)."""
-    u_offset: tuple[float, float] = (0.0, -0.0288)
-    """ũ = (0, u2E(0))."""
+    u_offset: tuple[float, float] = tuple(car_input_offset().tolist())
+    """ũ = (0, u2E(0)) ≈ (0, -0.0288)."""
     v_max: float = 6.0
     mode: Mode = Mode.SQP
     max_iterations: int = 50
@@ -90,12 +106,11 @@ class Config:
             raise ValueError("duration must be positive")
 
 
-def end_penalty(config: Config):
-    """E(θ) -> (E, E', E'') of Lemma 5.1's superposition of E1 and E2."""
-    e1 = config.end_penalty in (EndPenalty.E1, EndPenalty.E1_E2)
-    e2 = config.end_penalty in (EndPenalty.E2, EndPenalty.E1_E2)
-    a, b = (config.eta1 if e1 else 0.0), (config.eta2 if e2 else 0.0)
-    return lambda th: (-a * th + b * th**2, -a + 2 * b * th, 2 * b)
+def end_penalty(config: Config) -> EndPenalty:
+    """E1(θ) = -η1 θ, E2(θ) = η2 θ² (5.12b with k = 1, 2), or their sum (Lemma 5.1)."""
+    e1, e2 = PowerEndPenalty(config.eta1, 1), PowerEndPenalty(2.0 * config.eta2, 2)
+    return {CarEndPenalty.E1: e1, CarEndPenalty.E2: e2,
+            CarEndPenalty.E1_E2: SumOfEndPenalties((e1, e2))}[config.end_penalty]
 
 
 def problem(config: Config) -> MPFCProblem:
@@ -184,7 +199,7 @@ def plot_run(runs: dict, out_dir) -> list:
 
 def plot_exact_path_following(out_dir) -> list:
     """Fig. 5.3 (exact path-following inputs for v = 0) and Fig. 5.4 (F and dE_k/dθ·g)."""
-    from drake_mpfc.design.penalties import car_fig_5_3_data, car_fig_5_4_data
+    from drake_mpfc.thesis.car import car_fig_5_3_data, car_fig_5_4_data
     from drake_mpfc.viz.plots import pyplot, save
 
     plt = pyplot()
@@ -218,5 +233,5 @@ def plot_exact_path_following(out_dir) -> list:
 def figures(out_dir) -> list:
     """Figs. 5.3-5.5: exact inputs, the (5.12a) terms, closed loops with E1 and E2."""
     runs = {p.value: run(Config(end_penalty=p), progress=False).logs
-            for p in (EndPenalty.E1, EndPenalty.E2)}
+            for p in (CarEndPenalty.E1, CarEndPenalty.E2)}
     return plot_run(runs, out_dir) + plot_exact_path_following(out_dir)

@@ -25,11 +25,18 @@ from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.tracking import TrackingNMPC, TwoDofController, TwoDofLaw
 from drake_mpfc.design.level_sets import compare_with_constant_level, design_level_sets
-from drake_mpfc.design.reference import cstr_reference
 from drake_mpfc.design.riccati import design_riccati
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.cstr import Cstr, CstrModel
-from drake_mpfc.problems import TimeVaryingTerminalRegion, TrackingProblem, ZeroTerminalConstraint
+from drake_mpfc.problems import TrackingProblem, ZeroTerminalConstraint
+from drake_mpfc.thesis.cstr import (
+    CSTR_C_A_END,
+    CSTR_C_A_START,
+    CSTR_Q_F,
+    CSTR_R_F,
+    CSTR_TRANSITION,
+    cstr_reference,
+)
 
 from .base import Result, simulate, solver_summary
 
@@ -60,15 +67,15 @@ class Config:
 
     initial_states: tuple[tuple[float, float], ...] = INITIAL_STATES
     """The spread of initial states (c_A, T) at t = 0."""
-    concentration_start: float = 0.6
+    concentration_start: float = CSTR_C_A_START
     """c_A of the reference before the transition [mol/l] (steady, T = 344.4 K)."""
-    concentration_end: float = 0.45
+    concentration_end: float = CSTR_C_A_END
     """c_A after the transition [mol/l] (steady, T = 352.8 K)."""
-    transition: float = 18.0
+    transition: float = CSTR_TRANSITION
     """Length T of the reference's transition [min]."""
-    q_f: tuple[tuple[float, float], tuple[float, float]] = ((60.7, -6.5), (-6.5, 2.5))
+    q_f: tuple[tuple[float, float], tuple[float, float]] = tuple(map(tuple, CSTR_Q_F.tolist()))
     """Q_F (= Q~ of (3.29))."""
-    r_f: float = 1e-3
+    r_f: float = float(CSTR_R_F[0, 0])
     """R_F (= R of (3.21))."""
     state_lower: tuple[float, float] = (0.1, 300.0)
     state_upper: tuple[float, float] = (0.9, 400.0)
@@ -203,7 +210,7 @@ def terminal_set(config: Config, d: Design):
         # (3.50)'s end penalty uses the level sets' matrix as well.
         if config.terminal is not Terminal.LEVEL_SET:
             raise ValueError("end_penalty_weight > 0 needs terminal=level_set (3.50)")
-        return TimeVaryingTerminalRegion(d.level_sets.terminal_region)
+        return d.level_sets
     return ZeroTerminalConstraint() if config.terminal is Terminal.EQUALITY else None
 
 

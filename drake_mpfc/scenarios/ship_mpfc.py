@@ -36,11 +36,16 @@ from pydrake.systems.primitives import LogVectorOutput
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.design.followability import ShipPathFollowing
 from drake_mpfc.ocp.sqp import SQPOptions
-from drake_mpfc.paths import ship_path
 from drake_mpfc.plants.ship import Ship, ShipModel
 from drake_mpfc.problems import MPFCProblem
+from drake_mpfc.thesis.ship import (
+    SHIP_C1,
+    SHIP_C2,
+    SHIP_PATH_PERIOD,
+    ShipPathFollowing,
+    ship_path,
+)
 from drake_mpfc.timing import IntegratorChainTimingLaw, TimingLawSystem
 
 from .base import Result, simulate
@@ -48,9 +53,9 @@ from .path_following import LoopHandles, collect_logs, path_following_metrics
 
 THESIS_SECTION = "5.2.3"
 
-C1, C2 = -1e3, -1.5e-3
+C1, C2 = SHIP_C1, SHIP_C2
 """The path (4.48)."""
-PATH_PERIOD = 2 * np.pi / abs(C2)
+PATH_PERIOD = SHIP_PATH_PERIOD
 """Period of p' in θ, ≈ 4189 m."""
 
 INITIAL_CONDITIONS = (

@@ -17,9 +17,9 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.tracking import TrackingNMPC, TwoDofController, TwoDofLaw
-from drake_mpfc.design.followability import SymbolicPath, double_integrator_system, output_trackable
 from drake_mpfc.design.level_sets import design_level_sets
-from drake_mpfc.design.riccati import CSTR_Q_F, CSTR_R_F, cstr_riccati
+from drake_mpfc.design.symbolic_systems import SymbolicPath
+from drake_mpfc.design.trackability import output_trackable
 from drake_mpfc.ocp.shooting import rk4, simulate
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.base import PlantModel
@@ -30,6 +30,8 @@ from drake_mpfc.problems import (
     TrackingProblem,
     ZeroTerminalConstraint,
 )
+from drake_mpfc.thesis.cstr import CSTR_Q_F, CSTR_R_F, cstr_riccati
+from drake_mpfc.thesis.double_integrator import double_integrator_system
 
 SCALES = dict(state_scale=[0.1, 10.0], input_scale=[10.0])
 
@@ -44,7 +46,7 @@ def make_problem(design, **kw):
     riccati, ls = design
     ref = riccati.reference
     args = dict(model=ref.model, reference=ref, Q=CSTR_Q_F, R=CSTR_R_F, horizon=1.0,
-                intervals=20, terminal=TimeVaryingTerminalRegion(ls.terminal_region),
+                intervals=20, terminal=ls,
                 terminal_law=TwoDofLaw(ref, riccati.K_at, ref.model.input_bounds), **SCALES)
     args.update(kw)
     return TrackingProblem(**args)

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from drake_mpfc.bounds import Box
-from drake_mpfc.paths import car_path
 from drake_mpfc.plants.car import CarModel
 from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
 from drake_mpfc.scenarios import car_mpfc as car
 from drake_mpfc.scenarios.base import simulate
+from drake_mpfc.thesis.car import car_path
 from drake_mpfc.timing import FirstOrderTimingLaw
 
 DURATION = 14.0
@@ -26,12 +26,12 @@ def closed_loop(**overrides):
 
 @pytest.fixture(scope="module")
 def e1():
-    return closed_loop(end_penalty=car.EndPenalty.E1)
+    return closed_loop(end_penalty=car.CarEndPenalty.E1)
 
 
 @pytest.fixture(scope="module")
 def e2():
-    return closed_loop(end_penalty=car.EndPenalty.E2, duration=20.0)  # E2 crawls near θ = 0
+    return closed_loop(end_penalty=car.CarEndPenalty.E2, duration=20.0)  # E2 crawls near θ = 0
 
 
 def check_theorem_5_1(h, logs, metrics, end_tolerance=2e-3):

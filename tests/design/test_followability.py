@@ -23,18 +23,10 @@ from drake_mpfc.thesis.robot import (
     two_link_arm_path_input,
     two_link_arm_system,
 )
-from drake_mpfc.thesis.ship import ShipPathFollowing, ship_system
+from drake_mpfc.thesis.ship import ship_system
 
 SHIP = ShipModel()
 ARM = TwoLinkArmModel()
-
-
-@pytest.fixture(scope="module")
-def ship():
-    """The ship analysis: closed form (Section 4.3.2) and the general symbolic one."""
-    analysis = ShipPathFollowing()
-    aug = augmented_system(ship_system(SHIP), analysis.path)
-    return analysis, aug, relative_degree(aug), ExactPathFollowingInputs(aug)
 
 
 @pytest.fixture(scope="module")

@@ -11,24 +11,14 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
 from drake_mpfc.design.followability import (
-    ExactPathFollowingInputs,
     relative_degree,
     singular_points,
 )
-from drake_mpfc.design.symbolic_systems import augmented_system
 from drake_mpfc.plants.ship import ShipModel, ShipParameters
 from drake_mpfc.thesis.robot import symbolic_robot_path
 from drake_mpfc.thesis.ship import ShipPathFollowing, ship_system, symbolic_ship_path
 
 SHIP = ShipModel()
-
-
-@pytest.fixture(scope="module")
-def ship():
-    """The ship analysis: closed form (Section 4.3.2) and the general symbolic one."""
-    analysis = ShipPathFollowing()
-    aug = augmented_system(ship_system(SHIP), analysis.path)
-    return analysis, aug, relative_degree(aug), ExactPathFollowingInputs(aug)
 
 
 @pytest.fixture(scope="module")

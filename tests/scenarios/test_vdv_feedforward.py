@@ -8,10 +8,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from drake_mpfc.cli.overrides import apply_overrides
 from drake_mpfc.paths import vdv_path_p1, vdv_path_p2
 from drake_mpfc.plants.van_de_vusse import VanDeVusseModel
 from drake_mpfc.scenarios import describe, get_scenario
-from drake_mpfc.scenarios.base import apply_overrides, read_metrics, write_logs, write_metrics
+from drake_mpfc.scenarios.base import read_metrics, write_logs, write_metrics
 from drake_mpfc.scenarios.vdv_feedforward import PATHS, Config, run, simulate_feedforward, solve
 
 FAST = Config(intervals=24, samples_per_interval=50, hold=0.01)

@@ -1,4 +1,4 @@
-"""Command line: list, run and plot the thesis's scenarios.
+"""Command line: list the thesis's scenarios, run them, draw their figures.
 
     python -m drake_mpfc list
     python -m drake_mpfc run NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
@@ -6,8 +6,9 @@
     python -m drake_mpfc figures NAME [--out DIR]
 
 ``run`` writes ``metrics.json``, ``config.json``, ``logs.npz`` and the scenario's
-figures into DIR (default ``out/NAME``). A bad ``--set`` or an unknown name prints
-one line on stderr and exits with status 2.
+figures into DIR (default ``out/NAME``). ``--set`` assignments are converted and
+validated by `drake_mpfc.cli.overrides.apply_overrides`; a bad ``--set`` or an unknown
+name prints one line on stderr and exits with status 2.
 """
 
 from __future__ import annotations
@@ -46,12 +47,7 @@ def _parser() -> argparse.ArgumentParser:
 
     run = commands.add_parser("run", help="run a scenario and store its results")
     run.add_argument("name", help="scenario name (see `list`)")
-    run.add_argument("--set", dest="assignments", action="append", default=[],
-                     metavar="FIELD=JSON",
-                     help="override a Config field, e.g. --set horizon=20 "
-                          "--set 'x0=[0, 1, 0]' (repeatable)")
-    run.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
-                     help="simulated time in seconds (default: the scenario's)")
+    _add_config_arguments(run, "the run")
     run.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output folder (default: out/NAME)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -63,6 +59,17 @@ def _parser() -> argparse.ArgumentParser:
                          help="folder of the run (default: out/NAME)")
     figures.set_defaults(handler=_cmd_figures)
     return parser
+
+
+def _add_config_arguments(parser: argparse.ArgumentParser, runs: str) -> None:
+    """--set and --duration, shared by `run` and `figures`."""
+    parser.add_argument("--set", dest="assignments", action="append", default=[],
+                        metavar="FIELD=JSON",
+                        help="override a Config field, e.g. --set horizon=20 "
+                             "--set 'x0=[0, 1, 0]' (repeatable)")
+    parser.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
+                        help=f"simulated time in seconds of {runs} (default: the "
+                             f"scenario's)")
 
 
 def _scenario(name: str):
@@ -112,20 +119,21 @@ def _print_figures(paths) -> None:
         print(f"  figure: {path}")
 
 
-def _cmd_run(args) -> int:
-    from drake_mpfc.scenarios.base import (
-        apply_overrides,
-        read_metrics,
-        write_config,
-        write_logs,
-        write_metrics,
-    )
+def _config(module, assignments):
+    """The scenario's Config with the ``--set`` assignments applied."""
+    from .overrides import apply_overrides
 
-    module = _scenario(args.name)
     try:
-        config = apply_overrides(module.Config(), args.assignments)
+        return apply_overrides(module.Config(), assignments)
     except ValueError as exc:
         raise _UsageError(str(exc)) from None
+
+
+def _cmd_run(args) -> int:
+    from drake_mpfc.scenarios.base import read_metrics, write_config, write_logs, write_metrics
+
+    module = _scenario(args.name)
+    config = _config(module, args.assignments)
     out = args.out if args.out is not None else Path("out") / args.name
     out.mkdir(parents=True, exist_ok=True)
     result = module.run(config, out_dir=out, duration=args.duration,

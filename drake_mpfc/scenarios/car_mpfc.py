@@ -21,8 +21,9 @@ from drake_mpfc.timing import FirstOrderTimingLaw
 
 from .base import Result, simulate
 from .path_following import (
+    AddPathFollowingLoop,
     Mode,
-    add_path_following_loop,
+    PathFollowingLoopHandles,
     collect_logs,
     mpfc_controller,
     path_following_metrics,
@@ -118,7 +119,7 @@ def controller(config: Config) -> MPFC:
 class Handles:
     diagram: object
     plant: Car
-    loop: object
+    loop: PathFollowingLoopHandles
     theta0: float = field(default=0.0)
 
 
@@ -129,9 +130,8 @@ def build(config: Config) -> Handles:
     ctrl = controller(config)
     theta0 = (ctrl.problem.path.closest_parameter(np.array(config.x0))
               if config.theta0 is None else config.theta0)
-    loop = add_path_following_loop(builder, car.get_state_output_port(),
-                                   car.get_control_input_port(), ctrl, [theta0],
-                                   config.period)
+    loop = AddPathFollowingLoop(builder, car.get_state_output_port(),
+                                car.get_control_input_port(), ctrl, [theta0])
     diagram = builder.Build()
     diagram.set_name("car_mpfc")
     return Handles(diagram, car, loop, theta0)

@@ -1,7 +1,9 @@
 """Wiring and metrics shared by the path-following scenarios (car, robot, ship).
 
-The closed loop of (5.17): plant and timing law side by side, the MPFC measuring
-both; loggers for the plant state, the path state, u and v, and the decisions.
+`AddPathFollowingLoop` closes the loop of (5.17) around a plant's ports: the timing
+law beside the plant, the MPFC measuring both; loggers for the plant state, the path
+state, u and v, and the decisions. `collect_logs` reads them after a simulation,
+`path_following_metrics` computes what every path-following run reports.
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode, max_iterati
 
 
 @dataclass
-class LoopHandles:
-    """What `add_path_following_loop` added; loggers are read after a simulation."""
+class PathFollowingLoopHandles:
+    """What `AddPathFollowingLoop` added; loggers are read after a simulation."""
 
     controller: MPFC
     timing: TimingLawSystem
@@ -50,11 +52,15 @@ class LoopHandles:
     decisions: DecisionLogger
 
 
-def add_path_following_loop(builder: DiagramBuilder, state_port, control_port,
-                            controller: MPFC, z0, log_period: float) -> LoopHandles:
-    """Add the timing law, the controller and loggers, and close the loop.
+def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, controller: MPFC,
+                         z0, log_period: float | None = None) -> PathFollowingLoopHandles:
+    """Add the timing law, the controller and loggers to ``builder`` and close the loop.
 
-    ``state_port`` is the plant's state output, ``control_port`` its control input.
+    ``state_port`` is the plant's state output (the controller's measurement),
+    ``control_port`` its control input; ``z0`` the timing law's initial path state. Adds
+    the systems "mpfc", "timing_law" and "decision_log" (the controller's decision at
+    every sample) and loggers "state_log", "path_state_log", "control_log" and "v_log"
+    of x, z, u and v every ``log_period`` seconds (default: the controller's period).
     """
     controller = builder.AddNamedSystem("mpfc", controller)
     timing = builder.AddNamedSystem("timing_law",
@@ -66,15 +72,16 @@ def add_path_following_loop(builder: DiagramBuilder, state_port, control_port,
     decisions = builder.AddNamedSystem("decision_log", DecisionLogger(controller.period))
     builder.Connect(controller.get_predicted_trajectory_output_port(),
                     decisions.get_decision_input_port())
+    log_period = controller.period if log_period is None else log_period
     logs = [LogVectorOutput(port, builder, log_period) for port in (
         state_port, timing.get_z_output_port(), controller.get_control_output_port(),
         controller.get_virtual_input_output_port())]
     for log, name in zip(logs, ("state_log", "path_state_log", "control_log", "v_log")):
         log.set_name(name)
-    return LoopHandles(controller, timing, *logs, decisions)
+    return PathFollowingLoopHandles(controller, timing, *logs, decisions)
 
 
-def collect_logs(handles: LoopHandles, context) -> dict[str, np.ndarray]:
+def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.ndarray]:
     """Time series of the loop (time along axis 0) and the per-sample decisions."""
     def read(log):
         data = log.FindLog(context)

@@ -22,8 +22,9 @@ from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, simulate
 from .path_following import (
+    AddPathFollowingLoop,
     Mode,
-    add_path_following_loop,
+    PathFollowingLoopHandles,
     collect_logs,
     mpfc_controller,
     path_following_metrics,
@@ -117,7 +118,7 @@ def controller(config: Config) -> MPFC:
 class Handles:
     diagram: object
     plant: object
-    loop: object
+    loop: PathFollowingLoopHandles
     visualizer: object | None
     meshcat: object | None
 
@@ -126,9 +127,9 @@ def build(config: Config, meshcat=None) -> Handles:
     """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
     builder = DiagramBuilder()
     arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat)
-    loop = add_path_following_loop(builder, arm.plant.get_state_output_port(),
-                                   arm.plant.get_actuation_input_port(), controller(config),
-                                   [config.theta0, 0.0], config.period)
+    loop = AddPathFollowingLoop(builder, arm.plant.get_state_output_port(),
+                                arm.plant.get_actuation_input_port(), controller(config),
+                                [config.theta0, 0.0])
     diagram = builder.Build()
     diagram.set_name("robot_mpfc")
     return Handles(diagram, arm.plant, loop, arm.visualizer, meshcat)

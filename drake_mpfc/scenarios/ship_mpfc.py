@@ -31,19 +31,22 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
 
 from drake_mpfc.bounds import Box
-from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.mpfc import MPFC, MPFCProblem
 from drake_mpfc.design.followability import ShipPathFollowing
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.paths import ship_path
 from drake_mpfc.plants.ship import Ship, ShipModel
-from drake_mpfc.timing import IntegratorChainTimingLaw, TimingLawSystem
+from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, simulate
-from .path_following import LoopHandles, collect_logs, path_following_metrics
+from .path_following import (
+    AddPathFollowingLoop,
+    PathFollowingLoopHandles,
+    collect_logs,
+    path_following_metrics,
+)
 
 THESIS_SECTION = "5.2.3"
 
@@ -174,7 +177,7 @@ def initial_path_state(config: Config, pb: MPFCProblem) -> np.ndarray:
 class Handles:
     diagram: object
     plant: Ship
-    loop: LoopHandles
+    loop: PathFollowingLoopHandles
     z0: np.ndarray
 
 
@@ -182,24 +185,13 @@ def build(config: Config) -> Handles:
     """Ship + timing law + MPFC + loggers: the closed loop of (5.17)."""
     builder = DiagramBuilder()
     ship = builder.AddNamedSystem("ship", Ship(x0=config.x0))
-    ctrl = builder.AddNamedSystem("mpfc", controller(config))
+    ctrl = controller(config)
     z0 = initial_path_state(config, ctrl.problem)
-    timing = builder.AddNamedSystem("timing_law", TimingLawSystem(ctrl.problem.timing, z0))
-    builder.Connect(ship.get_state_output_port(), ctrl.get_estimated_state_input_port())
-    builder.Connect(timing.get_z_output_port(), ctrl.get_path_state_input_port())
-    builder.Connect(ctrl.get_control_output_port(), ship.get_control_input_port())
-    builder.Connect(ctrl.get_virtual_input_output_port(), timing.get_v_input_port())
-    decisions = builder.AddNamedSystem("decision_log", DecisionLogger(config.period))
-    builder.Connect(ctrl.get_predicted_trajectory_output_port(),
-                    decisions.get_decision_input_port())
-    ports = (ship.get_state_output_port(), timing.get_z_output_port(),
-             ctrl.get_control_output_port(), ctrl.get_virtual_input_output_port())
-    logs = [LogVectorOutput(p, builder, config.log_period) for p in ports]
-    for log, name in zip(logs, ("state_log", "path_state_log", "control_log", "v_log")):
-        log.set_name(name)
+    loop = AddPathFollowingLoop(builder, ship.get_state_output_port(),
+                                ship.get_control_input_port(), ctrl, z0, config.log_period)
     diagram = builder.Build()
     diagram.set_name("ship_mpfc")
-    return Handles(diagram, ship, LoopHandles(ctrl, timing, *logs, decisions), z0)
+    return Handles(diagram, ship, loop, z0)
 
 
 def analysis(config: Config) -> ShipPathFollowing:

@@ -14,10 +14,9 @@ import json
 import sys
 
 from pydrake.geometry import StartMeshcat
-from pydrake.systems.analysis import Simulator
 
+from drake_mpfc.paths import car_path
 from drake_mpfc.scenarios import car_mpfc
-from drake_mpfc.scenarios.path_following import collect_logs, path_following_metrics
 from drake_mpfc.viz.meshcat import publish_car_run
 
 
@@ -28,16 +27,12 @@ def main(argv=None) -> dict:
     args = parser.parse_args(argv)
 
     config = car_mpfc.Config(duration=args.duration)  # the thesis's settings, E1
-    h = car_mpfc.build(config)  # car, timing law, MPFC, loggers
-    simulator = Simulator(h.diagram)
-    simulator.AdvanceTo(config.duration)
-
-    logs = collect_logs(h.loop, simulator.get_context())
-    metrics = path_following_metrics("car_mpfc", h.loop.controller, logs)
+    result = car_mpfc.run(config)  # car, timing law, MPFC, loggers, simulated
+    logs, metrics = result.logs, result.metrics
     print(json.dumps(metrics, indent=2))
     if not args.no_meshcat:
         meshcat = StartMeshcat()
-        publish_car_run(meshcat, h.loop.controller.problem.path, logs)
+        publish_car_run(meshcat, car_path(), logs)
         if sys.stdin.isatty():
             input(f"Replay the run at {meshcat.web_url()}; press Enter to quit. ")
     return metrics

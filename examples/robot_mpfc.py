@@ -15,10 +15,8 @@ import json
 import sys
 
 from pydrake.geometry import StartMeshcat
-from pydrake.systems.analysis import Simulator
 
 from drake_mpfc.scenarios import robot_mpfc
-from drake_mpfc.scenarios.path_following import collect_logs, path_following_metrics
 
 
 def main(argv=None) -> dict:
@@ -29,25 +27,13 @@ def main(argv=None) -> dict:
 
     config = robot_mpfc.Config(duration=args.duration)  # the thesis's settings
     meshcat = None if args.no_meshcat else StartMeshcat()
-    # MultibodyPlant + SceneGraph, timing law, MPFC, loggers (+ MeshcatVisualizer).
-    h = robot_mpfc.build(config, meshcat)
-
-    simulator = Simulator(h.diagram)
-    context = simulator.get_context()
-    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(context), config.x0)
-    simulator.get_mutable_integrator().set_target_accuracy(1e-8)
-    if h.visualizer is not None:
-        h.visualizer.StartRecording()
-    simulator.AdvanceTo(config.duration)
-
-    logs = collect_logs(h.loop, context)
-    metrics = path_following_metrics("robot_mpfc", h.loop.controller, logs)
-    print(json.dumps(metrics, indent=2))
-    if h.visualizer is not None:
-        h.visualizer.PublishRecording()
-        if sys.stdin.isatty():
-            input(f"Replay the run at {meshcat.web_url()}; press Enter to quit. ")
-    return metrics
+    # MultibodyPlant + SceneGraph, timing law, MPFC, loggers (+ MeshcatVisualizer),
+    # simulated from config.x0; the recording is published in MeshCat at the end.
+    result = robot_mpfc.run(config, meshcat=meshcat)
+    print(json.dumps(result.metrics, indent=2))
+    if meshcat is not None and sys.stdin.isatty():
+        input(f"Replay the run at {meshcat.web_url()}; press Enter to quit. ")
+    return result.metrics
 
 
 if __name__ == "__main__":

@@ -137,7 +137,12 @@ def build(config: Config, meshcat=None) -> Handles:
 
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
         meshcat=None) -> Result:
-    """One closed loop from ``config.x0``; with ``out_dir``: figures, diagram, MeshCat."""
+    """One closed loop from ``config.x0``.
+
+    With ``meshcat`` (or ``config.meshcat`` and an ``out_dir``: a new `Meshcat`) the
+    run is recorded and the recording published when the simulation ends. With
+    ``out_dir``: the block diagram, Fig. 5.7 and, if recorded, OUT/meshcat.html.
+    """
     from pydrake.systems.analysis import Simulator
 
     if meshcat is None and config.meshcat and out_dir is not None:
@@ -166,7 +171,9 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
         if h.visualizer is not None:
             from drake_mpfc.viz.meshcat import export_robot_recording
 
-            result.figures.append(export_robot_recording(h, logs, out_dir))
+            result.figures.append(export_robot_recording(h, logs, out_dir))  # publishes
+    elif h.visualizer is not None:
+        h.visualizer.PublishRecording()
     return result
 
 

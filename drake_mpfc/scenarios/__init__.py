@@ -5,12 +5,19 @@ A scenario module exposes
 - ``Config``: a (frozen) dataclass with the thesis's numbers as defaults,
 - ``build(config)``: the Diagram and handles to its systems,
 - ``run(config, out_dir=None, duration=None, progress=True) -> Result``
-  (`drake_mpfc.scenarios.base.Result`): simulate and compute the metrics,
-- ``figures(out_dir)``: draw figures from a run stored in ``out_dir`` and return
-  their paths,
+  (`drake_mpfc.scenarios.base.Result`): simulate and compute the metrics; with
+  ``out_dir``, also draw the figures of this one run there,
+- ``figures(out_dir, config=None, duration=None)``: run the closed loops (or
+  simulations) the thesis's figures of the example need, e.g. several initial
+  conditions, from ``config`` (default ``Config()``) over ``duration`` (default the
+  Config's), draw the figures into ``out_dir`` and return their paths,
 
 a module docstring whose first line says what it is, and ``THESIS_SECTION`` (e.g.
 ``"5.1.4"``) naming the thesis section it reproduces.
+
+A scenario module computes; the drawing is in `drake_mpfc.viz.figures`, one module per
+scenario that imports nothing from here, called lazily (matplotlib is an optional
+extra, not imported with the scenarios).
 
 To add a scenario, add one line ``"name": "module.path"`` to `SCENARIOS`. Modules
 are imported only when asked for, so a broken or slow scenario costs nothing to the

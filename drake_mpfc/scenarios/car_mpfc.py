@@ -9,7 +9,7 @@ The car (5.13) follows the path (5.14) with the first-order timing law θ' = -λ
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
@@ -138,7 +138,8 @@ def build(config: Config) -> Handles:
 
 
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
-    """Simulate one closed loop; write plots to ``out_dir`` if given."""
+    """Simulate one closed loop; with ``out_dir``: the block diagram and the figures of
+    this run (plane and signals, Figs. 5.3 and 5.4)."""
     h = build(config)
     sim = simulate(h.diagram, None, config.duration if duration is None else duration,
                    progress, label="car_mpfc")
@@ -150,72 +151,33 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
         from drake_mpfc.viz.diagram import render_diagram
 
         render_diagram(h.diagram, f"{out_dir}/diagram.svg")
-        result.figures = (plot_run({config.end_penalty.value: logs}, out_dir)
-                          + plot_exact_path_following(out_dir))
+        result.figures = draw_figures({config.end_penalty.value: logs}, out_dir)
     return result
 
 
-def plot_run(runs: dict, out_dir) -> list:
-    """x1-x2 plane with the path (Fig. 5.2/5.5 top) and θ, v, u1, u2 (Fig. 5.5 bottom)."""
-    from drake_mpfc.viz.plots import pyplot, save, signal_panels
-
-    plt = pyplot()
-    path = car_path()
-    th = np.linspace(*path.domain, 600)
-    fig, ax = plt.subplots(figsize=(9, 3.2))
-    ax.plot(path(th)[:, 0], path(th)[:, 1], "k--", lw=1, label="path p(θ)")
-    for label, logs in runs.items():
-        ax.plot(logs["x"][:, 0], logs["x"][:, 1], label=f"car, {label}")
-    ax.set_xlabel("x1 [m]")
-    ax.set_ylabel("x2 [m]")
-    ax.set_aspect("equal")
-    ax.legend(loc="upper center")
-    paths = [save(fig, out_dir, "car_plane")]
-    series = {label: {"theta": (lg["t"], lg["z"][:, 0]), "v": (lg["t"], lg["v"][:, 0]),
-                      "u1": (lg["t"], lg["u"][:, 0]), "u2": (lg["t"], lg["u"][:, 1])}
-              for label, lg in runs.items()}
-    fig = signal_panels(series, [("θ", "theta", [0.0]), ("v", "v", [0.0, 6.0]),
-                                 ("u1 [m/s]", "u1", [0.0, 6.0]),
-                                 ("u2 [rad]", "u2", [-0.63, 0.63])])
-    paths.append(save(fig, out_dir, "car_signals"))
-    return paths
-
-
-def plot_exact_path_following(out_dir) -> list:
-    """Fig. 5.3 (exact path-following inputs for v = 0) and Fig. 5.4 (F and dE_k/dθ·g)."""
+def exact_path_following_data():
+    """The data of Fig. 5.3, the exact path-following inputs for v = 0 over 3000 s, and of
+    Fig. 5.4, (θ, F, (dE1/dθ·g, dE2/dθ·g)) along the path (`drake_mpfc.design.penalties`)."""
     from drake_mpfc.design.penalties import car_fig_5_3_data, car_fig_5_4_data
-    from drake_mpfc.viz.plots import pyplot, save
 
-    plt = pyplot()
-    traj = car_fig_5_3_data(np.linspace(0.0, 3000.0, 1500))
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.2))
-    for i, (label, bound) in enumerate((("u1 [m/s]", (0.0, 6.0)), ("u2 [rad]", (-0.63, 0.63)))):
-        ax[i].plot(traj.t, traj.u[:, i])
-        for b in bound:
-            ax[i].axhline(b, color="k", ls="--", lw=0.8)
-        ax[i].set_xlabel("t [s]")
-        ax[i].set_ylabel(label)
-        ax[i].grid(alpha=0.3)
-    fig.suptitle("exact path-following inputs, v = 0 (Fig. 5.3)")
-    paths = [save(fig, out_dir, "car_fig_5_3")]
-    theta, F, rates = car_fig_5_4_data()
-    fig, ax = plt.subplots(figsize=(6.5, 3.4))
-    ax.plot(theta, F, "k", label="F along the path")
-    for rate, label in zip(rates, ("E1 = -1900 θ", "E2 = 225 θ²")):
-        ax.plot(theta, rate, label=f"dE/dθ · g, {label}")
-        ax.plot(theta, rate + F, ls=":", label=f"(5.12a) left side, {label}")
-    ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_xlabel("θ")
-    ax.set_yscale("symlog", linthresh=1.0)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.suptitle("stage cost and end-penalty rate along the path (Fig. 5.4)")
-    paths.append(save(fig, out_dir, "car_fig_5_4"))
-    return paths
+    return car_fig_5_3_data(np.linspace(0.0, 3000.0, 1500)), car_fig_5_4_data()
 
 
-def figures(out_dir) -> list:
-    """Figs. 5.3-5.5: exact inputs, the (5.12a) terms, closed loops with E1 and E2."""
-    runs = {p.value: run(Config(end_penalty=p), progress=False).logs
+def draw_figures(runs: dict, out_dir) -> list:
+    """Plane and signals of ``runs`` ({label: logs}), Figs. 5.3 and 5.4, into ``out_dir``."""
+    from drake_mpfc.viz.figures import car_mpfc as draw
+
+    return (draw.closed_loops(car_path(), runs, out_dir)
+            + draw.exact_path_following(*exact_path_following_data(), out_dir))
+
+
+def figures(out_dir, config: Config | None = None, duration=None) -> list:
+    """Figs. 5.3-5.5: exact inputs, the (5.12a) terms, closed loops with E1 and with E2.
+
+    Runs two closed loops from ``config`` (default: the thesis's), one per end penalty,
+    over ``duration`` (default: ``config.duration``).
+    """
+    config = Config() if config is None else config
+    runs = {p.value: run(replace(config, end_penalty=p), duration=duration, progress=False).logs
             for p in (EndPenalty.E1, EndPenalty.E2)}
-    return plot_run(runs, out_dir) + plot_exact_path_following(out_dir)
+    return draw_figures(runs, out_dir)

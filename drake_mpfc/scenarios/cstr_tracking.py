@@ -343,7 +343,8 @@ def design_metrics(d: Design) -> dict:
 
 
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
-    """The spread: NMPC and 2-DoF loops from every initial state, metrics and logs."""
+    """The spread: NMPC and 2-DoF loops from every initial state, metrics and logs; with
+    ``out_dir``: Figs. 3.4-3.6."""
     d = design(config)
     duration = config.duration if duration is None else float(duration)
     loops = {kind: [simulate_loop(config, x0, kind, duration, progress)
@@ -372,7 +373,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     logs = _stack_logs(d, loops)
     result = Result(metrics, logs, None)
     if out_dir is not None:
-        result.figures = plot_all(config, d, logs, out_dir)
+        result.figures = draw_figures(config, d, logs, out_dir)
     return result
 
 
@@ -411,87 +412,78 @@ def _ellipse(M, level, center, n=200):
     return center + level * (circle / np.sqrt(w)) @ U.T
 
 
-def plot_all(config: Config, d: Design, logs: dict, out_dir) -> list:
-    from drake_mpfc.viz.plots import pyplot, save
+@dataclass
+class FigureData:
+    """What Figs. 3.4-3.6 show (`figure_data`); time in minutes."""
 
-    plt = pyplot()
-    b = d.model.state_bounds
-    ib = d.model.input_bounds
+    reference_t: np.ndarray
+    reference_x: np.ndarray
+    reference_u: np.ndarray
+    """x_r, u_r over [0, ``config.duration``] (Fig. 3.4)."""
+    transition: float
+    """End T of the reference's transition."""
+    level_t: np.ndarray
+    pi: np.ndarray
+    pi_tilde: np.ndarray
+    """π (LP (3.39)) and π~ (3.44) on the design grid (Fig. 3.5)."""
+    constant_level: float
+    """The largest constant level c."""
+    volume_t: np.ndarray
+    volume_time_varying: np.ndarray
+    volume_constant: np.ndarray
+    volume_ratio_mean: float
+    plane_reference: np.ndarray
+    """x_r on the design grid, in the c_A-T plane."""
+    ellipses: list
+    """(L_t, L~_t) boundary points along the reference every 1.5 min."""
+    t: np.ndarray
+    x_r: np.ndarray
+    u_r: np.ndarray
+    tube: np.ndarray
+    """Closed-loop grid, reference on it and the half-widths of L~_t (`terminal_tube`)."""
+    loops: dict
+    """{"two_dof": (x, u), "nmpc": (x, u)}, stacked over the initial states (axis 1)."""
+    state_bounds: tuple
+    """((lower, upper) of c_A, (lower, upper) of T)."""
+    input_bounds: tuple
+    horizon: float
+    period: float
+
+
+def figure_data(config: Config, d: Design, logs: dict) -> FigureData:
+    """The data of Figs. 3.4-3.6 from the design and the logs of `run`."""
+    b, ib, ls = d.model.state_bounds, d.model.input_bounds, d.level_sets
     t_ref = np.linspace(0.0, config.duration, 1001)
     x_ref, u_ref = d.reference.state_and_input(t_ref)
-    paths = []
-    # Fig. 3.4: reference and reference input.
-    fig, ax = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
-    for a, y, label in zip(ax, (x_ref[:, 0], x_ref[:, 1], u_ref[:, 0]),
-                           ("c_A,r [mol/l]", "T_r [K]", "T_C,r [K]")):
-        a.plot(t_ref, y)
-        a.axvline(d.reference.T, color="k", ls=":", lw=0.8)  # end of the transition
-        a.set_ylabel(label)
-        a.grid(alpha=0.3)
-    ax[-1].set_xlabel("t [min]")
-    paths.append(save(fig, out_dir, "cstr_fig_3_4_reference"))
-    # Fig. 3.5: π, π~ over t; the level sets along the reference in the c_A-T plane.
-    ls = d.level_sets
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
-    ax[0].plot(ls.t, ls.pi, "r", label="π(t), LP (3.39)")
-    ax[0].plot(ls.t, ls.pi_tilde, "b", label="π~(t), (3.44)")
-    ax[0].axhline(d.constant_level.c, color="k", ls=":", label="largest constant level c")
-    ax[0].set_xlabel("t [min]")
-    ax[0].legend()
-    ax[0].grid(alpha=0.3)
+    ellipses = []
+    for tk in np.arange(0.0, d.reference.T + 1e-9, 1.5):
+        M, c = d.riccati.shape_matrix(tk), d.reference.state(np.array(tk))
+        ellipses.append(tuple(_ellipse(M, float(level), c)
+                              for level in (ls.pi_at(tk), ls.pi_tilde_at(tk))))
     cmp = d.constant_level
-    ax[1].semilogy(cmp.t, cmp.volume_time_varying, "b", label="vol L~_t")
-    ax[1].semilogy(cmp.t, cmp.volume_constant, "k:", label="vol {V <= c²}")
-    ax[1].set_xlabel("t [min]")
-    ax[1].set_title(f"mean volume ratio {cmp.mean_ratio:.2f}")
-    ax[1].legend()
-    ax[1].grid(alpha=0.3)
-    x_plane = d.reference.state(ls.t)
-    ax[2].plot(x_plane[:, 0], x_plane[:, 1], "k", lw=1.2, label="reference")
-    for k, tk in enumerate(np.arange(0.0, d.reference.T + 1e-9, 1.5)):
-        M = d.riccati.shape_matrix(tk)
-        c = d.reference.state(np.array(tk))
-        for level, color, name in ((ls.pi_at(tk), "r", "L_t"), (ls.pi_tilde_at(tk), "b", "L~_t")):
-            pts = _ellipse(M, float(level), c)
-            ax[2].plot(pts[:, 0], pts[:, 1], color, lw=0.8, label=name if k == 0 else None)
-    ax[2].set_xlabel("c_A [mol/l]")
-    ax[2].set_ylabel("T [K]")
-    ax[2].legend()
-    ax[2].grid(alpha=0.3)
-    paths.append(save(fig, out_dir, "cstr_fig_3_5_level_sets"))
-    # Fig. 3.6: closed loops, 2-DoF left, NMPC right.
-    t = logs["t"]
-    tube = terminal_tube(d, t)
-    fig, ax = plt.subplots(4, 2, figsize=(12, 10), sharex=True)
-    for j, kind in enumerate((Controller.TWO_DOF, Controller.NMPC)):
-        x, u = logs[f"{kind.value}_x"], logs[f"{kind.value}_u"]
-        rows = ((x[..., 0], logs["x_r"][:, 0], tube[:, 0], (b.lower[0], b.upper[0]), "c_A [mol/l]"),
-                (x[..., 1], logs["x_r"][:, 1], tube[:, 1], (b.lower[1], b.upper[1]), "T [K]"),
-                (x[..., 1] - logs["x_r"][:, 1:2], 0 * t, tube[:, 1], None, "T - T_r [K] (zoom)"),
-                (u[..., 0], logs["u_r"][:, 0], None, (ib.lower[0], ib.upper[0]), "T_C [K]"))
-        for a, (y, y_r, half, bounds, label) in zip(ax[:, j], rows):
-            a.plot(t, y, lw=1)
-            a.plot(t, y_r, "k--", lw=0.8)
-            if half is not None:
-                a.fill_between(t, y_r - half, y_r + half, color="orange", alpha=0.5, lw=0)
-            if bounds is not None:
-                lo, hi = bounds
-                span = hi - lo
-                a.axhspan(lo - span, lo, color="tab:blue", alpha=0.15, lw=0)
-                a.axhspan(hi, hi + span, color="tab:blue", alpha=0.15, lw=0)
-                data = np.concatenate([np.ravel(y), np.ravel(y_r)])
-                a.set_ylim(min(data.min(), lo) - 0.05 * span, max(data.max(), hi) + 0.05 * span)
-            else:
-                a.set_ylim(-2.0, 2.0)
-            a.set_ylabel(label)
-            a.grid(alpha=0.3)
-        ax[0, j].set_title("2-DoF u = clip(K e + u_r)" if kind is Controller.TWO_DOF
-                           else f"NMPC (3.15), T_p = {config.horizon} min, δ = {config.period}")
-        ax[-1, j].set_xlabel("t [min]")
-    paths.append(save(fig, out_dir, "cstr_fig_3_6_closed_loops"))
-    return paths
+    return FigureData(
+        reference_t=t_ref, reference_x=x_ref, reference_u=u_ref, transition=d.reference.T,
+        level_t=ls.t, pi=ls.pi, pi_tilde=ls.pi_tilde, constant_level=cmp.c,
+        volume_t=cmp.t, volume_time_varying=cmp.volume_time_varying,
+        volume_constant=cmp.volume_constant, volume_ratio_mean=cmp.mean_ratio,
+        plane_reference=d.reference.state(ls.t), ellipses=ellipses,
+        t=logs["t"], x_r=logs["x_r"], u_r=logs["u_r"], tube=terminal_tube(d, logs["t"]),
+        loops={kind.value: (logs[f"{kind.value}_x"], logs[f"{kind.value}_u"])
+               for kind in Controller},
+        state_bounds=((b.lower[0], b.upper[0]), (b.lower[1], b.upper[1])),
+        input_bounds=(ib.lower[0], ib.upper[0]), horizon=config.horizon,
+        period=config.period)
 
 
-def figures(out_dir) -> list:
-    """Figs. 3.4-3.6 from a run of the spread with the thesis's settings."""
-    return run(Config(), out_dir=out_dir, progress=False).figures
+def draw_figures(config: Config, d: Design, logs: dict, out_dir) -> list:
+    """Figs. 3.4 (reference), 3.5 (level sets) and 3.6 (closed loops) into ``out_dir``."""
+    from drake_mpfc.viz.figures import cstr_tracking as draw
+
+    return draw.all_figures(figure_data(config, d, logs), out_dir)
+
+
+def figures(out_dir, config: Config | None = None, duration=None) -> list:
+    """Figs. 3.4-3.6: runs the spread of ``config`` (default: the thesis's) over
+    ``duration`` (default: ``config.duration``) and draws it, as `run` does."""
+    config = Config() if config is None else config
+    return run(config, out_dir=out_dir, duration=duration, progress=False).figures

@@ -8,7 +8,7 @@ the terminal region (5.25): (e, e')ᵀ P_ξ (e, e') <= c², z in E_z.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
@@ -165,9 +165,10 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram
+        from drake_mpfc.viz.figures import robot_mpfc as draw
 
         render_diagram(h.diagram, f"{out_dir}/diagram.svg")
-        result.figures = plot_run(logs, h.loop.controller.problem, out_dir)
+        result.figures = draw.closed_loop(h.loop.controller.problem.path, logs, out_dir)
         if h.visualizer is not None:
             from drake_mpfc.viz.meshcat import export_robot_recording
 
@@ -175,37 +176,6 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     elif h.visualizer is not None:
         h.visualizer.PublishRecording()
     return result
-
-
-def plot_run(logs, pb: MPFCProblem, out_dir) -> list:
-    """Fig. 5.7: q with p(θ), q' with bounds, z and v, torques with bounds."""
-    from drake_mpfc.viz.plots import pyplot, save
-
-    plt = pyplot()
-    t, x, z = logs["t"], logs["x"] + logs["branch_offset"], logs["z"]
-    ref = pb.path(np.clip(z[:, 0], *pb.path.domain))
-    fig, ax = plt.subplots(2, 2, figsize=(10, 6))
-    for i, c in enumerate(("C0", "C1")):
-        ax[0, 0].plot(t, x[:, 2 + i], c, label=f"q{i + 1}'")
-        ax[0, 1].plot(t, x[:, i], c, label=f"q{i + 1}")
-        ax[0, 1].plot(t, ref[:, i], c + "--", lw=1, label=f"p{i + 1}(θ)")
-        ax[1, 1].plot(t, logs["u"][:, i], c, label=f"u{i + 1}")
-    for b in (-1.5 * np.pi, 1.5 * np.pi):
-        ax[0, 0].axhline(b, color="k", ls="--", lw=0.8)
-    for b in (-4000, 4000):
-        ax[1, 1].axhline(b, color="k", ls="--", lw=0.8)
-    ax[1, 0].plot(t, z[:, 0], label="z1 = θ")
-    ax[1, 0].plot(t, z[:, 1], label="z2 = θ'")
-    ax[1, 0].plot(t, logs["v"][:, 0] / 10, label="v / 10")
-    titles = (("joint speeds [rad/s]", "joints [rad] and reference"),
-              ("path state and virtual input", "torques [N m]"))
-    for i in range(2):
-        for j in range(2):
-            ax[i, j].set_title(titles[i][j])
-            ax[i, j].set_xlabel("t [s]")
-            ax[i, j].legend(fontsize=7)
-            ax[i, j].grid(alpha=0.3)
-    return [save(fig, out_dir, "robot_fig_5_7")]
 
 
 INITIAL_CONDITIONS = (
@@ -218,33 +188,22 @@ INITIAL_CONDITIONS = (
 """Fig. 5.8's spread: joints off the path start p(θ0) = (-6.35, -3.93) by up to 2 rad."""
 
 
-def figures(out_dir) -> list:
-    """Fig. 5.7 (the thesis's initial condition) and Fig. 5.8 (several initial
-    conditions in the joint plane and in Cartesian space)."""
-    from drake_mpfc.viz.plots import pyplot, save
+def figures(out_dir, config: Config | None = None, duration=None) -> list:
+    """Fig. 5.7 and Fig. 5.8 (several initial conditions in the joint plane and in
+    Cartesian space).
 
-    written = [p for p in run(Config(meshcat=False), out_dir=out_dir, progress=False).figures
-               if p.suffix == ".png"]
-    plt = pyplot()
-    runs = [run(Config(x0=x0, meshcat=False, mode=Mode.RTI), progress=False).logs
-            for x0 in INITIAL_CONDITIONS]
-    path, model = robot_path(), TwoLinkArmModel(PLANT_PARAMS)
-    th = np.linspace(*path.domain, 400)
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-    ax[0].plot(*path(th).T, "k--", lw=1.2, label="path p(θ)")
-    ax[1].plot(*model.tool_position(path(th)).T, "k--", lw=1.2, label="path image")
-    for lg in runs:
-        q = lg["x"][:, :2] + lg["branch_offset"][:2]
-        ax[0].plot(*q.T, lw=1)
-        ax[0].annotate("", xy=q[len(q) // 20], xytext=q[0],
-                       arrowprops=dict(arrowstyle="->", color="k"))
-        ax[1].plot(*model.tool_position(q).T, lw=1)
-    ax[0].set_xlabel("q1 [rad]")
-    ax[0].set_ylabel("q2 [rad]")
-    ax[1].set_xlabel("tool x [m]")
-    ax[1].set_ylabel("tool z [m]")
-    ax[1].set_aspect("equal")
-    for a in ax:
-        a.legend()
-        a.grid(alpha=0.3)
-    return written + [save(fig, out_dir, "robot_fig_5_8")]
+    Runs the closed loop of ``config`` (default: the thesis's) for Fig. 5.7, writing its
+    figures and block diagram into ``out_dir``, and one from each of `INITIAL_CONDITIONS`
+    with real-time iterations for Fig. 5.8; each over ``duration`` (default:
+    ``config.duration``), without MeshCat.
+    """
+    from drake_mpfc.viz.figures import robot_mpfc as draw
+
+    config = Config() if config is None else config
+    first = run(replace(config, meshcat=False), out_dir=out_dir, duration=duration,
+                progress=False)
+    written = [p for p in first.figures if p.suffix == ".png"]
+    runs = [run(replace(config, x0=x0, meshcat=False, mode=Mode.RTI), duration=duration,
+                progress=False).logs for x0 in INITIAL_CONDITIONS]
+    return written + draw.initial_conditions(robot_path(), TwoLinkArmModel(PLANT_PARAMS), runs,
+                                             out_dir)

@@ -2,15 +2,15 @@
 
 The augmented ship (4.37) with θ'' = v is in transverse normal form on the
 zero-path-error manifold; its zero dynamics (4.45a) in η = (θ, x3) are singular on
-δ(x3, θ) = 0 (4.40). The run computes the phase portrait (Fig. 4.3) with the forward
-and backward oscillations, the nominal solution with u_P, v_P of (4.47) (Fig. 4.4), and
-checks them against the full ship: the 4-state model simulated by Drake under u_P
-from a point on the manifold stays on the path.
+δ(x3, θ) = 0 (4.40). The run computes the nominal solution with u_P, v_P of (4.47)
+(Fig. 4.4) and checks it against the full ship: the 4-state model simulated by Drake
+under u_P from a point on the manifold stays on the path. The figures add the phase
+portrait (Fig. 4.3) with the forward and backward oscillations.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -78,52 +78,24 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
             "theta_dot": nominal.theta_dot, "path_error": errors}
     result = Result(metrics, logs, diagram)
     if out_dir is not None:
-        result.figures = plot(analysis, nominal, out_dir)
+        result.figures = draw_figures(analysis, nominal, out_dir)
     return result
 
 
-def plot(analysis, nominal, out_dir) -> list:
-    """Fig. 4.3 (phase portrait with δ = 0 and both oscillations) and Fig. 4.4."""
-    from drake_mpfc.viz.plots import pyplot, save
+def draw_figures(analysis: ShipPathFollowing, nominal, out_dir) -> list:
+    """Fig. 4.3 (the phase portrait of ``analysis``) and Fig. 4.4 (``nominal``)."""
+    from drake_mpfc.viz.figures import ship_followability as draw
 
-    plt = pyplot()
-    pp = analysis.phase_portrait()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    TH, X3 = np.meshgrid(pp.theta, pp.x3)
-    # directions in the plot's own scale (θ spans km, x3 radians), unit length
-    span = np.array([np.ptp(pp.theta), np.ptp(pp.x3)])
-    d = pp.field / span
-    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-    ax.quiver(TH, X3, d[..., 0] * span[0] / 50, d[..., 1] * span[1] / 50, angles="xy",
-              scale_units="xy", scale=1.0, color="0.65", width=0.0018)
-    for k, curve in enumerate(pp.singular_curves):
-        ax.plot(curve[:, 0], curve[:, 1], "k--", lw=1, label="δ = 0" if k == 0 else None)
-    ax.plot(*pp.forward_cycle.T, "C0", lw=2, label="forward oscillation (δ > 0)")
-    ax.plot(*pp.backward_cycle.T, "C3", lw=2, label="backward oscillation (δ < 0)")
-    for _, eta, sign in pp.trajectories:
-        ax.plot(*eta.T, "C0" if sign > 0 else "C3", lw=0.7, alpha=0.7)
-    ax.set_xlim(pp.theta[0], pp.theta[-1])
-    ax.set_ylim(pp.x3[0], pp.x3[-1])
-    ax.set_xlabel("θ [m]")
-    ax.set_ylabel("x3 [rad]")
-    ax.legend(fontsize=7, loc="upper right")
-    paths = [save(fig, out_dir, "ship_fig_4_3")]
-    fig, ax = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
-    ax[0].plot(nominal.t, nominal.eta[:, 0] / 1e3, label="θ [km]")
-    ax[0].plot(nominal.t, nominal.eta[:, 1], label="x3 [rad]")
-    ax[1].plot(nominal.t, nominal.u)
-    ax[1].set_ylabel("u_P [rad]")
-    ax[2].plot(nominal.t, nominal.v)
-    ax[2].set_ylabel("v_P [m/s²]")
-    ax[2].set_xlabel("t [s]")
-    ax[0].legend(fontsize=8)
-    for a in ax:
-        a.grid(alpha=0.3)
-    paths.append(save(fig, out_dir, "ship_fig_4_4"))
-    return paths
+    return [draw.phase_portrait(analysis.phase_portrait(), out_dir),
+            draw.nominal_solution(nominal, out_dir)]
 
 
-def figures(out_dir) -> list:
-    """Figs. 4.3 and 4.4 (no closed loop needed)."""
+def figures(out_dir, config: Config | None = None, duration=None) -> list:
+    """Figs. 4.3 and 4.4: the phase portrait and the nominal solution over ``duration``
+    (default: ``config.duration``) with ``config.samples`` samples; no simulation needed."""
+    config = Config() if config is None else config
+    if duration is not None:
+        config = replace(config, duration=float(duration))
     analysis = ShipPathFollowing()
-    return plot(analysis, analysis.nominal_solution(), out_dir)
+    return draw_figures(analysis, analysis.nominal_solution(t_final=config.duration,
+                                                            num=config.samples), out_dir)

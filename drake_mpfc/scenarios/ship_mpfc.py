@@ -311,97 +311,77 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
         from drake_mpfc.viz.diagram import render_diagram
 
         render_diagram(h.diagram, f"{out_dir}/diagram.svg")
-        result.figures = plot_runs({"x0": logs}, config, out_dir)
+        result.figures = draw_figures({"x0": logs}, config, out_dir)
     return result
 
 
-def plot_runs(runs: dict, config: Config, out_dir, input_runs=None) -> list:
-    """Figs. 5.9 (plane, heading arrows), 5.10 (u, v over θ against u_P, v_P along the
-    loop's own (θ, x3)) and 5.11 ((θ, x3) with the nominal solution and δ = 0)."""
-    from drake_mpfc.viz.plots import pyplot, save
+@dataclass
+class FigureData:
+    """What Figs. 5.9-5.11 show, from closed-loop logs (`figure_data`)."""
 
-    plt = pyplot()
+    runs: dict
+    """{label: logs} of the runs in the plane (Fig. 5.9) and the (θ, x3) plane (Fig. 5.11)."""
+    theta: np.ndarray
+    """Grid of θ over [0, the largest θ of the runs]."""
+    path_points: np.ndarray
+    """p(θ) on ``theta``."""
+    zoom: float
+    """θ range of the enlarged plane: 1.1 periods of the path."""
+    inputs: dict
+    """{label: (θ, u, v, θ_e, u_P, v_P)} of the runs of Fig. 5.10: the applied inputs over
+    θ, and (4.47) along the loop's own (θ, x3) at the θ_e where |e| < 5 m and δ > 0."""
+    nominal: tuple
+    """(θ, x3, u_P, v_P) along the nominal solution of (4.45a), θ within ``theta``."""
+    u_max: float
+    v_bound: float
+    headings: dict
+    """{label: (θ, x3)}, x3 shifted by 2πk to the branch of the nominal solution at the end."""
+    singular_curves: list
+    """x3 on δ(x3, θ) = 0 (4.40) over ``theta``: the branches within ``heading_range``."""
+    heading_range: tuple[float, float]
+
+
+def figure_data(runs: dict, config: Config, input_runs: dict | None = None) -> FigureData:
+    """The data of Figs. 5.9-5.11 from ``runs`` ({label: logs}); Fig. 5.10 shows
+    ``input_runs`` (default: all runs)."""
     spf, pth = analysis(config), path(config)
     theta_max = max(float(lg["z"][:, 0].max()) for lg in runs.values())
     th = np.linspace(0.0, theta_max, 1500)
-    paths = []
-    # Fig. 5.9: the whole run, and its first part enlarged
-    fig, axes = plt.subplots(2, 1, figsize=(11, 7), gridspec_kw={"height_ratios": [1, 1.6]})
-    zoom = 1.1 * PATH_PERIOD
-    for ax, th_end in zip(axes, (theta_max, zoom)):
-        ts = th[th <= th_end]
-        ax.plot(*pth(ts).T, "k--", lw=1, label="path p(θ)")
-        for i, (label, lg) in enumerate(runs.items()):
-            x = lg["x"][lg["x"][:, 0] <= th_end + 500.0]
-            ax.plot(x[:, 0], x[:, 1], f"C{i}", lw=1.2, label=label)
-            if ax is axes[1]:  # headings every 30 s over the first 4 min
-                k = np.searchsorted(lg["t"], np.arange(0.0, 240.0, 30.0))
-                ax.quiver(x[k, 0], x[k, 1], np.cos(x[k, 2]), np.sin(x[k, 2]), color="k",
-                          width=0.0025, scale=35, zorder=3)
-        ax.set_xlabel("x1 [m]")
-        ax.set_ylabel("x2 [m]")
-        ax.set_aspect("equal")
-        ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7, loc="upper right", ncols=2)
-    paths.append(save(fig, out_dir, "ship_fig_5_9"))
-    # Fig. 5.10
-    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
-    nominal = spf.nominal_solution(t_final=1.2 * theta_max / 5.0, num=4001)
-    for i, (label, lg) in enumerate((input_runs or runs).items()):
+    inputs = {}
+    for label, lg in (input_runs or runs).items():
         theta, x3 = lg["z"][:, 0], lg["x"][:, 2]
-        ax[0].step(theta, lg["u"][:, 0], f"C{i}", where="pre", lw=1, label=f"u, {label}")
-        ax[1].step(theta, lg["v"][:, 0], f"C{i}", where="pre", lw=1, label=f"v, {label}")
         # (4.47) holds on e = 0 (and needs δ ≠ 0): drawn where the ship is within 5 m
         ok = (path_error(lg["x"], lg["z"], config) < 5.0) & (spf.delta(x3, theta) > 0)
         with np.errstate(invalid="ignore", divide="ignore"):
             u_p, v_p = spf.exact_inputs(np.stack([theta[ok], x3[ok]], -1))
-        ax[0].plot(theta[ok], u_p, "r.", ms=1.5, label="u_P (4.47) on the loop's (θ, x3)"
-                   if i == 0 else None)
-        ax[1].plot(theta[ok], v_p, "r.", ms=1.5, label="v_P (4.47) on the loop's (θ, x3)"
-                   if i == 0 else None)
+        inputs[label] = (theta, lg["u"][:, 0], lg["v"][:, 0], theta[ok], u_p, v_p)
+    nominal = spf.nominal_solution(t_final=1.2 * theta_max / 5.0, num=4001)
     inside = nominal.eta[:, 0] <= theta_max
-    ax[0].plot(nominal.eta[inside, 0], nominal.u[inside], "k:", lw=0.8, label="nominal u_P")
-    ax[1].plot(nominal.eta[inside, 0], nominal.v[inside], "k:", lw=0.8, label="nominal v_P")
-    u_max = ShipModel().params.u_max
-    for a, b, name in ((ax[0], u_max, "u [rad]"), (ax[1], config.v_bound, "v [m/s²]")):
-        a.axhline(b, color="k", ls="--", lw=0.8)
-        a.axhline(-b, color="k", ls="--", lw=0.8)
-        a.set_ylim(-1.3 * b, 1.3 * b)
-        a.set_xlabel("θ")
-        a.set_ylabel(name)
-        a.legend(fontsize=7)
-        a.grid(alpha=0.3)
-    paths.append(save(fig, out_dir, "ship_fig_5_10"))
-    # Fig. 5.11: each run's x3 on the 2π-branch it ends on (that of the nominal solution)
     cycle = spf.limit_cycle(1, 0.0, num=4001)
-    fig, ax = plt.subplots(figsize=(11, 4.2))
-    shifted = []
-    for lg in runs.values():
+    headings = {}
+    for label, lg in runs.items():
         theta, x3 = lg["z"][:, 0], lg["x"][:, 2]
         branch = np.round((x3[-1] - cycle_heading(spf, cycle, theta[-1])) / (2 * np.pi))
-        shifted.append((theta, x3 - 2 * np.pi * branch))
-    lo = min(-np.pi, *(float(x.min()) for _, x in shifted)) - 0.2
-    hi = max(1.5 * np.pi, *(float(x.max()) for _, x in shifted)) + 0.2
+        headings[label] = (theta, x3 - 2 * np.pi * branch)
+    lo = min(-np.pi, *(float(x.min()) for _, x in headings.values())) - 0.2
+    hi = max(1.5 * np.pi, *(float(x.max()) for _, x in headings.values())) + 0.2
     phi = spf.tangent_angle(th)
-    first = True
-    for k in range(-3, 4):
-        for off in (np.pi / 2, -np.pi / 2):
-            c = phi + off + 2 * np.pi * k
-            if np.any((c > lo) & (c < hi)):
-                ax.plot(th, c, "k-.", lw=0.8, label="δ(x3, θ) = 0" if first else None)
-                first = False
-    ax.plot(nominal.eta[inside, 0], nominal.eta[inside, 1], "r", lw=2,
-            label="nominal zero dynamics (4.45a)")
-    for i, (theta, x3) in enumerate(shifted):
-        ax.plot(theta, x3, "C0", lw=1, label="MPFC" if i == 0 else None)
-        ax.plot(theta[0], x3[0], "C0o", ms=4)
-    ax.set_ylim(lo, hi)
-    ax.set_xlabel("θ")
-    ax.set_ylabel("x3 [rad]")
-    ax.legend(fontsize=7, loc="upper right")
-    ax.grid(alpha=0.3)
-    paths.append(save(fig, out_dir, "ship_fig_5_11"))
-    return paths
+    curves = [c for k in range(-3, 4) for off in (np.pi / 2, -np.pi / 2)
+              for c in (phi + off + 2 * np.pi * k,) if np.any((c > lo) & (c < hi))]
+    return FigureData(
+        runs=runs, theta=th, path_points=pth(th), zoom=1.1 * PATH_PERIOD, inputs=inputs,
+        nominal=(nominal.eta[inside, 0], nominal.eta[inside, 1], nominal.u[inside],
+                 nominal.v[inside]),
+        u_max=ShipModel().params.u_max, v_bound=config.v_bound, headings=headings,
+        singular_curves=curves, heading_range=(lo, hi))
+
+
+def draw_figures(runs: dict, config: Config, out_dir, input_runs=None) -> list:
+    """Figs. 5.9 (plane, heading arrows), 5.10 (u, v over θ against u_P, v_P along the
+    loop's own (θ, x3)) and 5.11 ((θ, x3) with the nominal solution and δ = 0)."""
+    from drake_mpfc.viz.figures import ship_mpfc as draw
+
+    return draw.all_figures(figure_data(runs, config, input_runs), out_dir)
 
 
 def run_all(config: Config = Config(), initial_conditions=INITIAL_CONDITIONS,
@@ -413,9 +393,12 @@ def run_all(config: Config = Config(), initial_conditions=INITIAL_CONDITIONS,
             for k, x0 in enumerate(initial_conditions)}
 
 
-def figures(out_dir) -> list:
-    """Figs. 5.9-5.11 from all `INITIAL_CONDITIONS`; Fig. 5.10 shows IC 1 and IC 4."""
-    config = Config()
-    runs = {k: r.logs for k, r in run_all(config).items()}
-    return plot_runs(runs, config, out_dir,
-                     input_runs={k: runs[k] for k in ("IC 1", "IC 4")})
+def figures(out_dir, config: Config | None = None, duration=None) -> list:
+    """Figs. 5.9-5.11 from all `INITIAL_CONDITIONS`; Fig. 5.10 shows IC 1 and IC 4.
+
+    Runs ``config`` (default: the thesis's) from each initial condition over ``duration``
+    (default: ``config.duration``).
+    """
+    config = Config() if config is None else config
+    runs = {k: r.logs for k, r in run_all(config, duration=duration).items()}
+    return draw_figures(runs, config, out_dir, input_runs={k: runs[k] for k in ("IC 1", "IC 4")})

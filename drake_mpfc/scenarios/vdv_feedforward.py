@@ -33,7 +33,7 @@ from drake_mpfc.design.flatness import (
 from drake_mpfc.paths import vdv_path_p1, vdv_path_p2
 from drake_mpfc.plants.van_de_vusse import VanDeVusse, VanDeVusseModel
 
-from .base import Result, read_logs
+from .base import Result
 
 THESIS_SECTION = "4.4.2"
 PATHS = ("P1", "P2")
@@ -139,13 +139,14 @@ def _simulate(h: Handles, config: Config, duration: float):
 
 
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
-    """Solve (4.57) for P1 and P2, apply the feedforward to the simulated reactor (4.62)."""
+    """Solve (4.57) for P1 and P2, apply the feedforward to the simulated reactor (4.62);
+    with ``out_dir``: the block diagram and Figs. 4.6-4.8."""
     result = simulate_feedforward(config, solve(config), duration)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram
 
         render_diagram(result.diagram, f"{out_dir}/diagram.svg")
-        result.figures = plot_run(result.logs, out_dir)
+        result.figures = draw_figures(result.logs, out_dir)
     return result
 
 
@@ -212,86 +213,31 @@ def _stationary_c_b(model: VanDeVusseModel, T, y2):
         return np.where(disc >= 0, (model.params.c_in - c_a) / y2, np.nan)
 
 
-def plot_run(logs: dict, out_dir) -> list:
-    """Figs. 4.6 (paths on the stationary c_B surface), 4.7 (steady states along the paths
-    and the optimised x, u against the path), 4.8 (states and inputs over time)."""
-    from drake_mpfc.viz.plots import pyplot, save
-
-    plt = pyplot()
-    model = VanDeVusseModel()
-    paths = {"P1": vdv_path_p1(), "P2": vdv_path_p2()}
-    figs = []
-
-    # Fig. 4.6: the surface c_B,s(T, y2) with both paths on it.
+def stationary_surface(model: VanDeVusseModel | None = None):
+    """Fig. 4.6's data: the stationary c_B as (T, y2, c_B) on a grid, and {name: (T, y2,
+    c_B)} along P1 and P2."""
+    model = VanDeVusseModel() if model is None else model
     T, Y2 = np.meshgrid(np.linspace(105, 118, 80), np.linspace(1.9, 3.4, 80))
-    fig = plt.figure(figsize=(7, 5))
-    ax = fig.add_subplot(projection="3d")
-    ax.plot_surface(T, Y2, _stationary_c_b(model, T, Y2), cmap="viridis", alpha=0.6, lw=0)
-    for name, style in (("P1", "r-"), ("P2", "k-")):
-        p = paths[name](np.linspace(*paths[name].domain, 200))
-        ax.plot(p[:, 0], p[:, 1], _stationary_c_b(model, p[:, 0], p[:, 1]), style, lw=3,
-                label=name)
-    ax.set_xlabel("T [°C]")
-    ax.set_ylabel("y2 = (c_In - c_A)/c_B")
-    ax.set_zlabel("stationary c_B [mol/l]")
-    ax.legend()
-    figs.append(save(fig, out_dir, "vdv_fig_4_6"))
-
-    # Fig. 4.7: steady states along the paths (black) and the optimised motion (red).
-    fig, axes = plt.subplots(2, 4, figsize=(14, 5.5))
-    labels = (("c_A [mol/l]", "x", 0, (2.0,)), ("c_B [mol/l]", "x", 1, ()),
-              ("u1 [1/h]", "u", 0, (0.0,)), ("u2 [°C]", "u", 1, (106.2, 115.0)))
-    for row, name in enumerate(PATHS):
-        th_s = logs[f"{name}_steady_theta"]
-        th = logs[f"{name}_plan_z"][:, 0]
-        for col, (label, kind, i, bounds) in enumerate(labels):
-            ax = axes[row, col]
-            ax.plot(th_s, logs[f"{name}_steady_{kind}"][:, i], "k-", lw=1.5, label="steady state")
-            ax.plot(th, logs[f"{name}_plan_{kind}"][:, i], "r-", lw=1, label="optimised")
-            for b in bounds:
-                ax.axhline(b, color="k", ls="--", lw=0.8)
-            ax.set_xlabel("θ" + (" = y2" if name == "P1" else " = T [°C]"))
-            ax.set_ylabel(label)
-            ax.set_title(f"{name}: {label.split()[0]}")
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
-    figs.append(save(fig, out_dir, "vdv_fig_4_7"))
-
-    # Fig. 4.8: P1 then P2 over time; plan (lines) and Drake simulation (dots).
-    fig, axes = plt.subplots(3, 2, figsize=(11, 7.5))
-    offset = 0.0
-    for name in PATHS:
-        t, tp = logs[f"{name}_plan_t"] + offset, logs[f"{name}_t"] + offset
-        keep = logs[f"{name}_t"] <= logs[f"{name}_plan_t"][-1]
-        step = max(1, int(keep.sum() // 40))
-        for i, label in enumerate(("c_A [mol/l]", "c_B [mol/l]", "T [°C]")):
-            axes[i, 0].plot(t, logs[f"{name}_plan_x"][:, i], label=f"{name} plan")
-            axes[i, 0].plot(tp[keep][::step], logs[f"{name}_x"][keep][::step, i], "k.", ms=3)
-            axes[i, 0].set_ylabel(label)
-        for i, label in enumerate(("u1 [1/h]", "u2 [°C]")):
-            axes[i, 1].plot(t, logs[f"{name}_plan_u"][:, i], label=name)
-            axes[i, 1].set_ylabel(label)
-        axes[2, 1].semilogy(tp[keep], np.max(np.abs(logs[f"{name}_error"][keep]), axis=1)
-                            + 1e-16, label=name)
-        offset = t[-1]
-    axes[0, 0].axhline(2.0, color="k", ls="--", lw=0.8)
-    for b in (106.2, 115.0):
-        axes[1, 1].axhline(b, color="k", ls="--", lw=0.8)
-    axes[0, 1].axhline(0.0, color="k", ls="--", lw=0.8)
-    axes[2, 1].set_ylabel("|h(x) - p(θ)| (Drake)")
-    for ax in axes.flat:
-        ax.set_xlabel("t [h]")
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
-    axes[2, 1].legend(fontsize=7)
-    figs.append(save(fig, out_dir, "vdv_fig_4_8"))
-    return figs
+    paths = {}
+    for name, path in (("P1", vdv_path_p1()), ("P2", vdv_path_p2())):
+        p = path(np.linspace(*path.domain, 200))
+        paths[name] = (p[:, 0], p[:, 1], _stationary_c_b(model, p[:, 0], p[:, 1]))
+    return (T, Y2, _stationary_c_b(model, T, Y2)), paths
 
 
-def figures(out_dir) -> list:
-    """Figs. 4.6-4.8 from a stored run (or a fresh one if there is none)."""
-    try:
-        logs = read_logs(out_dir)
-    except FileNotFoundError:
-        logs = run(Config(), progress=False).logs
-    return plot_run(logs, out_dir)
+def draw_figures(logs: dict, out_dir) -> list:
+    """Figs. 4.6 (paths on the stationary c_B surface), 4.7 (steady states along the paths
+    and the optimised x, u against the path), 4.8 (states and inputs over time) of a run's
+    ``logs``."""
+    from drake_mpfc.viz.figures import vdv_feedforward as draw
+
+    return [draw.stationary_surface(*stationary_surface(), out_dir),
+            draw.along_the_paths(logs, out_dir), draw.over_time(logs, out_dir)]
+
+
+def figures(out_dir, config: Config | None = None, duration=None) -> list:
+    """Figs. 4.6-4.8: solves (4.57) for P1 and P2 with ``config`` (default: the thesis's)
+    and simulates the reactors under the feedforward over ``duration`` [h] (default: the
+    longer transition and ``config.hold``), as `run` does."""
+    config = Config() if config is None else config
+    return draw_figures(run(config, duration=duration, progress=False).logs, out_dir)

@@ -1,4 +1,9 @@
-"""Matplotlib helpers for the scenarios' figures (imported only when drawing)."""
+"""Matplotlib helpers for the scenarios' figures (imported only when drawing).
+
+Figures are `matplotlib.figure.Figure` objects made without pyplot: no backend is
+selected and no global figure registry is touched, so drawing works the same in a
+script, a test or a notebook, and `save` writes PNG files through Agg.
+"""
 
 from __future__ import annotations
 
@@ -7,24 +12,26 @@ from pathlib import Path
 import numpy as np
 
 
-def pyplot():
-    """matplotlib.pyplot with the non-interactive backend (figures go to files)."""
-    import matplotlib
+def new_figure(**kwargs):
+    """A `matplotlib.figure.Figure` (keyword arguments as for ``Figure``, e.g. figsize)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return Figure(**kwargs)
 
-    return plt
+
+def subplots(*args, figsize=None, **kwargs):
+    """(figure, axes) like ``pyplot.subplots``, without pyplot."""
+    fig = new_figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kwargs)
 
 
 def save(fig, out_dir, name: str) -> Path:
-    """Write ``fig`` as OUT/name.png and close it."""
+    """Write ``fig`` as OUT/name.png."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.png"
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    pyplot().close(fig)
     return path
 
 
@@ -35,10 +42,9 @@ def signal_panels(t_series: dict, panels: list[tuple[str, str, list]], title: st
     ``t_series`` maps a run label to a dict of key -> (t, y); ``bounds`` are drawn
     as dashed horizontal lines.
     """
-    plt = pyplot()
     n = len(panels)
     nrows = int(np.ceil(n / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 2.4 * nrows), squeeze=False)
+    fig, axes = subplots(nrows, ncols, figsize=(5.2 * ncols, 2.4 * nrows), squeeze=False)
     for ax, (label, key, bounds) in zip(axes.flat, panels):
         for run, series in t_series.items():
             t, y = series[key]

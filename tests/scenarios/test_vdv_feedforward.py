@@ -112,7 +112,7 @@ def test_metrics_and_figures_are_written(fast_run, tmp_path):
     stored = read_metrics(tmp_path)
     assert stored["transition_times"]["total"] == pytest.approx(
         fast_run.metrics["transition_times"]["total"])
-    paths = get_scenario("vdv_feedforward").figures(tmp_path)
+    paths = get_scenario("vdv_feedforward").figures(tmp_path, config=FAST)
     assert sorted(p.name for p in paths) == ["vdv_fig_4_6.png", "vdv_fig_4_7.png",
                                             "vdv_fig_4_8.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)

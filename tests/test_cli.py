@@ -46,10 +46,11 @@ def make_fake_scenario(calls: list) -> types.ModuleType:
                                "missing": float("nan"), "solver": {"samples": config.steps}},
                       logs={"t": t, "x": config.gain * t}, figures=written)
 
-    def figures(out_dir):
-        logs = read_logs(out_dir)
+    def figures(out_dir, config=None, duration=None):
+        config = FakeConfig() if config is None else config
+        calls.append({"figures": config, "out_dir": out_dir, "duration": duration})
         path = out_dir / "fake.txt"
-        path.write_text(f"{logs['x'][-1]}")
+        path.write_text(f"{config.gain * np.linspace(0.0, 1.0, config.steps)[-1]}")
         return [path]
 
     module.Config = FakeConfig
@@ -109,12 +110,32 @@ def test_run_defaults_to_out_name(fake, tmp_path, monkeypatch):
     assert fake[0]["progress"] is True and fake[0]["duration"] is None
 
 
-def test_figures_command_redraws_a_stored_run(fake, tmp_path, capsys):
+def test_figures_command_runs_and_draws(fake, tmp_path, capsys):
     out_dir = tmp_path / "run"
     assert cli.main(["run", "fake", "--out", str(out_dir)]) == 0
     assert cli.main(["figures", "fake", "--out", str(out_dir)]) == 0
     assert (out_dir / "fake.txt").exists()
 
+
+def test_figures_command_takes_set_and_duration_like_run(fake, tmp_path, capsys):
+    out_dir = tmp_path / "figures"
+    assert cli.main(["figures", "fake", "--set", "gain=3", "--duration", "0.5",
+                     "--out", str(out_dir)]) == 0
+    (call,) = fake
+    assert call == {"figures": FakeConfig(gain=3.0), "out_dir": out_dir, "duration": 0.5}
+    assert (out_dir / "fake.txt").read_text() == "3.0"
+    assert "fake.txt" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", ["run", "figures"])
+def test_figures_help_says_it_runs_the_closed_loops(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        cli.main([command, "--help"])
+    assert info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--set FIELD=JSON" in text and "--duration S" in text
+    if command == "figures":
+        assert "Run the closed loops" in text and "stored" not in text
 
 
 @pytest.mark.parametrize("assignment, message", [
@@ -123,8 +144,9 @@ def test_figures_command_redraws_a_stored_run(fake, tmp_path, capsys):
     ("steps=1.5", "steps: expected int"),
     ("gain=-1", "gain must be positive"),
 ])
-def test_bad_set_exits_2_with_one_line(fake, tmp_path, capsys, assignment, message):
-    status = cli.main(["run", "fake", "--set", assignment, "--out", str(tmp_path)])
+@pytest.mark.parametrize("command", ["run", "figures"])
+def test_bad_set_exits_2_with_one_line(fake, tmp_path, capsys, assignment, message, command):
+    status = cli.main([command, "fake", "--set", assignment, "--out", str(tmp_path)])
     assert status == 2
     err = capsys.readouterr().err
     assert message in err
@@ -139,9 +161,10 @@ def test_unknown_scenario_exits_2(fake, capsys):
     assert err.count("\n") == 1
 
 
-def test_bad_duration_is_a_usage_error(fake):
+@pytest.mark.parametrize("command", ["run", "figures"])
+def test_bad_duration_is_a_usage_error(fake, command):
     with pytest.raises(SystemExit) as info:
-        cli.main(["run", "fake", "--duration", "-1"])
+        cli.main([command, "fake", "--duration", "-1"])
     assert info.value.code == 2
 
 

@@ -3,12 +3,16 @@
     python -m drake_mpfc list
     python -m drake_mpfc run NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
                                   [--no-progress]
-    python -m drake_mpfc figures NAME [--out DIR]
+    python -m drake_mpfc figures NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
 
-``run`` writes ``metrics.json``, ``config.json``, ``logs.npz`` and the scenario's
-figures into DIR (default ``out/NAME``). ``--set`` assignments are converted and
-validated by `drake_mpfc.cli.overrides.apply_overrides`; a bad ``--set`` or an unknown
-name prints one line on stderr and exits with status 2.
+``run`` simulates the scenario's Config (the thesis's settings, changed by ``--set``)
+and writes ``metrics.json``, ``config.json``, ``logs.npz``, the block diagram and the
+figures of that one run into DIR (default ``out/NAME``). ``figures`` runs the closed
+loops (or simulations) a thesis figure needs, e.g. several initial conditions or end
+penalties, starting from the same Config, and writes the figures into DIR; nothing is
+read from an earlier run. ``--set`` assignments are converted and validated by
+`drake_mpfc.cli.overrides.apply_overrides`; a bad ``--set`` or an unknown name prints
+one line on stderr and exits with status 2.
 """
 
 from __future__ import annotations
@@ -53,10 +57,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(handler=_cmd_run)
 
-    figures = commands.add_parser("figures", help="draw the figures of a stored run")
+    figures = commands.add_parser(
+        "figures", help="run the closed loops a thesis figure needs and draw them",
+        description="Run the closed loops (or simulations) the scenario's thesis figures "
+                    "need, from its Config changed by --set, and draw the figures into "
+                    "DIR. Nothing is read from an earlier `run`.")
     figures.add_argument("name", help="scenario name (see `list`)")
+    _add_config_arguments(figures, "every run of the figures")
     figures.add_argument("--out", type=Path, default=None, metavar="DIR",
-                         help="folder of the run (default: out/NAME)")
+                         help="folder of the figures (default: out/NAME)")
     figures.set_defaults(handler=_cmd_figures)
     return parser
 
@@ -152,20 +161,20 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _figures(module, out: Path):
-    try:
-        return module.figures(out)
-    except ImportError as exc:  # matplotlib is an optional extra
-        print(f"{PROG}: figures skipped: {exc} (pip install 'drake_mpfc[plot]')",
-              file=sys.stderr)
-        return []
-
-
 def _cmd_figures(args) -> int:
     module = _scenario(args.name)
+    config = _config(module, args.assignments)
+    try:
+        import matplotlib  # noqa: F401  (an optional extra)
+    except ImportError as exc:
+        print(f"{PROG}: figures skipped: {exc} (pip install 'drake_mpfc[plot]')",
+              file=sys.stderr)
+        return 0
     out = args.out if args.out is not None else Path("out") / args.name
     out.mkdir(parents=True, exist_ok=True)
-    _print_figures(_figures(module, out))
+    paths = module.figures(out, config=config, duration=args.duration)
+    print(f"{args.name}: figures in {out}")
+    _print_figures(paths)
     return 0
 
 

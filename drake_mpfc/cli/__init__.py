@@ -6,13 +6,17 @@
     python -m drake_mpfc figures NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
 
 ``run`` simulates the scenario's Config (the thesis's settings, changed by ``--set``)
-and writes ``metrics.json``, ``config.json``, ``logs.npz``, the block diagram and the
-figures of that one run into DIR (default ``out/NAME``). ``figures`` runs the closed
-loops (or simulations) a thesis figure needs, e.g. several initial conditions or end
-penalties, starting from the same Config, and writes the figures into DIR; nothing is
-read from an earlier run. ``--set`` assignments are converted and validated by
+and writes ``metrics.json``, ``config.json``, ``logs.npz``, the block diagram (for the
+scenarios that draw one) and the figures of that one run into DIR (default
+``out/NAME``). ``figures`` runs the closed loops (or simulations) a thesis figure
+needs, e.g. several initial conditions or end penalties, starting from the same
+Config, and writes the figures into DIR; nothing is read from an earlier run.
+
+``--set`` assignments are converted and validated by
 `drake_mpfc.cli.overrides.apply_overrides`; a bad ``--set`` or an unknown name prints
-one line on stderr and exits with status 2.
+one line on stderr and exits with status 2 (argparse refuses a bad ``--duration`` with
+status 2 too). ``--duration`` is in the scenario's time unit (minutes for
+cstr_tracking, hours for vdv_feedforward).
 """
 
 from __future__ import annotations
@@ -31,13 +35,13 @@ class _UsageError(Exception):
     """A mistake on the command line: reported in one line, exit status 2."""
 
 
-def _positive_seconds(text: str) -> float:
+def _positive_duration(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+        raise argparse.ArgumentTypeError(f"must be a positive duration, got {text}")
     return value
 
 
@@ -49,7 +53,12 @@ def _parser() -> argparse.ArgumentParser:
     listing = commands.add_parser("list", help="list the scenarios")
     listing.set_defaults(handler=_cmd_list)
 
-    run = commands.add_parser("run", help="run a scenario and store its results")
+    run = commands.add_parser(
+        "run", help="run a scenario and store its results",
+        description="Simulate the scenario's Config (the thesis's settings, changed by --set) "
+                    "and write metrics.json, config.json, logs.npz, the block diagram "
+                    "(diagram.svg, for the scenarios that draw one) and the figures of "
+                    "this run into DIR.")
     run.add_argument("name", help="scenario name (see `list`)")
     _add_config_arguments(run, "the run")
     run.add_argument("--out", type=Path, default=None, metavar="DIR",
@@ -60,8 +69,10 @@ def _parser() -> argparse.ArgumentParser:
     figures = commands.add_parser(
         "figures", help="run the closed loops a thesis figure needs and draw them",
         description="Run the closed loops (or simulations) the scenario's thesis figures "
-                    "need, from its Config changed by --set, and draw the figures into "
-                    "DIR. Nothing is read from an earlier `run`.")
+                    "need and draw the figures into DIR. The runs start from the "
+                    "scenario's Config changed by --set and vary what a figure compares "
+                    "(e.g. the car's end penalty, the robot's and the ship's initial "
+                    "conditions). Nothing is read from an earlier `run`.")
     figures.add_argument("name", help="scenario name (see `list`)")
     _add_config_arguments(figures, "every run of the figures")
     figures.add_argument("--out", type=Path, default=None, metavar="DIR",
@@ -76,9 +87,10 @@ def _add_config_arguments(parser: argparse.ArgumentParser, runs: str) -> None:
                         metavar="FIELD=JSON",
                         help="override a Config field, e.g. --set horizon=20 "
                              "--set 'x0=[0, 1, 0]' (repeatable)")
-    parser.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
-                        help=f"simulated time in seconds of {runs} (default: the "
-                             f"scenario's)")
+    parser.add_argument("--duration", type=_positive_duration, default=None, metavar="S",
+                        help=f"simulated time of {runs} in the scenario's unit: "
+                             f"seconds, minutes for cstr_tracking, hours for "
+                             f"vdv_feedforward (default: the scenario's)")
 
 
 def _scenario(name: str):

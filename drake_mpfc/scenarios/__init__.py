@@ -27,6 +27,7 @@ others.
 from __future__ import annotations
 
 import importlib
+import inspect
 import re
 import types
 
@@ -41,6 +42,8 @@ SCENARIOS: dict[str, str] = {
 }
 
 REQUIRED_ATTRIBUTES = ("Config", "build", "run", "figures")
+FIGURES_PARAMETERS = ("config", "duration")
+"""Keyword parameters of a scenario's ``figures`` (after ``out_dir``)."""
 
 _SECTION_PATTERN = re.compile(r"\b(?:Section|Sec\.|Ch\.|Chapter|§)\s*(\d+(?:\.\d+)*)")
 
@@ -54,7 +57,8 @@ def get_scenario(name: str) -> types.ModuleType:
     """The scenario module registered as ``name``.
 
     Raises ValueError for an unknown name (listing the known ones) and TypeError for
-    a module that lacks part of the scenario interface.
+    a module that lacks part of the scenario interface (or whose ``figures`` does not
+    take `FIGURES_PARAMETERS`).
     """
     if name not in SCENARIOS:
         known = ", ".join(scenario_names()) or "(none registered)"
@@ -63,6 +67,10 @@ def get_scenario(name: str) -> types.ModuleType:
     missing = [attr for attr in REQUIRED_ATTRIBUTES if not hasattr(module, attr)]
     if missing:
         raise TypeError(f"scenario module {SCENARIOS[name]} lacks {', '.join(missing)}")
+    parameters = inspect.signature(module.figures).parameters
+    if not all(p in parameters for p in FIGURES_PARAMETERS):
+        raise TypeError(f"{SCENARIOS[name]}.figures must take (out_dir, config=None, "
+                        f"duration=None)")
     return module
 
 

@@ -145,6 +145,21 @@ def test_registry_refuses_unknown_names_listing_the_known(monkeypatch):
         get_scenario("alpha")
 
 
+def test_registry_refuses_figures_without_config_and_duration(monkeypatch):
+    import sys
+    import types
+
+    module = types.ModuleType("old_style_scenario", "An old-style scenario.")
+    module.Config, module.build, module.run = object, None, None
+    module.figures = lambda out_dir: []
+    monkeypatch.setitem(sys.modules, "old_style_scenario", module)
+    monkeypatch.setitem(SCENARIOS, "old_style", "old_style_scenario")
+    with pytest.raises(TypeError, match=r"figures must take \(out_dir, config=None"):
+        get_scenario("old_style")
+    module.figures = lambda out_dir, config=None, duration=None: []
+    assert get_scenario("old_style") is module
+
+
 def test_describe_reads_docstring_and_section():
     import types
 

@@ -1,7 +1,11 @@
 """The house's layering: no module imports from a layer above its own.
 
     bounds, jets, symbolic -> paths, timing, plants -> ocp -> problems
-      -> design, controllers -> thesis -> scenarios -> viz, cli
+      -> design, controllers -> thesis -> (viz) -> scenarios -> cli
+
+viz draws (matplotlib figures, MeshCat recordings) from plain arrays and imports nothing
+else of the package, so any closed loop can use it; the scenarios call it to write their
+figures, the command line above them.
 
 Read from the source (every import statement, relative ones resolved), not from what
 happens to be loaded.
@@ -21,11 +25,12 @@ LAYERS = {
     "problems": 3,
     "design": 4, "controllers": 4,
     "thesis": 5,
+    "viz": 5.5,
     "scenarios": 6,
-    "viz": 7, "cli": 7, "campaigns": 7, "__main__": 8, "__init__": 9,
+    "cli": 7, "campaigns": 7, "__main__": 8, "__init__": 9,
 }
-LOW = {"bounds", "jets", "symbolic"}
-"""Modules that import no other part of the package."""
+LOW = {"bounds", "jets", "symbolic", "viz"}
+"""Units that import no other part of the package."""
 
 
 def _unit(module: str) -> str:

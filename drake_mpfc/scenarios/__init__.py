@@ -5,12 +5,19 @@ A scenario module exposes
 - ``Config``: a (frozen) dataclass with the thesis's numbers as defaults,
 - ``build(config)``: the Diagram and handles to its systems,
 - ``run(config, out_dir=None, duration=None, progress=True) -> Result``
-  (`drake_mpfc.scenarios.base.Result`): simulate and compute the metrics,
-- ``figures(out_dir)``: draw figures from a run stored in ``out_dir`` and return
-  their paths,
+  (`drake_mpfc.scenarios.base.Result`): simulate and compute the metrics; with
+  ``out_dir``, also draw the figures of this one run there,
+- ``figures(out_dir, config=None, duration=None)``: run the closed loops (or
+  simulations) the thesis's figures of the example need, e.g. several initial
+  conditions, from ``config`` (default ``Config()``) over ``duration`` (default the
+  Config's), draw the figures into ``out_dir`` and return their paths,
 
 a module docstring whose first line says what it is, and ``THESIS_SECTION`` (e.g.
 ``"5.1.4"``) naming the thesis section it reproduces.
+
+A scenario module computes; the drawing is in `drake_mpfc.viz.figures`, one module per
+scenario that imports nothing from here, called lazily (matplotlib is an optional
+extra, not imported with the scenarios).
 
 To add a scenario, add one line ``"name": "module.path"`` to `SCENARIOS`. Modules
 are imported only when asked for, so a broken or slow scenario costs nothing to the
@@ -20,6 +27,7 @@ others.
 from __future__ import annotations
 
 import importlib
+import inspect
 import re
 import types
 
@@ -34,6 +42,8 @@ SCENARIOS: dict[str, str] = {
 }
 
 REQUIRED_ATTRIBUTES = ("Config", "build", "run", "figures")
+FIGURES_PARAMETERS = ("config", "duration")
+"""Keyword parameters of a scenario's ``figures`` (after ``out_dir``)."""
 
 _SECTION_PATTERN = re.compile(r"\b(?:Section|Sec\.|Ch\.|Chapter|§)\s*(\d+(?:\.\d+)*)")
 
@@ -47,7 +57,8 @@ def get_scenario(name: str) -> types.ModuleType:
     """The scenario module registered as ``name``.
 
     Raises ValueError for an unknown name (listing the known ones) and TypeError for
-    a module that lacks part of the scenario interface.
+    a module that lacks part of the scenario interface (or whose ``figures`` does not
+    take `FIGURES_PARAMETERS`).
     """
     if name not in SCENARIOS:
         known = ", ".join(scenario_names()) or "(none registered)"
@@ -56,6 +67,10 @@ def get_scenario(name: str) -> types.ModuleType:
     missing = [attr for attr in REQUIRED_ATTRIBUTES if not hasattr(module, attr)]
     if missing:
         raise TypeError(f"scenario module {SCENARIOS[name]} lacks {', '.join(missing)}")
+    parameters = inspect.signature(module.figures).parameters
+    if not all(p in parameters for p in FIGURES_PARAMETERS):
+        raise TypeError(f"{SCENARIOS[name]}.figures must take (out_dir, config=None, "
+                        f"duration=None)")
     return module
 
 

@@ -8,9 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from drake_mpfc.cli.overrides import apply_overrides
 from drake_mpfc.plants.van_de_vusse import VanDeVusseModel
 from drake_mpfc.scenarios import describe, get_scenario
-from drake_mpfc.scenarios.base import apply_overrides, read_metrics, write_logs, write_metrics
+from drake_mpfc.scenarios.base import read_metrics, write_logs, write_metrics
 from drake_mpfc.scenarios.vdv_feedforward import PATHS, Config, run, simulate_feedforward, solve
 from drake_mpfc.thesis.van_de_vusse import vdv_path_p1, vdv_path_p2
 
@@ -111,7 +112,7 @@ def test_metrics_and_figures_are_written(fast_run, tmp_path):
     stored = read_metrics(tmp_path)
     assert stored["transition_times"]["total"] == pytest.approx(
         fast_run.metrics["transition_times"]["total"])
-    paths = get_scenario("vdv_feedforward").figures(tmp_path)
+    paths = get_scenario("vdv_feedforward").figures(tmp_path, config=FAST)
     assert sorted(p.name for p in paths) == ["vdv_fig_4_6.png", "vdv_fig_4_7.png",
                                             "vdv_fig_4_8.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)

@@ -1,13 +1,22 @@
-"""Command line: list, run and plot the thesis's scenarios.
+"""Command line: list the thesis's scenarios, run them, draw their figures.
 
     python -m drake_mpfc list
     python -m drake_mpfc run NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
                                   [--no-progress]
-    python -m drake_mpfc figures NAME [--out DIR]
+    python -m drake_mpfc figures NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
 
-``run`` writes ``metrics.json``, ``config.json``, ``logs.npz`` and the scenario's
-figures into DIR (default ``out/NAME``). A bad ``--set`` or an unknown name prints
-one line on stderr and exits with status 2.
+``run`` simulates the scenario's Config (the thesis's settings, changed by ``--set``)
+and writes ``metrics.json``, ``config.json``, ``logs.npz``, the block diagram (for the
+scenarios that draw one) and the figures of that one run into DIR (default
+``out/NAME``). ``figures`` runs the closed loops (or simulations) a thesis figure
+needs, e.g. several initial conditions or end penalties, starting from the same
+Config, and writes the figures into DIR; nothing is read from an earlier run.
+
+``--set`` assignments are converted and validated by
+`drake_mpfc.cli.overrides.apply_overrides`; a bad ``--set`` or an unknown name prints
+one line on stderr and exits with status 2 (argparse refuses a bad ``--duration`` with
+status 2 too). ``--duration`` is in the scenario's time unit (minutes for
+cstr_tracking, hours for vdv_feedforward).
 """
 
 from __future__ import annotations
@@ -26,13 +35,13 @@ class _UsageError(Exception):
     """A mistake on the command line: reported in one line, exit status 2."""
 
 
-def _positive_seconds(text: str) -> float:
+def _positive_duration(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text}")
+        raise argparse.ArgumentTypeError(f"must be a positive duration, got {text}")
     return value
 
 
@@ -44,25 +53,44 @@ def _parser() -> argparse.ArgumentParser:
     listing = commands.add_parser("list", help="list the scenarios")
     listing.set_defaults(handler=_cmd_list)
 
-    run = commands.add_parser("run", help="run a scenario and store its results")
+    run = commands.add_parser(
+        "run", help="run a scenario and store its results",
+        description="Simulate the scenario's Config (the thesis's settings, changed by --set) "
+                    "and write metrics.json, config.json, logs.npz, the block diagram "
+                    "(diagram.svg, for the scenarios that draw one) and the figures of "
+                    "this run into DIR.")
     run.add_argument("name", help="scenario name (see `list`)")
-    run.add_argument("--set", dest="assignments", action="append", default=[],
-                     metavar="FIELD=JSON",
-                     help="override a Config field, e.g. --set horizon=20 "
-                          "--set 'x0=[0, 1, 0]' (repeatable)")
-    run.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
-                     help="simulated time in seconds (default: the scenario's)")
+    _add_config_arguments(run, "the run")
     run.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output folder (default: out/NAME)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.set_defaults(handler=_cmd_run)
 
-    figures = commands.add_parser("figures", help="draw the figures of a stored run")
+    figures = commands.add_parser(
+        "figures", help="run the closed loops a thesis figure needs and draw them",
+        description="Run the closed loops (or simulations) the scenario's thesis figures "
+                    "need and draw the figures into DIR. The runs start from the "
+                    "scenario's Config changed by --set and vary what a figure compares "
+                    "(e.g. the car's end penalty, the robot's and the ship's initial "
+                    "conditions). Nothing is read from an earlier `run`.")
     figures.add_argument("name", help="scenario name (see `list`)")
+    _add_config_arguments(figures, "every run of the figures")
     figures.add_argument("--out", type=Path, default=None, metavar="DIR",
-                         help="folder of the run (default: out/NAME)")
+                         help="folder of the figures (default: out/NAME)")
     figures.set_defaults(handler=_cmd_figures)
     return parser
+
+
+def _add_config_arguments(parser: argparse.ArgumentParser, runs: str) -> None:
+    """--set and --duration, shared by `run` and `figures`."""
+    parser.add_argument("--set", dest="assignments", action="append", default=[],
+                        metavar="FIELD=JSON",
+                        help="override a Config field, e.g. --set horizon=20 "
+                             "--set 'x0=[0, 1, 0]' (repeatable)")
+    parser.add_argument("--duration", type=_positive_duration, default=None, metavar="S",
+                        help=f"simulated time of {runs} in the scenario's unit: "
+                             f"seconds, minutes for cstr_tracking, hours for "
+                             f"vdv_feedforward (default: the scenario's)")
 
 
 def _scenario(name: str):
@@ -112,20 +140,21 @@ def _print_figures(paths) -> None:
         print(f"  figure: {path}")
 
 
-def _cmd_run(args) -> int:
-    from drake_mpfc.scenarios.base import (
-        apply_overrides,
-        read_metrics,
-        write_config,
-        write_logs,
-        write_metrics,
-    )
+def _config(module, assignments):
+    """The scenario's Config with the ``--set`` assignments applied."""
+    from .overrides import apply_overrides
 
-    module = _scenario(args.name)
     try:
-        config = apply_overrides(module.Config(), args.assignments)
+        return apply_overrides(module.Config(), assignments)
     except ValueError as exc:
         raise _UsageError(str(exc)) from None
+
+
+def _cmd_run(args) -> int:
+    from drake_mpfc.scenarios.base import read_metrics, write_config, write_logs, write_metrics
+
+    module = _scenario(args.name)
+    config = _config(module, args.assignments)
     out = args.out if args.out is not None else Path("out") / args.name
     out.mkdir(parents=True, exist_ok=True)
     result = module.run(config, out_dir=out, duration=args.duration,
@@ -144,20 +173,20 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _figures(module, out: Path):
-    try:
-        return module.figures(out)
-    except ImportError as exc:  # matplotlib is an optional extra
-        print(f"{PROG}: figures skipped: {exc} (pip install 'drake_mpfc[plot]')",
-              file=sys.stderr)
-        return []
-
-
 def _cmd_figures(args) -> int:
     module = _scenario(args.name)
+    config = _config(module, args.assignments)
+    try:
+        import matplotlib  # noqa: F401  (an optional extra)
+    except ImportError as exc:
+        print(f"{PROG}: figures skipped: {exc} (pip install 'drake_mpfc[plot]')",
+              file=sys.stderr)
+        return 0
     out = args.out if args.out is not None else Path("out") / args.name
     out.mkdir(parents=True, exist_ok=True)
-    _print_figures(_figures(module, out))
+    paths = module.figures(out, config=config, duration=args.duration)
+    print(f"{args.name}: figures in {out}")
+    _print_figures(paths)
     return 0
 
 

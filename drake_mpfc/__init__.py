@@ -40,6 +40,9 @@ _PUBLIC = {
     "ZeroTerminalConstraint": "drake_mpfc.problems",
     "EllipsoidTerminalRegion": "drake_mpfc.problems",
     "TimeVaryingTerminalRegion": "drake_mpfc.problems",
+    "EndPenalty": "drake_mpfc.problems",
+    "PowerEndPenalty": "drake_mpfc.problems",
+    "SumOfEndPenalties": "drake_mpfc.problems",
     # controllers
     "MPFC": "drake_mpfc.controllers",
     "TrackingNMPC": "drake_mpfc.controllers",

@@ -9,11 +9,8 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.paths import SplinePath
-from drake_mpfc.plants.car import Car, CarModel
-from drake_mpfc.problems import MPFCProblem, PowerEndPenalty, ZeroTerminalConstraint
-from drake_mpfc.timing import FirstOrderTimingLaw, TimingLawSystem
+import drake_mpfc as dm
+from drake_mpfc.plants import Car, CarModel
 
 
 def main(argv=None):
@@ -25,19 +22,19 @@ def main(argv=None):
     # waypoints; the spline's θ is the chord length, from -L to 0 at the last waypoint.
     xy = np.array([[-20, 0], [-16, 2], [-12, 3], [-8, 1], [-4, -1], [0, 0]], dtype=float)
     heading = np.arctan2(np.gradient(xy[:, 1]), np.gradient(xy[:, 0]))
-    path = SplinePath(np.column_stack([xy, heading]))
+    path = dm.SplinePath(np.column_stack([xy, heading]))
 
-    problem = MPFCProblem(
-        plant=CarModel(), path=path, timing=FirstOrderTimingLaw(1e-3),  # θ' = -λθ + v
-        Q=np.diag([8e4, 8e5, 8e4, 0.5]), R=np.diag([10.0, 10.0, 1.0]),  # on (x - p(θ), θ), (u, v)
-        horizon=1.0, intervals=20, v_bounds=(0.0, 6.0), terminal=ZeroTerminalConstraint(),
-        end_penalty=PowerEndPenalty(1900.0, 1))              # E1(θ) of Lemma 5.1
+    problem = dm.MPFCProblem(
+        plant=CarModel(), path=path, timing=dm.FirstOrderTimingLaw(1e-3),  # θ' = -λθ + v
+        Q=np.diag([8e4, 8e5, 8e4, 0.5]), R=np.diag([10.0, 10.0, 1.0]),  # (x - p(θ), θ), (u, v)
+        horizon=1.0, intervals=20, v_bounds=(0.0, 6.0), terminal=dm.ZeroTerminalConstraint(),
+        end_penalty=dm.PowerEndPenalty(1900.0, 1))          # E1(θ) = -1900 θ (5.12b)
 
     builder = DiagramBuilder()
     car = builder.AddNamedSystem("car", Car(x0=[-20.0, 1.0, 0.0]))
-    timing = builder.AddNamedSystem("timing_law", TimingLawSystem(problem.timing,
-                                                                  [path.domain[0]]))
-    mpfc = builder.AddNamedSystem("mpfc", MPFC(problem, period=0.05))
+    timing = builder.AddNamedSystem("timing_law", dm.TimingLawSystem(problem.timing,
+                                                                     [path.domain[0]]))
+    mpfc = builder.AddNamedSystem("mpfc", dm.MPFC(problem, period=0.05))
     builder.Connect(car.get_state_output_port(), mpfc.get_estimated_state_input_port())
     builder.Connect(timing.get_z_output_port(), mpfc.get_path_state_input_port())
     builder.Connect(mpfc.get_control_output_port(), car.get_control_input_port())

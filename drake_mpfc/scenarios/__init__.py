@@ -31,6 +31,9 @@ import inspect
 import re
 import types
 
+from .base import Result, read_logs, read_metrics, simulate, solver_summary, write_metrics
+from .path_following import AddPathFollowingLoop, Mode, PathFollowingLoopHandles
+
 SCENARIOS: dict[str, str] = {
     # "name": "drake_mpfc.scenarios.module",  (one line per scenario)
     "car_mpfc": "drake_mpfc.scenarios.car_mpfc",
@@ -40,6 +43,10 @@ SCENARIOS: dict[str, str] = {
     "ship_mpfc": "drake_mpfc.scenarios.ship_mpfc",
     "vdv_feedforward": "drake_mpfc.scenarios.vdv_feedforward",
 }
+
+__all__ = ["AddPathFollowingLoop", "Mode", "PathFollowingLoopHandles", "Result", "SCENARIOS",
+           "describe", "get_scenario", "read_logs", "read_metrics", "scenario_names",
+           "simulate", "solver_summary", "write_metrics"]
 
 REQUIRED_ATTRIBUTES = ("Config", "build", "run", "figures")
 FIGURES_PARAMETERS = ("config", "duration")

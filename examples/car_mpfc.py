@@ -15,8 +15,8 @@ import sys
 
 from pydrake.geometry import StartMeshcat
 
-from drake_mpfc.paths import car_path
 from drake_mpfc.scenarios import car_mpfc
+from drake_mpfc.thesis.car import car_path
 from drake_mpfc.viz.meshcat import publish_car_run
 
 

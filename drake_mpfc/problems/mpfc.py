@@ -171,21 +171,30 @@ class PathErrorResidual:
         self.C = problem.output_constant_jacobian
         self.ny = self.C.shape[0]
         self.size = self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu + 1
+        self.extension = 3 if problem.error_derivative else 2
+        """Degree of the path's Taylor extension beyond its domain: the highest derivative
+        the residual and its curvature use."""
+        lo, hi = problem.path.domain
+        self._ends = problem.path.derivatives(np.array([lo, hi]), self.extension)
 
     def path_derivatives(self, theta, order):
-        """p and its derivatives, extended beyond the domain by the Taylor polynomial
-        of degree ``order`` at the end it leaves (soft bounds let iterates step over)."""
+        """p and its first ``order`` derivatives, extended beyond the domain by the Taylor
+        polynomial of degree `extension` at the end it leaves (soft bounds let iterates step
+        over): one polynomial whatever ``order``, so the merit's value, the residual the QP
+        linearises and the terminal sets agree there."""
         path = self.pb.path
         lo, hi = path.domain
-        tc = np.clip(theta, lo, hi)
-        P = path.derivatives(tc, order)
-        d = theta - tc
-        if np.any(d != 0):
-            ext = np.zeros_like(P)
+        P = path.derivatives(np.clip(theta, lo, hi), order)
+        outside = (theta < lo) | (theta > hi)
+        if np.any(outside):
+            th = theta[outside]
+            high = th > hi
+            d = th - np.where(high, hi, lo)
+            E = np.where(high[None, :, None], self._ends[:, 1:2], self._ends[:, 0:1])
+            P = P.copy()
             for k in range(order + 1):
-                for j in range(order + 1 - k):
-                    ext[k] += P[k + j] * (d ** j / math.factorial(j))[:, None]
-            P = ext
+                P[k, outside] = sum(E[k + j] * (d ** j / math.factorial(j))[:, None]
+                                    for j in range(self.extension + 1 - k))
         return P
 
     def errors(self, xa, ua=None, order=1, fx=None):
@@ -212,7 +221,7 @@ class PathErrorResidual:
 
     def value(self, xa, ua, params):
         """r alone (the line search's merit function)."""
-        e, e_dot, _ = self.errors(xa, ua, order=1)
+        e, e_dot, _ = self.errors(xa, ua, order=0)
         return self._stack(xa, ua, e, e_dot)
 
     def __call__(self, xa, ua, params):
@@ -268,7 +277,7 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     sets = []
     if isinstance(pb.terminal, ZeroTerminalConstraint):
         def zero_path(xa):
-            e, e_dot, P = residual.errors(xa[None, :], np.zeros((1, pb.plant.nu + 1)), order=1)
+            e, e_dot, P = residual.errors(xa[None, :], np.zeros((1, pb.plant.nu + 1)), order=0)
             G = np.zeros((residual.ny, nx + nz))
             G[:, :nx] = residual.C
             G[:, nx] = -P[1, 0]
@@ -283,7 +292,7 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
             return r[0, :m], rx[0, :m]
 
         def xi_value(xa):
-            e, e_dot, _ = residual.errors(xa[None, :], u_hold, order=1)
+            e, e_dot, _ = residual.errors(xa[None, :], u_hold, order=0)
             return np.concatenate([e[0]] + ([e_dot[0]] if e_dot is not None else []))
 
         sets.append(TerminalEllipsoid(xi, pb.terminal.P, pb.terminal.radius, xi_value))

@@ -223,19 +223,28 @@ class FunctionPath(Path):
 
 
 class SplinePath(Path):
-    """Quintic (C^4) interpolating spline through waypoints (m, n), m >= 6.
+    """Interpolating spline through waypoints (m, n), m >= 2: quintic (C^4) from six
+    waypoints on, of degree m - 1 below that (a line through two, a cubic through four).
 
     Parameterised by chord length ending at 0 (θ from -L to 0, the convention p(0) = path end
-    of Chapter 5), or by the given strictly increasing `theta` of length m.
+    of Chapter 5), or by the given strictly increasing `theta` of length m. Output MPFC with
+    e' in the cost uses the third derivative (the residual's curvature): give at least four
+    waypoints there.
     """
 
-    degree = 5
+    max_degree = 5
 
     def __init__(self, waypoints, theta=None, name: str = ""):
         w = np.asarray(waypoints, dtype=float)
-        k = self.degree
-        if w.ndim != 2 or w.shape[0] < k + 1 or w.shape[1] < 1 or not np.isfinite(w).all():
-            raise ValueError(f"waypoints must be finite, shape (m >= {k + 1}, n), got {w.shape}")
+        if w.ndim != 2 or w.shape[1] < 1:
+            raise ValueError(f"waypoints must be an (m, n) array (m points of dimension n), "
+                             f"got shape {w.shape}")
+        if w.shape[0] < 2:
+            raise ValueError(f"a spline path needs at least 2 waypoints, got {w.shape[0]}")
+        if not np.isfinite(w).all():
+            bad = np.flatnonzero(~np.isfinite(w).all(axis=1))
+            raise ValueError(f"waypoints must be finite; rows {bad.tolist()} are not")
+        k = self.degree = min(self.max_degree, w.shape[0] - 1)
         chords = np.linalg.norm(np.diff(w, axis=0), axis=1)
         rep = np.flatnonzero(chords <= 1e-12 * (1.0 + np.abs(w).max()))
         if rep.size:

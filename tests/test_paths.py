@@ -250,10 +250,25 @@ def test_spline_is_c4_across_knots():
         assert np.abs(left[k] - right[k]).max() <= 10 * eps * scale[min(k + 1, 5)] + 1e-9
 
 
+@pytest.mark.parametrize("m", [2, 3, 4, 5])
+def test_spline_through_few_waypoints_has_degree_m_minus_1(m):
+    x = np.linspace(0.0, 4.0, m)
+    w = np.c_[x, np.sin(0.5 * x)]
+    path = SplinePath(w)
+    assert path.degree == m - 1
+    np.testing.assert_allclose(path(path.theta), w, atol=1e-10)
+    # a polynomial of degree m - 1 through m points: its m-th derivative vanishes
+    th = np.linspace(*path.domain, 7)
+    np.testing.assert_allclose(path.derivatives(th, m)[m], 0.0, atol=1e-12)
+    assert np.abs(path.derivatives(th, m - 1)[m - 1]).max() > 0
+
+
 def test_spline_refuses_bad_input():
     w = _spiral(8)
-    with pytest.raises(ValueError, match="shape"):
-        SplinePath(w[:5])
+    with pytest.raises(ValueError, match="at least 2 waypoints, got 1"):
+        SplinePath(w[:1])
+    with pytest.raises(ValueError, match=r"finite; rows \[2\]"):
+        SplinePath(np.where(np.arange(16).reshape(8, 2) == 5, np.nan, w))
     with pytest.raises(ValueError, match="coincide"):
         SplinePath(np.insert(w, 3, w[3], axis=0))
     with pytest.raises(ValueError, match="increasing"):

@@ -20,7 +20,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from drake_mpfc.bounds import check_vector
+from drake_mpfc.bounds import check_scalar, check_vector
 from drake_mpfc.ocp.sqp import OCPSolution, SQPStatus
 
 from .status import SolverStatus
@@ -185,11 +185,14 @@ class SampledDataController(LeafSystem):
     def solve(self, x, z=None, t: float = 0.0, previous: Decision | None = None) -> Decision:
         """One sample's decision from the measured state x (and path state z).
 
-        Raises ValueError for malformed measurements; a numerical failure is
+        Raises ValueError for malformed measurements (wrong size, not finite, outside
+        what the controller is defined for) and a non-finite t; a numerical failure is
         returned as a fallback decision with ``status.fallback`` set.
         """
         x = check_vector(x, self.nx, "estimated_state")
         z = check_vector(z, self.nz, "path_state") if self.nz else np.zeros(0)
+        t = check_scalar(t, "t")
+        self._check_measurement(x, z)
         start = time.perf_counter()
         try:
             decision = self._solve(float(t), x, z, previous)
@@ -259,6 +262,9 @@ class SampledDataController(LeafSystem):
 
     def _fallback_input(self, t, x, z) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def _check_measurement(self, x, z) -> None:
+        """Raise ValueError where (x, z) is outside what the controller is defined for."""
 
     def _initial_memory(self, x, z) -> dict:
         """The memory a first decision starts with (e.g. a joint-angle branch)."""

@@ -98,6 +98,15 @@ class MPFC(SampledDataController):
                 offset[i] = 2 * np.pi * np.round((target[i] - x[i]) / (2 * np.pi))
         return offset
 
+    def _check_measurement(self, x, z):
+        """θ must lie in the path's domain, up to 1e-6 of its length (the OCP extends the
+        path beyond it only for iterates, not for measurements)."""
+        lo, hi = self.problem.path.domain
+        tol = 1e-6 * (hi - lo)
+        if not lo - tol <= z[0] <= hi + tol:
+            raise ValueError(f"path_state θ = {z[0]:.6g} lies outside the path's domain "
+                             f"[{lo:.6g}, {hi:.6g}]")
+
     def _initial_memory(self, x, z):
         return {"offset": self.branch_offset(x, z)}
 

@@ -214,14 +214,16 @@ def test_the_prediction_solves_the_ocp(run):
 
 @pytest.mark.parametrize("theta", [-30.5, 0.2])
 def test_reference_is_clipped_to_the_path_domain(problems, theta):
-    """A path state outside [θ0, θ1] (the car's Z is soft): path_parameter reports it as
-    it is, the reference is p at the nearest end of the domain."""
+    """A path state outside [θ0, θ1] is refused as a measurement: in a diagram the
+    controller falls back and says why; path_parameter reports θ as it is, the reference is
+    p at the nearest end of the domain."""
     pb = problems["car"]
     ctrl = MPFC(pb, 0.05, OPTIONS)
     x = pb.path(np.clip(theta, *pb.path.domain))
     simulator = initialised(ctrl, x, [theta])
     out = outputs(ctrl, simulator.get_context())
-    assert not out["solver_status"].fallback
+    assert out["solver_status"].fallback
+    assert "outside the path's domain" in out["solver_status"].message
     np.testing.assert_array_equal(out["path_parameter"], [theta])
     end = pb.path.domain[0] if theta < pb.path.domain[0] else pb.path.domain[1]
     np.testing.assert_array_equal(out["reference"], pb.path(end))
@@ -411,6 +413,21 @@ def test_nan_measurement_in_the_system_falls_back(problems):
     assert "estimated_state" in status.message and "terminal law" in status.message
     np.testing.assert_array_equal(out["control"], pb.u_offset)
     np.testing.assert_array_equal(out["virtual_input"], [np.clip(0.0, *pb.v_bounds)])
+
+
+def test_path_state_outside_the_domain_and_bad_time_are_refused(problems):
+    pb = problems["car"]
+    ctrl = MPFC(pb, 0.05, OPTIONS)
+    lo, hi = pb.path.domain
+    x = pb.path(lo)
+    with pytest.raises(ValueError, match=r"θ = 0.001 lies outside the path's domain"):
+        ctrl.solve(x, [hi + 1e-3])
+    with pytest.raises(ValueError, match="outside the path's domain"):
+        ctrl.solve(x, [lo - 1.0])
+    ctrl.solve(x, [lo - 1e-7])  # within 1e-6 of the domain's length: accepted
+    for t in (np.nan, np.inf):
+        with pytest.raises(ValueError, match="t must be finite"):
+            ctrl.solve(x, [lo], t=t)
 
 
 def test_period_longer_than_the_horizon_is_refused(problems):

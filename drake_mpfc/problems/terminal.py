@@ -17,23 +17,16 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from drake_mpfc.bounds import check_scalar, check_spd
 
 
+@dataclass(frozen=True)
 class ZeroTerminalConstraint:
     """e(t_k + T_p) = 0 (Corollaries 3.1 and 5.1; x(T_p) = x_s for a set point)."""
-
-    def __repr__(self) -> str:
-        return "ZeroTerminalConstraint()"
-
-    def __eq__(self, other) -> bool:
-        return isinstance(other, ZeroTerminalConstraint)
-
-    def __hash__(self) -> int:
-        return hash(ZeroTerminalConstraint)
 
 
 class EllipsoidTerminalRegion:

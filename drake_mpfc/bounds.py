@@ -55,6 +55,37 @@ class Box:
         return np.clip(w, self.lower, self.upper)
 
 
+def as_box(bounds, n: int, name: str, names: Iterable[str] | None = None) -> Box:
+    """``bounds`` (a `Box`, a ``(lower, upper)`` pair of n entries or scalars, or None for
+    unbounded) as a Box of n entries; a ValueError naming the entry where a bound is NaN,
+    inverted, or infinite in the wrong direction (lower = +inf or upper = -inf)."""
+    if bounds is None:
+        return Box.unbounded(n)
+    if isinstance(bounds, Box):
+        lower, upper = bounds.lower, bounds.upper
+    else:
+        try:
+            lower, upper = bounds
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must be a Box or a (lower, upper) pair, "
+                            f"got {bounds!r}") from None
+    pair = []
+    for side, w in (("lower", lower), ("upper", upper)):
+        w = np.asarray(w, dtype=float)
+        w = np.full(n, float(w)) if w.ndim == 0 else w.reshape(-1)
+        if w.size != n:
+            raise ValueError(f"{name}: {side} must have {n} entries, got {w.size}")
+        pair.append(w)
+    lower, upper = pair
+    label = [str(i) for i in range(n)] if names is None else list(names)
+    bad = np.isnan(lower) | np.isnan(upper) | (lower > upper) | (lower == np.inf) \
+        | (upper == -np.inf)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name}[{label[i]}] = [{lower[i]}, {upper[i]}] admits no value")
+    return Box(lower, upper)
+
+
 def check_last_axis(w, n: int, name: str, scalar: bool = False) -> np.ndarray:
     """w as a float array of shape (..., n), or a ValueError naming it; with ``scalar``
     a scalar counts as shape (1,)."""

@@ -30,22 +30,15 @@ __all__ = [
     "expressions",
     "variable_ids",
     "check_depends_only",
+    "system_expressions",
     "is_zero",
     "determinant",
     "jacobian",
 ]
 
 
-def _sum(*a):
-    return functools.reduce(np.add, a)
-
-
-def _prod(*a):
-    return functools.reduce(np.multiply, a)
-
-
 _OPS = {
-    ExpressionKind.Add: _sum, ExpressionKind.Mul: _prod, ExpressionKind.Div: np.divide,
+    ExpressionKind.Div: np.divide,
     ExpressionKind.Pow: np.power, ExpressionKind.Atan2: np.arctan2,
     ExpressionKind.Min: np.minimum, ExpressionKind.Max: np.maximum,
     ExpressionKind.Sin: np.sin, ExpressionKind.Cos: np.cos, ExpressionKind.Tan: np.tan,
@@ -62,7 +55,9 @@ class NumpyFunction:
 
     ``fn(values)`` takes values of shape (..., n) in the order of ``variables`` and returns
     shape (..., *exprs.shape). The expression trees are flattened once into a list of numpy
-    operations; equal operations on equal operands are computed once. (pydrake hashes
+    operations (n-ary sums and products as binary chains, squares as products), generated
+    as the source of one Python function and compiled; equal operations on equal operands
+    are computed once. (pydrake hashes
     expressions by identity, so a shared subtree is walked once per occurrence: compile time
     grows with the size of the tree.)
     """
@@ -79,6 +74,7 @@ class NumpyFunction:
         self._nslots = self.n
         self._outputs = [self._compile(expression(e)) for e in exprs.reshape(-1)]
         del self._memo
+        self._program_fn = self._generate()
 
     def _new_slot(self) -> int:
         self._nslots += 1
@@ -100,36 +96,110 @@ class NumpyFunction:
                 raise ValueError(f"expression {e} depends on {args[0]}, not among the variables "
                                  f"{[v.get_name() for v in self.variables]}")
             return self._slot_of_var[vid]
+        if kind in (ExpressionKind.Add, ExpressionKind.Mul):
+            return self._chain(kind, args)
         if kind not in _OPS:
             raise ValueError(f"cannot evaluate {kind} in numpy (expression {e})")
         slots = tuple(self._compile(a) if isinstance(a, Expression) else self._constant(float(a))
                       for a in args)
-        key = (kind, slots)
+        if kind == ExpressionKind.Pow and args[1].get_kind() == ExpressionKind.Constant:
+            exponent = float(args[1].Evaluate())
+            if exponent == 2.0:  # x², x⁻¹ and √x without the general power
+                return self._emit(np.multiply, (slots[0], slots[0]))
+            if exponent == -1.0:
+                return self._emit(np.divide, (self._constant(1.0), slots[0]))
+            if exponent == 0.5:
+                return self._emit(np.sqrt, (slots[0],))
+        return self._emit(_OPS[kind], slots)
+
+    def _chain(self, kind, args) -> int:
+        """An n-ary sum or product as a chain of binary operations, without the identity
+        (0 in a sum, 1 in a product); a term -t of a sum is subtracted, -1 * t negated."""
+        add = kind == ExpressionKind.Add
+        identity = 0.0 if add else 1.0
+        signed = []  # (sign, slot)
+        for a in args:
+            a = expression(a)
+            if a.get_kind() == ExpressionKind.Constant and float(a.Evaluate()) == identity:
+                continue
+            sign = 1.0
+            if a.get_kind() == ExpressionKind.Mul:
+                _, factors = a.Unapply()
+                first = expression(factors[0])
+                if (first.get_kind() == ExpressionKind.Constant
+                        and float(first.Evaluate()) == -1.0 and (add or len(factors) == 2)):
+                    sign = -1.0
+                    a = _product(factors[1:])
+            if not add and a.get_kind() == ExpressionKind.Constant \
+                    and float(a.Evaluate()) == -1.0:
+                signed.append((-1.0, None))
+                continue
+            signed.append((sign, self._compile(a)))
+        if not add:  # a product: collect the signs of the -1 factors
+            negate = sum(1 for sgn, _ in signed if sgn < 0) % 2 == 1
+            slots = [slot for _, slot in signed if slot is not None]
+            out = slots[0] if slots else self._constant(1.0)
+            for slot in slots[1:]:
+                out = self._emit(np.multiply, (out, slot))
+            return self._emit(np.negative, (out,)) if negate else out
+        if not signed:
+            return self._constant(0.0)
+        positive = [slot for sgn, slot in signed if sgn > 0]
+        negative = [slot for sgn, slot in signed if sgn < 0]
+        out = positive[0] if positive else self._emit(np.negative, (negative.pop(0),))
+        for slot in positive[1:]:
+            out = self._emit(np.add, (out, slot))
+        for slot in negative:
+            out = self._emit(np.subtract, (out, slot))
+        return out
+
+    def _emit(self, op, slots: tuple[int, ...]) -> int:
+        """The slot of op(*slots), appended to the program once."""
+        key = (op, slots)
         if key not in self._memo:
             self._memo[key] = self._new_slot()
-            op = _OPS[kind]
-            if len(slots) == 2 and op in (_sum, _prod):  # the common binary case, no reduce
-                op = np.add if op is _sum else np.multiply
             self._program.append((self._memo[key], op, slots))
         return self._memo[key]
+
+    def _generate(self):
+        """The program as the source of one Python function of the values and the output
+        array, compiled once: locals instead of a list of slots, constants inlined."""
+        value_of = {i: repr(c) for c, i in self._constants.items()}
+        names = {}
+
+        def ref(i):
+            return value_of.get(i, f"s{i}")
+
+        lines = ["def program(w, out):"]
+        lines += [f"    s{i} = w[..., {i}]" for i in range(self.n)]
+        for out, op, args in self._program:
+            names[op.__name__] = op
+            lines.append(f"    s{out} = {op.__name__}({', '.join(map(ref, args))})")
+        constant = [j for j, i in enumerate(self._outputs) if i in value_of]
+        if constant:
+            values = [float(value_of[self._outputs[j]]) for j in constant]
+            names["_constant_columns"], names["_constant_values"] = constant, values
+            lines.append("    out[..., _constant_columns] = _constant_values")
+        lines += [f"    out[..., {j}] = s{i}" for j, i in enumerate(self._outputs)
+                  if i not in value_of]
+        namespace = dict(names)
+        exec(compile("\n".join(lines) + "\n", f"<NumpyFunction {self.shape}>", "exec"),
+             namespace)
+        return namespace["program"]
 
     def __call__(self, values) -> np.ndarray:
         w = np.asarray(values, dtype=float)
         if w.ndim == 0 or w.shape[-1] != self.n:
             raise ValueError(f"values must have shape (..., {self.n}) for the variables "
                              f"{[v.get_name() for v in self.variables]}, got {w.shape}")
-        slots = [None] * self._nslots
-        for i in range(self.n):
-            slots[i] = w[..., i]
-        for c, i in self._constants.items():
-            slots[i] = c
-        for out, op, args in self._program:
-            slots[out] = op(*(slots[a] for a in args))
         lead = w.shape[:-1]
         out = np.empty(lead + (len(self._outputs),))
-        for j, i in enumerate(self._outputs):
-            out[..., j] = slots[i]
+        self._program_fn(w, out)
         return out.reshape(lead + self.shape)
+
+
+def _product(factors) -> Expression:
+    return functools.reduce(lambda a, b: a * b, map(expression, factors), Expression(1.0))
 
 
 # ----------------------------------------------------------------- variables and expressions
@@ -189,6 +259,29 @@ def check_depends_only(es, allowed, what: str):
         extra = [v.get_name() for v in expression(e).GetVariables() if v.get_id() not in ids]
         if extra:
             raise ValueError(f"{what}[{i}] = {e} depends on {extra}, which it must not")
+
+
+def system_expressions(x, u, f, h=None):
+    """(x, u, f, h) of a system x' = f(x, u), y = h(x) as checked object arrays.
+
+    x and u: distinct variables, none shared; f: nx expressions in x and u; h: expressions
+    in x only (default: y = x). A ValueError names the entry that breaks a rule."""
+    x, u = variables(x, "x"), variables(u, "u")
+    if x.size < 1 or u.size < 1:
+        raise ValueError(f"need at least one state and one input, got {x.size} and {u.size}")
+    shared = {v.get_id() for v in x} & {v.get_id() for v in u}
+    if shared:
+        raise ValueError("x and u share variables: "
+                         f"{[v.get_name() for v in x if v.get_id() in shared]}")
+    f = expressions(f, "f")
+    if f.size != x.size:
+        raise ValueError(f"f has {f.size} entries for {x.size} states")
+    h = np.array([expression(v) for v in x], dtype=object) if h is None else expressions(h, "h")
+    if h.size < 1:
+        raise ValueError("h must have at least one entry")
+    check_depends_only(f, list(x) + list(u), "f")
+    check_depends_only(h, x, "h")
+    return x, u, f, h
 
 
 # ----------------------------------------------------------------- algebra

@@ -23,7 +23,7 @@ from drake_mpfc.symbolic import (
     ignore_fp_errors,
     is_zero,
     named_variables,
-    variables,
+    system_expressions,
 )
 
 __all__ = [
@@ -43,19 +43,8 @@ class SymbolicSystem:
     """
 
     def __init__(self, f, h, x, u, name: str = ""):
-        self.x = variables(x, "x")
-        self.u = variables(u, "u")
-        if {v.get_id() for v in self.x} & {v.get_id() for v in self.u}:
-            raise ValueError("x and u share variables")
-        self.f = expressions(f, "f")
-        self.h = expressions(h, "h")
+        self.x, self.u, self.f, self.h = system_expressions(x, u, f, h)
         self.nx, self.nu, self.ny = len(self.x), len(self.u), len(self.h)
-        if self.nx < 1 or self.nu < 1 or self.ny < 1:
-            raise ValueError(f"need nx, nu, ny >= 1, got {self.nx}, {self.nu}, {self.ny}")
-        if len(self.f) != self.nx:
-            raise ValueError(f"f has {len(self.f)} entries for {self.nx} states")
-        check_depends_only(self.f, list(self.x) + list(self.u), "f")
-        check_depends_only(self.h, self.x, "h")
         self.name = name
         self.state_names = tuple(v.get_name() for v in self.x)
         self.input_names = tuple(v.get_name() for v in self.u)

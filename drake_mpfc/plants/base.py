@@ -35,6 +35,20 @@ def selection_output_jacobian(x, indices: tuple[int, ...], nx: int) -> np.ndarra
     return np.broadcast_to(C, x.shape[:-1] + C.shape).copy()
 
 
+def central_differences(jacobian, w, rel: float = 1e-5) -> np.ndarray:
+    """∂J/∂w_k of a Jacobian function J(w) (..., r, n) by central differences, step
+    rel * (1 + |w_k|): shape (..., r, n, n), [..., i, j, k] = ∂J_ij/∂w_k. All 2 n
+    perturbed points in one vectorised call."""
+    n = w.shape[-1]
+    step = rel * (1.0 + np.abs(w))                                   # (..., n)
+    E = np.eye(n)
+    wp = w[..., None, :] + np.concatenate([E, -E])[..., :, :] * np.concatenate(
+        [step, step], axis=-1)[..., :, None]                         # (..., 2n, n)
+    J = jacobian(wp)                                                 # (..., 2n, r, n)
+    d = (J[..., :n, :, :] - J[..., n:, :, :]) / (2.0 * step[..., :, None, None])
+    return np.moveaxis(d, -3, -1)
+
+
 class PlantModel:
     """Base class of plant models x' = f(x, u), y = h(x).
 
@@ -71,12 +85,63 @@ class PlantModel:
         """x, u over their common leading shape, last axes checked against nx, nu."""
         return broadcast_pair(x, u, self.nx, self.nu)
 
+    def linearize(self, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f, ∂f/∂x, ∂f/∂u) at (x, u); models that share work between them override it."""
+        A, B = self.jacobians(x, u)
+        return self.f(x, u), A, B
+
     def h(self, x) -> np.ndarray:
         return np.asarray(x, dtype=float)
 
     def output_jacobian(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         return np.broadcast_to(np.eye(self.nx), x.shape[:-1] + (self.nx, self.nx)).copy()
+
+    # ---------------------------------------------------------------- output derivatives
+    # The output MPFC (5.19) with e' = y' - p'(θ) θ' needs y' = (∂h/∂x) f and its
+    # derivatives. Here they come from the exact f, A, B and ∂h/∂x, the second-order terms
+    # from central differences of exact Jacobians; `SymbolicPlantModel` generates them all.
+
+    def constant_output_jacobian(self) -> np.ndarray | None:
+        """C where y = C x (tested at random states), else None."""
+        xs = np.random.default_rng(0).normal(size=(3, self.nx))
+        C = self.output_jacobian(xs)
+        return C[0] if np.allclose(C, C[0]) else None
+
+    def output_rate(self, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """y' = (∂h/∂x) f(x, u) and (∂y'/∂x, ∂y'/∂u), shapes (..., ny), (..., ny, nx),
+        (..., ny, nu)."""
+        x, u = self.broadcast(x, u)
+        f, A, B = self.linearize(x, u)
+        C = self.output_jacobian(x)
+        y_dot = np.einsum("...ij,...j->...i", C, f)
+        y_x = C @ A + np.einsum("...ijk,...j->...ik", self.output_hessians(x), f)
+        return y_dot, y_x, C @ B
+
+    def output_hessians(self, x) -> np.ndarray:
+        """∂²h_i/∂x_j∂x_k, shape (..., ny, nx, nx)."""
+        x = np.asarray(x, dtype=float)
+        return central_differences(self.output_jacobian, x)
+
+    def output_curvature(self, x, lam) -> np.ndarray:
+        """sum_i lam_i ∂²h_i/∂x², shape (..., nx, nx), for weights lam (..., ny)."""
+        return np.einsum("...i,...ijk->...jk", lam, self.output_hessians(x))
+
+    def output_rate_curvature(self, x, u, mu) -> np.ndarray:
+        """sum_i mu_i ∂²y'_i/∂w² over w = (x, u), shape (..., nx+nu, nx+nu)."""
+        x, u = self.broadcast(x, u)
+        w = np.concatenate([x, u], axis=-1)
+
+        def jac(wp):
+            _, yx, yu = self.output_rate(wp[..., :self.nx], wp[..., self.nx:])
+            return np.concatenate([yx, yu], axis=-1)
+
+        H = np.einsum("...i,...ijk->...jk", mu, central_differences(jac, w))
+        return 0.5 * (H + np.swapaxes(H, -1, -2))
+
+    def system(self, x0=None) -> PlantSystem:
+        """The model as a continuous-time Drake system (`PlantSystem`), initial state x0."""
+        return PlantSystem(self, x0)
 
     def check_state(self, x, name: str = "x") -> np.ndarray:
         """Return x as a finite float vector of size nx, or raise a clear ValueError."""

@@ -91,7 +91,8 @@ class MPFC(SampledDataController):
         """2π multiples moving the periodic states to the branch nearest p(θ)."""
         pb = self.problem
         offset = np.zeros(pb.nx)
-        if pb.periodic_states:
+        if pb.periodic_states and pb.output_constant_jacobian is not None:
+            # (a nonlinear output is 2π-periodic in these states: any branch serves)
             y_ref = pb.path(self._clip(z[0]))
             target = np.linalg.lstsq(pb.output_constant_jacobian, y_ref, rcond=None)[0]
             for i in pb.periodic_states:

@@ -10,6 +10,7 @@ from .two_link_arm import (
     TwoLinkArmHandles,
     TwoLinkArmModel,
     TwoLinkArmParams,
+    TwoLinkArmToolModel,
 )
 from .van_de_vusse import VanDeVusse, VanDeVusseModel, VanDeVusseParameters
 
@@ -17,6 +18,7 @@ __all__ = [
     "AddTwoLinkArm", "Car", "CarModel", "CarParameters", "ConfigureParser", "Cstr",
     "CstrModel", "CstrParameters", "PlantModel", "PlantSystem", "Ship", "ShipModel",
     "ShipParameters", "TwoLinkArmHandles", "TwoLinkArmModel", "TwoLinkArmParams",
-    "VanDeVusse", "VanDeVusseModel", "VanDeVusseParameters", "selection_output",
+    "TwoLinkArmToolModel", "VanDeVusse", "VanDeVusseModel", "VanDeVusseParameters",
+    "selection_output",
     "selection_output_jacobian",
 ]

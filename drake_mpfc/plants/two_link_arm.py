@@ -239,6 +239,26 @@ class TwoLinkArmModel(PlantModel):
                          p.a1 * np.sin(q[..., 0]) + p.a2 * np.sin(q12)], axis=-1)
 
 
+class TwoLinkArmToolModel(TwoLinkArmModel):
+    """The robot (5.21) with the Cartesian output y = y_ca (5.21g): the tool position in the
+    arm's plane, for tool paths in Cartesian space. Dynamics and bounds as `TwoLinkArmModel`."""
+
+    def h(self, x) -> np.ndarray:
+        """y = y_ca(q) (5.21g), shape (..., 2)."""
+        return self.tool_position(check_last_axis(x, self.nx, "x")[..., :2])
+
+    def output_jacobian(self, x) -> np.ndarray:
+        """∂y_ca/∂x = [J(q) 0], J the arm's Jacobian, shape (..., 2, 4)."""
+        x = check_last_axis(x, self.nx, "x")
+        p = self.params
+        q12 = x[..., 0] + x[..., 1]
+        s1, c1, s12, c12 = np.sin(x[..., 0]), np.cos(x[..., 0]), np.sin(q12), np.cos(q12)
+        C = np.zeros(x.shape[:-1] + (2, 4))
+        C[..., 0, 0], C[..., 0, 1] = -p.a1 * s1 - p.a2 * s12, -p.a2 * s12
+        C[..., 1, 0], C[..., 1, 1] = p.a1 * c1 + p.a2 * c12, p.a2 * c12
+        return C
+
+
 def wrap_to_branch(q, q_ref) -> np.ndarray:
     """The angles q + 2 pi k (k integer, per entry) nearest to q_ref.
 

@@ -40,7 +40,8 @@ class MPFCProblem(Discretisation):
     """Description of an MPFC problem (the thesis's data, no solver state).
 
     Attributes:
-        plant: the plant model (f, Jacobians, h, bounds).
+        plant: the plant model (f, Jacobians, h, bounds); any smooth output y = h(x),
+            e.g. a tool position (a `SymbolicPlantModel` generates its derivatives).
         path: the path p on [θ0, θ1] (in the output space, or the state space).
         timing: the timing law; θ = z1.
         Q: weights on (e, [e'], θ): size ny+1 (state-space / no e') or 2 ny+1.
@@ -51,8 +52,11 @@ class MPFCProblem(Discretisation):
             the solver's scaling of (x, z) and (u, v), the soft bounds' penalty.
         error_derivative: put e' = dh/dx f - p'(θ) θ' in the cost (output MPFC, Remark 5.2).
         v_bounds, z_bounds: V and Z (Z defaults to θ in the path's domain, θ' >= 0 for chains).
-        terminal: None, `ZeroTerminalConstraint()` (e(T_p) = 0, Corollary 5.1) or an
-            `EllipsoidTerminalRegion` (5.25), e.g. the region of Appendix F.
+        terminal: None, `ZeroTerminalConstraint()` (e(T_p) = 0, and e'(T_p) = 0 with e'
+            in the cost: the zero-path-error manifold, Corollary 5.1) or, for a linear
+            output y = C x only, an `EllipsoidTerminalRegion` (5.25), e.g. the region of
+            Appendix F. e' at T_p is evaluated with the input held at ũ: with e', the zero
+            terminal constraint needs y' independent of u (relative degree >= 2).
         end_penalty: an `EndPenalty` E(θ) (5.12), e.g. `PowerEndPenalty(η, k)`, or None.
         periodic_states: indices of plant states that are angles (q ≡ q + 2π).
         input_weight_semidefinite: accept an R that is only positive semidefinite on u
@@ -119,17 +123,20 @@ class MPFCProblem(Discretisation):
             self.z_bounds = self.timing.state_bounds(*self.path.domain)
         if self.z_bounds.size != self.timing.nz:
             raise ValueError(f"z_bounds must have {self.timing.nz} entries")
-        # e' = C f(x, u) - p'(θ) θ' needs y = C x (true for the robot and the ship).
-        xs = np.random.default_rng(0).normal(size=(3, pl.nx))
-        C = pl.output_jacobian(xs)
-        if not np.allclose(C, C[0]):
-            raise ValueError("MPFC needs a linear output map y = C x")
-        self.output_constant_jacobian = C[0]
+        self.output_constant_jacobian = pl.constant_output_jacobian()
+        if self.output_constant_jacobian is None:
+            self._check_nonlinear_output_options()
         if isinstance(self.timing, FirstOrderTimingLaw):
             self._check_state_space_assumptions()
         for i in self.periodic_states:
             if not 0 <= i < pl.nx:
                 raise ValueError(f"periodic state index {i} out of range")
+            if self.output_constant_jacobian is None:  # h(x + 2π e_i) = h(x) is needed
+                x = np.random.default_rng(1).normal(size=(4, pl.nx))
+                if not np.allclose(pl.h(x + 2 * np.pi * np.eye(pl.nx)[i]), pl.h(x),
+                                   atol=1e-9):
+                    raise ValueError(f"periodic state {i} ({pl.state_names[i]}): the output "
+                                     "must be 2π-periodic in it")
         if not (isinstance(self.terminal, (ZeroTerminalConstraint, EllipsoidTerminalRegion))
                 or self.terminal is None):
             raise TypeError("terminal must be None, a ZeroTerminalConstraint or an "
@@ -140,13 +147,36 @@ class MPFCProblem(Discretisation):
         if self.terminal_law is None and isinstance(self.terminal, EllipsoidTerminalRegion):
             self.terminal_law = self.terminal.terminal_law
 
+    def _check_nonlinear_output_options(self):
+        """The terminal options of a nonlinear output y = h(x): none, or the zero-path-error
+        manifold e = 0 (and e' = 0 with e' in the cost, which needs y' independent of u:
+        relative degree >= 2). The ellipsoid (5.25) is designed for a linear output."""
+        if isinstance(self.terminal, EllipsoidTerminalRegion):
+            raise ValueError("the ellipsoidal terminal region (5.25) needs a linear output "
+                             "y = C x; with a nonlinear output use terminal=None or "
+                             "ZeroTerminalConstraint()")
+        if isinstance(self.terminal, ZeroTerminalConstraint) and self.error_derivative:
+            pl = self.plant
+            lo, hi = pl.state_bounds.lower, pl.state_bounds.upper
+            rng = np.random.default_rng(0)
+            x = np.clip(rng.normal(size=(4, pl.nx)), lo, hi)
+            u = np.clip(rng.normal(size=(4, pl.nu)), pl.input_bounds.lower,
+                        pl.input_bounds.upper)
+            y_u = pl.output_rate(x, u)[2]
+            if np.abs(y_u).max() > 1e-9 * (1.0 + np.abs(pl.output_rate(x, u)[1]).max()):
+                raise ValueError("e'(T_p) = 0 in the terminal constraint needs y' independent "
+                                 "of u (relative degree >= 2), but ∂y'/∂u != 0; use "
+                                 "terminal=None or drop e' from the cost")
+
     def _check_state_space_assumptions(self, samples: int = 2001):
         """Assumptions 5.1-5.3 of the state-space MPFC (5.6), checked on a grid."""
         theta0, theta1 = self.path.domain
         self.timing.check_forward_motion(theta0, self.v_bounds[0], theta1)  # Assumption 5.2
         if np.linalg.eigvalsh(self.Q).min() <= 0:
             raise ValueError("Assumption 5.3: Q^ must be positive definite on (x - p(θ), θ)")
-        if np.allclose(self.output_constant_jacobian, np.eye(self.plant.nx)):
+        C = self.output_constant_jacobian
+        if C is not None and C.shape == (self.plant.nx, self.plant.nx) and np.allclose(
+                C, np.eye(self.plant.nx)):
             th = np.linspace(theta0, theta1, samples)
             out = self.plant.state_bounds.violation(self.path(th))
             if np.any(out > 0):
@@ -164,18 +194,28 @@ class MPFCProblem(Discretisation):
 
 
 class PathErrorResidual:
-    """The residual r = (e, [e'], θ, u - ũ, v) of (5.11)/Remark 5.2 with its θ-curvature."""
+    """The residual r = (e, [e'], θ, u - ũ, v) of (5.11)/Remark 5.2 with its curvature.
+
+    e = h(x) - p(θ) and e' = y' - p'(θ) θ' with y' = (∂h/∂x) f(x, u) (5.19). A linear
+    output y = C x takes the fast path (e' = C f, its Jacobians C A, C B); any other
+    smooth output uses the plant's `output_jacobian` and `output_rate`, and its curvature
+    the second-order terms Σ λ_i ∂²h_i/∂x² and Σ μ_i ∂²y'_i/∂(x, u)² (generated for a
+    `SymbolicPlantModel`). For a linear output the curvature of C f is left to the
+    Gauss–Newton part: only the path's bending along θ is added.
+    """
 
     def __init__(self, problem: MPFCProblem):
         self.pb = problem
         self.C = problem.output_constant_jacobian
-        self.ny = self.C.shape[0]
+        """C of a linear output y = C x, None for a nonlinear one."""
+        self.ny = problem.plant.ny
         self.size = self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu + 1
         self.extension = 3 if problem.error_derivative else 2
         """Degree of the path's Taylor extension beyond its domain: the highest derivative
         the residual and its curvature use."""
         lo, hi = problem.path.domain
         self._ends = problem.path.derivatives(np.array([lo, hi]), self.extension)
+        self._u_hold = np.r_[problem.u_offset, 0.0][None, :]
 
     def path_derivatives(self, theta, order):
         """p and its first ``order`` derivatives, extended beyond the domain by the Taylor
@@ -197,21 +237,37 @@ class PathErrorResidual:
                                     for j in range(self.extension + 1 - k))
         return P
 
-    def errors(self, xa, ua=None, order=1, fx=None):
+    def output_terms(self, x, u, jacobians: bool):
+        """(y, ∂y/∂x, y', ∂y'/∂x, ∂y'/∂u); y' and its Jacobians None without e' in the
+        cost, the Jacobians None without ``jacobians``."""
+        pl, C = self.pb.plant, self.C
+        y = x @ C.T if C is not None else pl.h(x)
+        Cx = None if not jacobians else (C if C is not None else pl.output_jacobian(x))
+        if not self.pb.error_derivative:
+            return y, Cx, None, None, None
+        if not jacobians:
+            y_dot = pl.f(x, u) @ C.T if C is not None else pl.output_rate(x, u)[0]
+            return y, None, y_dot, None, None
+        if C is None:
+            return (y, Cx) + tuple(pl.output_rate(x, u))
+        f, A, B = linearize(pl, x, u)  # f, A, B in one evaluation (one B(q)^-1)
+        return y, Cx, f @ C.T, C @ A, C @ B
+
+    def errors(self, xa, ua=None, order=1, terms=None):
         """e, (e'), and the path derivatives up to ``order`` + 1 (+ 2 with e').
 
-        ``fx``: f(x, u) where the caller has it already (e' = C f - p'(θ) θ').
+        ``terms``: `output_terms` where the caller has them already.
         """
         pb, nx = self.pb, self.pb.nx
         x, z = xa[:, :nx], xa[:, nx:]
         P = self.path_derivatives(z[:, 0], order + (2 if pb.error_derivative else 1))
-        e = x @ self.C.T - P[0]
+        if terms is None:
+            u = None if ua is None else ua[:, :pb.plant.nu]
+            terms = self.output_terms(x, u, False)
+        e = terms[0] - P[0]
         if not pb.error_derivative:
             return e, None, P
-        if fx is None:
-            fx = pb.plant.f(x, ua[:, : pb.plant.nu])
-        e_dot = fx @ self.C.T - P[1] * z[:, 1:2]
-        return e, e_dot, P
+        return e, terms[2] - P[1] * z[:, 1:2], P
 
     def _stack(self, xa, ua, e, e_dot):
         nx, nu = self.pb.nx, self.pb.plant.nu
@@ -228,41 +284,61 @@ class PathErrorResidual:
         pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
         nu = pb.plant.nu
         n = xa.shape[0]
-        fx = A = B = None
-        if pb.error_derivative:  # f, A, B in one evaluation (one B(q)^-1)
-            fx, A, B = linearize(pb.plant, xa[:, :nx], ua[:, :nu])
+        terms = self.output_terms(xa[:, :nx], ua[:, :nu], True)
         # One order more than needed here: `curvature` then finds p''' in the path's memo.
-        e, e_dot, P = self.errors(xa, ua, order=1, fx=fx)
+        e, e_dot, P = self.errors(xa, ua, order=1, terms=terms)
         r = self._stack(xa, ua, e, e_dot)
         rx = np.zeros((n, self.size, nx + nz))
         ru = np.zeros((n, self.size, nu + 1))
-        rx[:, :ny, :nx] = self.C
+        rx[:, :ny, :nx] = terms[1]
         rx[:, :ny, nx] = -P[1]
         row = ny
         if e_dot is not None:
-            rx[:, ny:2 * ny, :nx] = self.C @ A
+            rx[:, ny:2 * ny, :nx] = terms[3]
             rx[:, ny:2 * ny, nx] = -P[2] * xa[:, nx + 1:nx + 2]
             rx[:, ny:2 * ny, nx + 1] = -P[1]
-            ru[:, ny:2 * ny, :nu] = self.C @ B
+            ru[:, ny:2 * ny, :nu] = terms[4]
             row = 2 * ny
         rx[:, row, nx] = 1.0
         ru[:, row + 1:, :] = np.eye(nu + 1)
         return r, rx, ru
 
     def curvature(self, xa, ua, params, lam):
-        """sum_i lam_i Hess(r_i) in (θ, θ'): -p'' for e, -p''' θ' and -p'' for e'."""
+        """sum_i lam_i Hess(r_i): in (θ, θ') -p'' for e, -p''' θ' and -p'' for e'; for a
+        nonlinear output also the output's own second-order terms."""
         pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
-        n = xa.shape[0]
+        n, nu = xa.shape[0], pb.plant.nu
         P = self.path_derivatives(xa[:, nx], 3 if pb.error_derivative else 2)
         Hxx = np.zeros((n, nx + nz, nx + nz))
+        Hxu = np.zeros((n, nx + nz, nu + 1))
+        Huu = np.zeros((n, nu + 1, nu + 1))
         Hxx[:, nx, nx] = -np.sum(lam[:, :ny] * P[2], axis=1)
         if pb.error_derivative:
             le = lam[:, ny:2 * ny]
             Hxx[:, nx, nx] -= np.sum(le * P[3], axis=1) * xa[:, nx + 1]
             cross = -np.sum(le * P[2], axis=1)
             Hxx[:, nx, nx + 1] = Hxx[:, nx + 1, nx] = cross
-        nu = pb.plant.nu + 1
-        return Hxx, np.zeros((n, nx + nz, nu)), np.zeros((n, nu, nu))
+        if self.C is None:
+            x = xa[:, :nx]
+            Hxx[:, :nx, :nx] = pb.plant.output_curvature(x, lam[:, :ny])
+            if pb.error_derivative:
+                Hw = pb.plant.output_rate_curvature(x, ua[:, :nu], lam[:, ny:2 * ny])
+                Hxx[:, :nx, :nx] += Hw[:, :nx, :nx]
+                Hxu[:, :nx, :nu] = Hw[:, :nx, nx:]
+                Huu[:, :nu, :nu] = Hw[:, nx:, nx:]
+        return Hxx, Hxu, Huu
+
+    def terminal_error(self, xa):
+        """(ξ, ∂ξ/∂(x, z)) at the end of the horizon: ξ = e, or (e, e') with e' in the cost,
+        with the input held at ũ (v = 0)."""
+        m = self.ny * (2 if self.pb.error_derivative else 1)
+        r, rx, _ = self(xa[None, :], self._u_hold, None)
+        return r[0, :m], rx[0, :m]
+
+    def terminal_error_value(self, xa):
+        """ξ alone (the merit function)."""
+        e, e_dot, _ = self.errors(xa[None, :], self._u_hold, order=0)
+        return np.concatenate([e[0]] + ([e_dot[0]] if e_dot is not None else []))
 
 
 def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
@@ -275,27 +351,12 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
                         value=residual.value)
     nx, nz = pb.nx, pb.nz
     sets = []
+    m = residual.ny * (2 if pb.error_derivative else 1)
     if isinstance(pb.terminal, ZeroTerminalConstraint):
-        def zero_path(xa):
-            e, e_dot, P = residual.errors(xa[None, :], np.zeros((1, pb.plant.nu + 1)), order=0)
-            G = np.zeros((residual.ny, nx + nz))
-            G[:, :nx] = residual.C
-            G[:, nx] = -P[1, 0]
-            return e[0], G
-        sets.append(TerminalEquality(zero_path, residual.ny))
+        sets.append(TerminalEquality(residual.terminal_error, m))
     elif isinstance(pb.terminal, EllipsoidTerminalRegion):
-        m = 2 * residual.ny if pb.error_derivative else residual.ny
-        u_hold = np.r_[pb.u_offset, 0.0][None, :]
-
-        def xi(xa):
-            r, rx, _ = residual(xa[None, :], u_hold, None)
-            return r[0, :m], rx[0, :m]
-
-        def xi_value(xa):
-            e, e_dot, _ = residual.errors(xa[None, :], u_hold, order=0)
-            return np.concatenate([e[0]] + ([e_dot[0]] if e_dot is not None else []))
-
-        sets.append(TerminalEllipsoid(xi, pb.terminal.P, pb.terminal.radius, xi_value))
+        sets.append(TerminalEllipsoid(residual.terminal_error, pb.terminal.P,
+                                      pb.terminal.radius, residual.terminal_error_value))
         if pb.terminal.A_z is not None:
             A = np.zeros((len(pb.terminal.b_z), nx + nz))
             A[:, nx:] = pb.terminal.A_z

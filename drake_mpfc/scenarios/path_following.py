@@ -119,9 +119,8 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict,
     The path error is measured on the branch of the angles the controller chose.
     """
     pb = controller.problem
-    C = pb.output_constant_jacobian
     th = logs["z"][:, 0]
-    y = (logs["x"] + logs["branch_offset"]) @ C.T
+    y = pb.plant.h(logs["x"] + logs["branch_offset"])
     e = np.linalg.norm(y - pb.path(np.clip(th, *pb.path.domain)), axis=1)
     theta_dot = pb.timing.f(logs["z"], logs["v"])[:, 0]
     reached = np.flatnonzero(th >= pb.path.domain[1] - end_tolerance)

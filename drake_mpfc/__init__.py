@@ -2,7 +2,8 @@
 
 ``import drake_mpfc as dm`` gives the names a diagram script needs, e.g. ``dm.MPFC``,
 ``dm.MPFCProblem``, ``dm.SplinePath``, ``dm.FirstOrderTimingLaw``, ``dm.TimingLawSystem``,
-``dm.Box``; each subpackage re-exports its public names (`drake_mpfc.paths`,
+``dm.Box``, ``dm.SymbolicPlantModel`` (a plant of your own, from expressions); each
+subpackage re-exports its public names (`drake_mpfc.paths`,
 `drake_mpfc.timing`, `drake_mpfc.plants`, `drake_mpfc.ocp`, `drake_mpfc.problems`,
 `drake_mpfc.controllers`, `drake_mpfc.design`, `drake_mpfc.scenarios`, `drake_mpfc.viz`).
 The names load on first use, so importing a low module (say `drake_mpfc.bounds`) does not
@@ -27,6 +28,7 @@ _PUBLIC = {
     # plants
     "PlantModel": "drake_mpfc.plants",
     "PlantSystem": "drake_mpfc.plants",
+    "SymbolicPlantModel": "drake_mpfc.plants",
     # the OCP core
     "SQPOptions": "drake_mpfc.ocp",
     "SQPStatus": "drake_mpfc.ocp",

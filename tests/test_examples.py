@@ -2,7 +2,8 @@
 
 Each example is loaded from its file (examples/ is not a package) and its ``main`` called
 with a short ``--duration``; the MPFC must have moved along the path (θ grew, θ' >= 0)
-and brought the path error below its initial value, without solver failures.
+and brought the path error below its initial value, without solver failures. The plant
+of your own (own_plant) runs to the end of its path.
 """
 
 import runpy
@@ -22,7 +23,8 @@ def example_main(name):
 
 
 def test_every_example_is_smoke_tested():
-    assert {p.stem for p in EXAMPLES.glob("*.py")} == {"robot_mpfc", "car_mpfc", "custom_path"}
+    assert {p.stem for p in EXAMPLES.glob("*.py")} == {"robot_mpfc", "car_mpfc", "custom_path",
+                                                      "own_plant"}
 
 
 @pytest.mark.parametrize("name, scenario, duration", [
@@ -53,3 +55,25 @@ def test_custom_path_example_follows_the_users_spline(capsys):
     initial_error = np.linalg.norm(np.array([-20.0, 1.0, 0.0]) - path(path.domain[0]))
     assert path.domain[0] < out["theta"] < path.domain[1]
     assert out["path_error"] < 0.5 * initial_error
+
+
+def test_own_plant_example_follows_its_path_to_the_end(tmp_path, capsys):
+    out = example_main("own_plant")(["--out", str(tmp_path)])  # the whole run, 8 s
+    assert "final path error" in capsys.readouterr().out
+    logs, pb, metrics = out["logs"], out["problem"], out["metrics"]
+    t, x, z = logs["t"], logs["x"], logs["z"]
+    error = np.linalg.norm(x[:, :2] - pb.path(np.clip(z[:, 0], *pb.path.domain)), axis=1)
+    assert error[0] == pytest.approx(0.8)  # started beside the path
+    assert np.max(error[t >= 3.0]) < 1e-2  # converged after the transient ...
+    assert error[-1] < 1e-3  # ... and stopped on it
+    assert np.min(z[:, 1]) >= 0.0 and np.min(logs["sample_z"][:, 1]) >= 0.0  # θ' >= 0
+    assert z[-1, 0] == pytest.approx(pb.path.domain[1], abs=1e-3)  # θ at the end of the path
+    assert metrics["path_end_time"] is not None and metrics["path_end_time"] < t[-1]
+    lower, upper = pb.plant.input_bounds.lower, pb.plant.input_bounds.upper
+    for u in (logs["sample_u"], logs["u"]):  # every sample, as decided and as applied
+        assert np.all((lower <= u) & (u <= upper))
+    assert np.all((pb.v_bounds[0] <= logs["sample_v"]) & (logs["sample_v"] <= pb.v_bounds[1]))
+    assert np.max(x[:, 3]) <= 1.5 + 1e-6  # the speed bound (soft in the OCP)
+    assert not logs["fallback"].any() and logs["converged"].all()  # no failed solve
+    assert metrics["solver"]["failures"] == 0
+    assert (tmp_path / "metrics.json").exists() and (tmp_path / "own_plant.png").exists()

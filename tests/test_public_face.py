@@ -14,7 +14,8 @@ SUBPACKAGES = ["drake_mpfc.ocp", "drake_mpfc.problems", "drake_mpfc.controllers"
 
 def test_the_names_a_diagram_script_needs():
     for name in ("MPFC", "MPFCProblem", "SplinePath", "FunctionPath", "Box",
-                 "FirstOrderTimingLaw", "IntegratorChainTimingLaw", "TimingLawSystem"):
+                 "FirstOrderTimingLaw", "IntegratorChainTimingLaw", "TimingLawSystem",
+                 "SymbolicPlantModel"):
         assert name in dm.__all__ and name in dir(dm)
         assert getattr(dm, name).__name__ == name
 

@@ -36,6 +36,7 @@ from .path_following import AddPathFollowingLoop, Mode, PathFollowingLoopHandles
 
 SCENARIOS: dict[str, str] = {
     # "name": "drake_mpfc.scenarios.module",  (one line per scenario)
+    "arm_cartesian": "drake_mpfc.scenarios.arm_cartesian",
     "car_mpfc": "drake_mpfc.scenarios.car_mpfc",
     "cstr_tracking": "drake_mpfc.scenarios.cstr_tracking",
     "robot_mpfc": "drake_mpfc.scenarios.robot_mpfc",

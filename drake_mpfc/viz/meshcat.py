@@ -37,9 +37,9 @@ _TRACED = Rgba(0.1, 0.6, 0.25, 1)
 _REFERENCE = Rgba(0.9, 0.1, 0.1, 0.6)
 
 
-def _tool_xyz(model, q) -> np.ndarray:
-    """3 x K world points of the tool: the arm moves in the world x-z plane."""
-    xz = model.tool_position(q)
+def _in_tool_plane(xz) -> np.ndarray:
+    """3 x K world points of tool positions (K, 2): the arm moves in the world x-z plane."""
+    xz = np.asarray(xz, dtype=float)
     return np.vstack([xz[:, 0], np.full(len(xz), TOOL_PLANE_Y), xz[:, 1]])
 
 
@@ -52,26 +52,39 @@ def _frame_camera(meshcat, reach: float):
     meshcat.SetCameraPose(target + distance * direction, target)
 
 
-def export_robot_recording(handles, logs, out_dir, fps: float = 50.0) -> Path:
+def export_robot_recording(handles, logs, out_dir, fps: float = 50.0, *, tool=None,
+                           reference=None, reach=None) -> Path:
     """Add path, trace and reference to the recording; write OUT/meshcat.html.
 
-    ``fps`` is the rate at which the reference marker is sampled along the run.
+    ``fps`` is the rate at which the reference marker is sampled along the run. The
+    tool's positions (K, 2) in the arm's plane: ``tool(x)`` of the logged states and
+    ``reference(θ)`` of the path; by default the joint-space path's image under the
+    forward kinematics (5.21g) of the problem's plant (``tool_position``). ``reach``:
+    a1 + a2 by default, the radius the camera frames.
     """
     if not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
     meshcat, vis = handles.meshcat, handles.visualizer
     pb = handles.loop.controller.problem
     model, path = pb.plant, pb.path
+    if tool is None:
+        def tool(x):
+            return model.tool_position(x[:, :2])
+    if reference is None:
+        def reference(theta):
+            return model.tool_position(path(theta))
+    if reach is None:
+        reach = model.params.a1 + model.params.a2
     th = np.linspace(*path.domain, 400)
-    meshcat.SetLine("/path/desired", _tool_xyz(model, path(th)), 3.0, _DESIRED)
+    meshcat.SetLine("/path/desired", _in_tool_plane(reference(th)), 3.0, _DESIRED)
     # Green, not blue: link 2 is blue.
-    meshcat.SetLine("/path/traced", _tool_xyz(model, logs["x"][:, :2]), 2.0, _TRACED)
+    meshcat.SetLine("/path/traced", _in_tool_plane(tool(logs["x"])), 2.0, _TRACED)
     # Slightly larger than the tool tip's sphere (r = 0.06) and translucent: on the
     # path the dark tip shows through a red halo, off the path the two separate.
     meshcat.SetObject("/reference", Sphere(0.075), _REFERENCE)
     meshcat.SetProperty("/Grid", "visible", False)
     meshcat.SetProperty("/Axes", "visible", False)
-    _frame_camera(meshcat, model.params.a1 + model.params.a2)
+    _frame_camera(meshcat, reach)
 
     vis.StopRecording()
     animation = vis.get_mutable_recording()
@@ -84,7 +97,7 @@ def export_robot_recording(handles, logs, out_dir, fps: float = 50.0) -> Path:
     frames = np.unique(np.round(np.arange(0.0, t[-1], 1.0 / fps) * rate).astype(int))
     frames = np.append(frames[frames < last], last)
     theta = np.interp(animation.start_time() + frames / rate, t, logs["z"][:, 0])
-    ref = _tool_xyz(model, path(np.clip(theta, *path.domain)))
+    ref = _in_tool_plane(reference(np.clip(theta, *path.domain)))
     for k, frame in enumerate(frames):
         animation.SetTransform(int(frame), "/reference", RigidTransform(ref[:, k]))
     vis.PublishRecording()

@@ -75,12 +75,14 @@ def test_drawing_selects_no_backend_and_imports_no_pyplot(tmp_path):
     ("car_mpfc", ["--duration", "0.2"],
      ["car_fig_5_3.png", "car_fig_5_4.png", "car_plane.png", "car_signals.png"]),
     ("robot_mpfc", ["--duration", "0.05"], ["robot_fig_5_7.png", "robot_fig_5_8.png"]),
+    ("arm_cartesian", ["--duration", "0.05"],
+     ["arm_cartesian_closed_loop.png", "arm_cartesian_initial_conditions.png"]),
     ("ship_mpfc", ["--duration", "120", "--set", "window=60"],
      ["ship_fig_5_10.png", "ship_fig_5_11.png", "ship_fig_5_9.png"]),
 ])
 def test_figures_command_writes_the_thesis_figures(name, arguments, files, tmp_path, capsys):
     pytest.importorskip("matplotlib")
-    if name == "robot_mpfc" and shutil.which("dot") is None:  # Fig. 5.7's run draws
+    if name in ("robot_mpfc", "arm_cartesian") and shutil.which("dot") is None:  # Fig. 5.7's run draws
         pytest.skip("graphviz's dot not installed")  # the block diagram too
     out = tmp_path / name
     assert cli.main(["figures", name, *arguments, "--out", str(out)]) == 0

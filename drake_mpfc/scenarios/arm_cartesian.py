@@ -1,0 +1,312 @@
+"""Output MPFC of the 2-DoF arm along a tool path in Cartesian space (nonlinear output).
+
+The robot of Section 5.2.2 draws a closed figure in its plane with the tool tip: the
+output is the tool position y_ca = h(q) of (5.21g), not the joints, so the path error
+e = h(q) - p(θ) and e' = J(q) q' - p'(θ) θ' are nonlinear in the state (5.19). The plant
+is the URDF's `MultibodyPlant`; the controller predicts with the dynamics (5.21) and the
+tool-tip output, written symbolically (`SymbolicPlantModel`, every derivative generated)
+or by hand (`TwoLinkArmToolModel`). Timing law θ'' = v, the cost of Remark 5.2, torque
+bounds (5.22a), joint-speed bounds (5.22b) hard at the nodes; no terminal constraint, or
+the zero-path-error manifold e = e' = 0 at the end of the horizon.
+
+The figure (a circle or a lemniscate of Gerono) lies inside the annulus the tool can
+reach, away from the stretched and folded arm (q2 = 0, π, where J(q) is singular).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.symbolic import cos, sin
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_mpfc.bounds import Box
+from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.paths import FunctionPath
+from drake_mpfc.plants.symbolic import SymbolicPlantModel
+from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmToolModel
+from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
+from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_system
+from drake_mpfc.timing import IntegratorChainTimingLaw
+
+from .base import Result, simulate
+from .path_following import (
+    AddPathFollowingLoop,
+    Mode,
+    PathFollowingLoopHandles,
+    collect_logs,
+    mpfc_controller,
+    path_following_metrics,
+)
+
+THESIS_SECTION = "5.2.2"
+
+SINGULARITY_MARGIN = 0.1
+"""The figure keeps this distance [m] from the annulus' rims |a1 - a2| and a1 + a2."""
+
+
+class Figure(enum.Enum):
+    """The closed figure the tool draws."""
+
+    CIRCLE = "circle"
+    LEMNISCATE = "lemniscate"
+
+
+class PredictionModel(enum.Enum):
+    SYMBOLIC = "symbolic"
+    """`SymbolicPlantModel`: f of (5.21) and h of (5.21g) as expressions."""
+    HAND_WRITTEN = "hand_written"
+    """`TwoLinkArmToolModel`: the hand-written model with the tool-tip output."""
+
+
+def tool_path(figure: Figure = Figure.CIRCLE, center=(1.0, -0.6), size: float = 0.4
+              ) -> FunctionPath:
+    """The figure in the arm's (x, z) plane, θ in [θ0, 0], one lap ending where it starts.
+
+    Circle: p = c + ρ (cos(θ/ρ), sin(θ/ρ)), θ0 = -2πρ (θ is the arc length). Lemniscate of
+    Gerono: p = c + a (sin φ, sin φ cos φ), φ = θ/a, θ0 = -2πa (regular: p' never vanishes).
+    """
+    figure = Figure(figure)
+    c = np.asarray(center, dtype=float)
+    a = float(size)
+    if not (c.shape == (2,) and np.all(np.isfinite(c)) and np.isfinite(a) and a > 0):
+        raise ValueError(f"need a finite center (x, z) and size > 0, got {center}, {size}")
+    if figure is Figure.CIRCLE:
+        def fn(th):
+            return c[0] + a * np.cos(th / a), c[1] + a * np.sin(th / a)
+    else:
+        def fn(th):
+            s = np.sin(th / a)
+            return c[0] + a * s, c[1] + a * s * np.cos(th / a)
+    return FunctionPath(fn, (-2 * np.pi * a, 0.0), dim=2, name=f"tool {figure.value}")
+
+
+def check_workspace(path: FunctionPath, a1: float, a2: float,
+                    margin: float = SINGULARITY_MARGIN) -> None:
+    """The path lies in the reachable annulus, ``margin`` inside both rims, or ValueError."""
+    th = np.linspace(*path.domain, 721)
+    r = np.linalg.norm(path(th), axis=1)
+    lo, hi = abs(a1 - a2) + margin, a1 + a2 - margin
+    k = int(np.argmax(np.maximum(lo - r, r - hi)))
+    if not (lo <= r.min() and r.max() <= hi):
+        raise ValueError(f"the tool path leaves the workspace away from singular arms "
+                         f"({lo:.3g} m <= |p| <= {hi:.3g} m) at θ = {th[k]:.3g}: |p| = "
+                         f"{r[k]:.3g} m")
+
+
+def inverse_kinematics(y, elbow: float = 1.0, params=PLANT_PARAMS) -> np.ndarray:
+    """q with y_ca(q) = y (5.21g) on the branch sign(q2) = elbow."""
+    y = np.asarray(y, dtype=float)
+    a1, a2 = params.a1, params.a2
+    c2 = (y @ y - a1 ** 2 - a2 ** 2) / (2 * a1 * a2)
+    if not -1.0 <= c2 <= 1.0:
+        raise ValueError(f"the tool cannot reach {y.tolist()}")
+    q2 = np.sign(elbow) * np.arccos(c2)
+    q1 = np.arctan2(y[1], y[0]) - np.arctan2(a2 * np.sin(q2), a1 + a2 * np.cos(q2))
+    return np.array([q1, q2])
+
+
+def tool_model(kind: PredictionModel = PredictionModel.SYMBOLIC, params=PLANT_PARAMS):
+    """The prediction model: dynamics (5.21), output y_ca (5.21g), bounds (5.22)."""
+    kind = PredictionModel(kind)
+    if kind is PredictionModel.HAND_WRITTEN:
+        return TwoLinkArmToolModel(params)
+    arm = TwoLinkArmModel(params)
+    system = two_link_arm_system(arm)
+    q1, q2 = system.x[0], system.x[1]
+    h = [params.a1 * cos(q1) + params.a2 * cos(q1 + q2),
+         params.a1 * sin(q1) + params.a2 * sin(q1 + q2)]
+    return SymbolicPlantModel(system.x, system.u, system.f, h, arm.state_bounds,
+                              arm.input_bounds, name="two-link arm, tool tip (5.21g)")
+
+
+@dataclass(frozen=True)
+class Config:
+    """The arm of 5.2.2 with a Cartesian tool path (not in the thesis: its output is q)."""
+
+    x0: tuple[float, float, float, float] = (-0.8952, 1.2860, 0.0, 0.0)
+    """Initial (q1, q2, q1', q2'): the tool 0.25 m off the path's start (1.4, -0.6)."""
+    figure: Figure = Figure.CIRCLE
+    center: tuple[float, float] = (1.0, -0.6)
+    """The figure's centre in the (x, z) plane [m] (shoulder at the origin, z up)."""
+    size: float = 0.4
+    """Circle: radius; lemniscate: half-width a [m]."""
+    elbow: float = 1.0
+    """The arm's branch at the end of the path (sign of q2), for the input offset ũ."""
+    model: PredictionModel = PredictionModel.SYMBOLIC
+    theta_dot_max: float = 0.5
+    """Bound on θ' [m/s along the circle]."""
+    horizon: float = 0.5
+    period: float = 0.01
+    intervals: int = 25
+    q: tuple[float, ...] = (1e5, 1e5, 10.0, 10.0, 5.0)
+    """Q on (e, e', θ)."""
+    r: tuple[float, float, float] = (1e-6, 1e-6, 1e-4)
+    """R on (u - ũ, v); ũ = g(q) at the path's end."""
+    v_bound: float = 50.0
+    speed_margin: float = 0.01
+    """Back-off of the joint-speed bound at the nodes [rad/s]."""
+    terminal: bool = False
+    """The zero-path-error manifold e = e' = 0 at the end of the horizon; else none."""
+    mode: Mode = Mode.SQP
+    max_iterations: int = 50
+    duration: float = 7.0
+    meshcat: bool = True
+    """Record the run in MeshCat and export OUT/meshcat.html."""
+
+    def __post_init__(self):
+        for name, kind in (("figure", Figure), ("model", PredictionModel), ("mode", Mode)):
+            try:
+                object.__setattr__(self, name, kind(getattr(self, name)))
+            except ValueError:
+                raise ValueError(f"{name} must be one of {[k.value for k in kind]}, "
+                                 f"got {getattr(self, name)!r}") from None
+        if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
+            raise ValueError(f"x0 must be 4 finite numbers, got {self.x0}")
+        if np.max(np.abs(self.x0[2:])) > PLANT_PARAMS.joint_speed_limit:
+            raise ValueError(f"the joint speeds of x0 {self.x0[2:]} exceed the bound "
+                             f"{PLANT_PARAMS.joint_speed_limit:.4f} rad/s (1.5π)")
+        if not (self.theta_dot_max > 0 and self.v_bound > 0 and self.elbow != 0):
+            raise ValueError("need theta_dot_max > 0, v_bound > 0 and elbow = +1 or -1")
+        if not (self.duration > 0 and 0 < self.period <= self.horizon):
+            raise ValueError("need duration > 0 and 0 < period <= horizon")
+        check_workspace(tool_path(self.figure, self.center, self.size), PLANT_PARAMS.a1,
+                        PLANT_PARAMS.a2)
+
+
+def problem(config: Config) -> MPFCProblem:
+    model, path = tool_model(config.model), tool_path(config.figure, config.center,
+                                                      config.size)
+    theta0 = path.domain[0]
+    w = PLANT_PARAMS.joint_speed_limit
+    speeds = np.array([0.0, 0.0, 1.0, 1.0])
+    q_end = inverse_kinematics(path(0.0), config.elbow)
+    return MPFCProblem(
+        plant=model, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
+        R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
+        u_offset=TwoLinkArmModel(PLANT_PARAMS).gravity(q_end), error_derivative=True,
+        v_bounds=(-config.v_bound, config.v_bound),
+        z_bounds=Box([theta0, 0.0], [0.0, config.theta_dot_max]),
+        terminal=ZeroTerminalConstraint() if config.terminal else None,
+        periodic_states=(0, 1),
+        # the magnitudes of the bounds and of the path's domain
+        state_scale=[1.0, 1.0, w, w, -theta0, config.theta_dot_max],
+        input_scale=[PLANT_PARAMS.torque_limit, PLANT_PARAMS.torque_limit, config.v_bound],
+        state_bounds=Box(model.state_bounds.lower + config.speed_margin * speeds,
+                         model.state_bounds.upper - config.speed_margin * speeds),
+        hard_state_bounds=True, hard_path_state_bounds=True)
+
+
+def controller(config: Config) -> MPFC:
+    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
+
+
+@dataclass
+class Handles:
+    diagram: object
+    plant: object
+    loop: PathFollowingLoopHandles
+    visualizer: object | None
+    meshcat: object | None
+
+
+def build(config: Config, meshcat=None) -> Handles:
+    """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
+    builder = DiagramBuilder()
+    arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat)
+    ctrl = controller(config)
+    loop = AddPathFollowingLoop(builder, arm.plant.get_state_output_port(),
+                                arm.plant.get_actuation_input_port(), ctrl,
+                                [ctrl.problem.path.domain[0], 0.0])
+    diagram = builder.Build()
+    diagram.set_name("arm_cartesian")
+    return Handles(diagram, arm.plant, loop, arm.visualizer, meshcat)
+
+
+def tool_error(problem: MPFCProblem, logs: dict) -> np.ndarray:
+    """|h(x) - p(θ)| along the logged run [m]."""
+    path = problem.path
+    return np.linalg.norm(problem.plant.h(logs["x"])
+                          - path(np.clip(logs["z"][:, 0], *path.domain)), axis=1)
+
+
+def convergence_time(t, error, level: float = 1e-3) -> float:
+    """The first time after which the error stays below ``level`` (inf if never)."""
+    above = np.flatnonzero(error >= level)
+    if above.size == 0:
+        return float(t[0])
+    return float(t[above[-1] + 1]) if above[-1] + 1 < len(t) else np.inf
+
+
+def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
+        meshcat=None) -> Result:
+    """One closed loop from ``config.x0``; with ``out_dir`` the figures, the block diagram
+    and, if recorded, OUT/meshcat.html."""
+    from pydrake.systems.analysis import Simulator
+
+    if meshcat is None and config.meshcat and out_dir is not None:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    h = build(config, meshcat)
+    sim = Simulator(h.diagram)
+    ctx = sim.get_context()
+    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
+                                      np.array(config.x0))
+    sim.get_mutable_integrator().set_target_accuracy(1e-8)
+    if h.visualizer is not None:
+        h.visualizer.StartRecording()
+    simulate(h.diagram, sim, config.duration if duration is None else duration, progress,
+             label="arm_cartesian")
+    logs = collect_logs(h.loop, ctx)
+    pb = h.loop.controller.problem
+    metrics = path_following_metrics("arm_cartesian", h.loop.controller, logs)
+    logs["tool_error"] = tool_error(pb, logs)
+    metrics["tool_error_final"] = float(logs["tool_error"][-1])
+    metrics["tool_convergence_time"] = convergence_time(logs["t"], logs["tool_error"])
+    metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
+    nodes = [d.x_pred[1:, 2:4] for d in h.loop.decisions.decisions if d.x_pred is not None]
+    metrics["max_node_joint_speed"] = float(max((np.abs(s).max() for s in nodes), default=0))
+    result = Result(metrics, logs, h.diagram)
+    if out_dir is not None:
+        from drake_mpfc.viz.diagram import render_diagram
+        from drake_mpfc.viz.figures import arm_cartesian as draw
+
+        render_diagram(h.diagram, f"{out_dir}/diagram.svg")
+        result.figures = draw.closed_loop(pb.path, pb.plant.h, logs,
+                                          PLANT_PARAMS.torque_limit, out_dir)
+        if h.visualizer is not None:
+            from drake_mpfc.viz.meshcat import export_robot_recording
+
+            result.figures.append(export_robot_recording(
+                h, logs, out_dir, tool=pb.plant.h, reference=pb.path,
+                reach=PLANT_PARAMS.a1 + PLANT_PARAMS.a2))
+    elif h.visualizer is not None:
+        h.visualizer.PublishRecording()
+    return result
+
+
+INITIAL_CONDITIONS = (
+    (-0.8952, 1.2860, 0.0, 0.0),
+    (-1.4, 1.9, 0.0, 0.0),
+    (-0.2, 1.0, 0.0, 0.0),
+    (-0.9, 1.6, 1.5, -1.5),
+)
+"""Starts off the path: the tool 0.1-0.7 m from p(θ0), one moving."""
+
+
+def figures(out_dir, config: Config | None = None, duration=None) -> list:
+    """The closed loop of ``config`` (tool-space error, θ and θ', torques against their
+    bounds, the tool in its plane) and the tool paths from `INITIAL_CONDITIONS`."""
+    from dataclasses import replace
+
+    from drake_mpfc.viz.figures import arm_cartesian as draw
+
+    config = Config() if config is None else config
+    result = run(config, out_dir, duration, progress=False)
+    runs = [run(replace(config, x0=x0, meshcat=False), None, duration, progress=False).logs
+            for x0 in INITIAL_CONDITIONS]
+    pb = problem(config)
+    return result.figures + draw.initial_conditions(pb.path, pb.plant.h, runs, out_dir)

@@ -1,7 +1,8 @@
 """Systems (4.1), paths (4.2) and the augmented system (4.14) as symbolic expressions.
 
 - `SymbolicSystem` is (4.1), x' = f(x, u), y = h(x), as `pydrake.symbolic` expressions
-  with compiled numpy maps; `plant_variables` names its variables after a `PlantModel`.
+  with compiled numpy maps; `plant_variables` names its variables after a `PlantModel`,
+  `SymbolicSystem.plant_model` makes a `SymbolicPlantModel` (generated Jacobians) of it.
 - `SymbolicPath` is p(θ) (4.2) as expressions, made from a `FunctionPath` formula.
 - `augmented_system` builds (4.14): plant, integrator-chain timing law (4.12) and the path
   error e = h(x) - p(θ) as output, optionally with θ (Lemma 4.1) or without (Remark 4.5).
@@ -14,7 +15,9 @@ import functools
 import numpy as np
 from pydrake.symbolic import Expression, Variable
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.paths import FunctionPath
+from drake_mpfc.plants.symbolic import SymbolicPlantModel
 from drake_mpfc.symbolic import (
     NumpyFunction,
     check_depends_only,
@@ -60,6 +63,26 @@ class SymbolicSystem:
         grad = expression(phi).Jacobian(self.x)
         terms = [g * fi for g, fi in zip(grad, self.f) if not is_zero(g)]
         return functools.reduce(lambda a, b: a + b, terms, Expression(0.0))
+
+    def plant_model(self, model=None, h=None, name: str | None = None) -> SymbolicPlantModel:
+        """This system as a `SymbolicPlantModel`: f with generated derivatives, output ``h``
+        (expressions in this system's x, or a function of x returning them; default: this
+        system's h), and the bounds and names of ``model``,
+        a hand-written `PlantModel` of the same nx and nu (None: unbounded, the variables'
+        names). ``name`` defaults to this system's."""
+        kwargs = {}
+        if model is not None:
+            if (model.nx, model.nu) != (self.nx, self.nu):
+                raise ValueError(f"{type(model).__name__} has nx = {model.nx}, nu = {model.nu};"
+                                 f" this system nx = {self.nx}, nu = {self.nu}")
+            kwargs = dict(
+                state_bounds=Box(model.state_bounds.lower.copy(), model.state_bounds.upper.copy()),
+                input_bounds=Box(model.input_bounds.lower.copy(), model.input_bounds.upper.copy()),
+                state_names=model.state_names, input_names=model.input_names)
+        if callable(h):
+            h = h(self.x)
+        return SymbolicPlantModel(self.x, self.u, self.f, self.h if h is None else h,
+                                  name=self.name if name is None else name, **kwargs)
 
     def f_numeric(self, x, u) -> np.ndarray:
         x, u = self._split_check(x, u)

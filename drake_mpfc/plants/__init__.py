@@ -4,6 +4,7 @@ from .base import PlantModel, PlantSystem, selection_output, selection_output_ja
 from .car import Car, CarModel, CarParameters
 from .cstr import Cstr, CstrModel, CstrParameters
 from .ship import Ship, ShipModel, ShipParameters
+from .symbolic import SymbolicPlantModel
 from .two_link_arm import (
     AddTwoLinkArm,
     ConfigureParser,
@@ -16,7 +17,7 @@ from .van_de_vusse import VanDeVusse, VanDeVusseModel, VanDeVusseParameters
 __all__ = [
     "AddTwoLinkArm", "Car", "CarModel", "CarParameters", "ConfigureParser", "Cstr",
     "CstrModel", "CstrParameters", "PlantModel", "PlantSystem", "Ship", "ShipModel",
-    "ShipParameters", "TwoLinkArmHandles", "TwoLinkArmModel", "TwoLinkArmParams",
-    "VanDeVusse", "VanDeVusseModel", "VanDeVusseParameters", "selection_output",
-    "selection_output_jacobian",
+    "ShipParameters", "SymbolicPlantModel", "TwoLinkArmHandles", "TwoLinkArmModel",
+    "TwoLinkArmParams", "VanDeVusse", "VanDeVusseModel", "VanDeVusseParameters",
+    "selection_output", "selection_output_jacobian",
 ]

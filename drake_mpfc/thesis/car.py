@@ -2,7 +2,8 @@
 
 - `car_path` is (5.14).
 - `car_system` is (5.13) with y = (x1, x2) as a `SymbolicSystem` (no vector relative
-  degree), `CarFlat` the same car as a flat system (Example 4.3).
+  degree), `CarFlat` the same car as a flat system (Example 4.3); `car_symbolic_model`
+  is `CarModel` (output y = x) written symbolically, a `SymbolicPlantModel`.
 - `car_path_following_inputs` are the exact path-following inputs along P,
   `car_input_offset` the offset ũ of Section 5.1.4, `CAR_Q_HAT`, `CAR_R` its weights,
   `CAR_LAMBDA` the timing law's λ and `CAR_E1`, `CAR_E2` its end penalties;
@@ -27,12 +28,13 @@ from drake_mpfc.design.symbolic_systems import SymbolicSystem, plant_variables
 from drake_mpfc.jets import derivative
 from drake_mpfc.paths import FunctionPath, Path
 from drake_mpfc.plants.car import CarModel
+from drake_mpfc.plants.symbolic import SymbolicPlantModel
 from drake_mpfc.symbolic import ignore_fp_errors
 from drake_mpfc.timing import FirstOrderTimingLaw
 
 __all__ = [
-    "car_path", "car_system", "CarFlat", "car_path_following_inputs", "car_input_offset",
-    "CAR_Q_HAT", "CAR_R", "CAR_LAMBDA", "CAR_E1", "CAR_E2", "car_stage_cost",
+    "car_path", "car_system", "car_symbolic_model", "CarFlat", "car_path_following_inputs",
+    "car_input_offset", "CAR_Q_HAT", "CAR_R", "CAR_LAMBDA", "CAR_E1", "CAR_E2", "car_stage_cost",
     "car_example_profile", "car_fig_5_3_data", "car_fig_5_4_data",
 ]
 
@@ -69,6 +71,14 @@ def car_system(model: CarModel | None = None) -> SymbolicSystem:
     x, u = plant_variables(model)
     f = [u[0] * np.cos(x[2]), u[0] * np.sin(x[2]), u[0] * np.tan(u[1])]
     return SymbolicSystem(f, x[:2], x, u, name="car (5.13)")
+
+
+def car_symbolic_model(model: CarModel | None = None) -> SymbolicPlantModel:
+    """`CarModel` from the expressions of `car_system`: (5.13) with the state as output
+    (the path (5.14) lives in the state space), the model's bounds and names."""
+    model = CarModel() if model is None else model
+    system = car_system(model)
+    return system.plant_model(model, h=system.x)
 
 
 class CarFlat(FlatSystem):

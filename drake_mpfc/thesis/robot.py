@@ -3,7 +3,8 @@
 - `robot_path` is (5.23) in joint space, `symbolic_robot_path` the same formula as a
   `SymbolicPath`.
 - `two_link_arm_system` is (4.31)/(5.21) with y = q as a `SymbolicSystem`,
-  `TwoLinkArmFlat` the same robot as a flat system (y = q, Ψ the inverse dynamics).
+  `TwoLinkArmFlat` the same robot as a flat system (y = q, Ψ the inverse dynamics);
+  `two_link_arm_symbolic_model` is `TwoLinkArmModel` from it, a `SymbolicPlantModel`.
 - `two_link_arm_path_input` is the exact path-following torque (4.34) of Example 4.2.
 - `URDF_G2` and `PLANT_PARAMS`: the parameters of the simulated arm of Section 5.2.2.
 - `robot_terminal_region` is Appendix F's terminal region (5.25) with the settings of
@@ -22,6 +23,7 @@ from drake_mpfc.design.flat_systems import FlatSystem
 from drake_mpfc.design.symbolic_systems import SymbolicPath, SymbolicSystem, plant_variables
 from drake_mpfc.design.terminal_regions import TerminalRegion, terminal_region
 from drake_mpfc.paths import FunctionPath, Path
+from drake_mpfc.plants.symbolic import SymbolicPlantModel
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel, TwoLinkArmParams
 from drake_mpfc.symbolic import ignore_fp_errors
 
@@ -36,6 +38,7 @@ __all__ = [
     "robot_path",
     "symbolic_robot_path",
     "two_link_arm_system",
+    "two_link_arm_symbolic_model",
     "TwoLinkArmFlat",
     "two_link_arm_path_input",
 ]
@@ -87,6 +90,18 @@ def two_link_arm_system(model: TwoLinkArmModel | None = None) -> SymbolicSystem:
     r2 = u[1] + hc * q1d * q1d - p.g2 * c12
     f = [q1d, q2d, (p.b5 * r1 - b12 * r2) / det, (b11 * r2 - b12 * r1) / det]
     return SymbolicSystem(f, x[:2], x, u, name="two-link arm (4.31)")
+
+
+def two_link_arm_symbolic_model(model: TwoLinkArmModel | None = None, h=None
+                                ) -> SymbolicPlantModel:
+    """`TwoLinkArmModel` from the expressions of `two_link_arm_system`: (5.21a) with the
+    output y = q (5.21b), the bounds (5.22) and the model's names.
+
+    ``h``: another output, a function of the state variables x = (q1, q2, q1', q2')
+    returning expressions (e.g. the tool position (5.21g)).
+    """
+    model = TwoLinkArmModel() if model is None else model
+    return two_link_arm_system(model).plant_model(model, h=h)
 
 
 class TwoLinkArmFlat(FlatSystem):

@@ -2,7 +2,8 @@
 
 - `ship_path` is (4.48), `symbolic_ship_path` the same formula as a `SymbolicPath`;
   `SHIP_C1`, `SHIP_C2` its coefficients and `SHIP_PATH_PERIOD` = 2π/|c2| the period of p'.
-- `ship_system` is (4.6) with the output y = (x1, x2) as a `SymbolicSystem`.
+- `ship_system` is (4.6) with the output y = (x1, x2) as a `SymbolicSystem`,
+  `ship_symbolic_model` `ShipModel` from it, a `SymbolicPlantModel`.
 - `ShipPathFollowing` is Section 4.3.2 in closed form: (4.39)-(4.47), the zero dynamics,
   their limit cycles and the data of Figs. 4.3 (`PhasePortrait`) and 4.4
   (`NominalSolution`).
@@ -21,6 +22,7 @@ from drake_mpfc.design.symbolic_systems import SymbolicPath, SymbolicSystem, pla
 from drake_mpfc.design.zero_dynamics import periodic_orbit, simulate_zero_dynamics
 from drake_mpfc.paths import FunctionPath
 from drake_mpfc.plants.ship import ShipModel, ShipParameters
+from drake_mpfc.plants.symbolic import SymbolicPlantModel
 from drake_mpfc.symbolic import ignore_fp_errors
 
 __all__ = [
@@ -30,6 +32,7 @@ __all__ = [
     "ship_path",
     "symbolic_ship_path",
     "ship_system",
+    "ship_symbolic_model",
     "PhasePortrait",
     "NominalSolution",
     "ShipPathFollowing",
@@ -72,6 +75,13 @@ def ship_system(model: ShipModel | None = None) -> SymbolicSystem:
     f = [p.w * c - p.L * p.w * x[3] * s, p.w * s + p.L * p.w * x[3] * c, x[3],
          (-x[3] + p.K * u[0]) / p.tau]
     return SymbolicSystem(f, x[:2], x, u, name="ship (4.6)")
+
+
+def ship_symbolic_model(model: ShipModel | None = None) -> SymbolicPlantModel:
+    """`ShipModel` from the expressions of `ship_system`: (4.6) with y = (x1, x2), the
+    rudder bound of Section 5.2.3 and the model's names."""
+    model = ShipModel() if model is None else model
+    return ship_system(model).plant_model(model)
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,8 @@
 - `vdv_path_p1`, `vdv_path_p2` are the paths P1 and P2 of Section 4.4.2 in the flat output.
 - `VanDeVusseFlat` is the reactor (4.62) with the flat output (4.63) and the implicit
   parametrisation (4.64).
+- `van_de_vusse_system` is (4.62) with the flat output (4.63) as a `SymbolicSystem`,
+  `van_de_vusse_symbolic_model` `VanDeVusseModel` from it, a `SymbolicPlantModel`.
 """
 
 from __future__ import annotations
@@ -10,10 +12,14 @@ from __future__ import annotations
 import numpy as np
 
 from drake_mpfc.design.flat_systems import FlatSystem, ImplicitEquation
+from drake_mpfc.design.symbolic_systems import SymbolicSystem, plant_variables
 from drake_mpfc.paths import FunctionPath
+from drake_mpfc.plants.symbolic import SymbolicPlantModel
 from drake_mpfc.plants.van_de_vusse import VanDeVusseModel, VanDeVusseParameters
+from drake_mpfc.symbolic import ignore_fp_errors
 
-__all__ = ["vdv_path_p1", "vdv_path_p2", "VanDeVusseFlat"]
+__all__ = ["vdv_path_p1", "vdv_path_p2", "VanDeVusseFlat", "van_de_vusse_system",
+           "van_de_vusse_symbolic_model"]
 
 _TABLE_4_1 = VanDeVusseParameters()
 
@@ -41,6 +47,40 @@ def vdv_path_p2(
         return th, 2.0 * np.sqrt((k1 + c_in * k2) / k1)
 
     return FunctionPath(fn, (theta0, theta1), dim=2, name="Van de Vusse P2")
+
+
+@ignore_fp_errors
+def van_de_vusse_system(model: VanDeVusseModel | None = None) -> SymbolicSystem:
+    """The reactor (4.62) with the flat output (4.63), from the parameters of a
+    `VanDeVusseModel`:
+
+        c_A' = r_A + (c_In - c_A) u1,  c_B' = r_B - c_B u1                    (4.62a, b)
+        T'   = h + α (u2 - T) + (T_In - T) u1                                  (4.62c)
+        r_A = -k1 c_A - k2 c_A²,  r_B = k1 (c_A - c_B),
+        h = -δ (k1 (c_A H_AB + c_B H_BC) + k2 c_A² H_AD),  k_i = k_i0 exp(-E_i/(T + T_0)),
+        y = (T, (c_In - c_A)/c_B)                                              (4.63)
+    """
+    model = VanDeVusseModel() if model is None else model
+    p = model.params
+    x, u = plant_variables(model)
+    c_A, c_B, T = x
+    u1, u2 = u
+    k1 = p.k10 * np.exp(-p.E1 / (T + p.T0))
+    k2 = p.k20 * np.exp(-p.E2 / (T + p.T0))
+    r_A = -k1 * c_A - k2 * c_A**2
+    r_B = k1 * (c_A - c_B)
+    heat = -p.delta * (k1 * (c_A * p.H_AB + c_B * p.H_BC) + k2 * c_A**2 * p.H_AD)
+    f = [r_A + (p.c_in - c_A) * u1,                                 # (4.62a)
+         r_B - c_B * u1,                                            # (4.62b)
+         heat + p.alpha * (u2 - T) + (p.T_in - T) * u1]             # (4.62c)
+    return SymbolicSystem(f, [T, (p.c_in - c_A) / c_B], x, u, name="Van de Vusse (4.62)")
+
+
+def van_de_vusse_symbolic_model(model: VanDeVusseModel | None = None) -> SymbolicPlantModel:
+    """`VanDeVusseModel` from the expressions of `van_de_vusse_system`: (4.62) with the
+    flat output (4.63), the bounds of Section 4.4.2 and the model's names."""
+    model = VanDeVusseModel() if model is None else model
+    return van_de_vusse_system(model).plant_model(model)
 
 
 class VanDeVusseFlat(FlatSystem):

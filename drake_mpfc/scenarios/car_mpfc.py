@@ -31,6 +31,7 @@ from drake_mpfc.thesis.car import (
     CAR_R,
     car_input_offset,
     car_path,
+    car_symbolic_model,
 )
 from drake_mpfc.timing import FirstOrderTimingLaw
 
@@ -39,6 +40,7 @@ from .path_following import (
     AddPathFollowingLoop,
     Mode,
     PathFollowingLoopHandles,
+    check_prediction_model,
     collect_logs,
     mpfc_controller,
     path_following_metrics,
@@ -95,8 +97,12 @@ class Config:
     max_iterations: int = 50
     duration: float = 20.0
     """Simulated time [s]."""
+    model: str = "hand_written"
+    """The OCP's prediction model: "hand_written" (`CarModel`) or "symbolic" (the same
+    (5.13) as a `SymbolicPlantModel`, `car_symbolic_model`). The simulated car is `Car`."""
 
     def __post_init__(self):
+        check_prediction_model(self.model)
         if len(self.x0) != 3 or not np.all(np.isfinite(self.x0)):
             raise ValueError(f"x0 must be 3 finite numbers, got {self.x0}")
         if self.theta0 is not None and not -30.0 <= self.theta0 <= 0.0:
@@ -115,8 +121,9 @@ def end_penalty(config: Config) -> EndPenalty:
 
 
 def problem(config: Config) -> MPFCProblem:
+    plant = CarModel() if config.model == "hand_written" else car_symbolic_model()
     return MPFCProblem(
-        plant=CarModel(), path=car_path(), timing=FirstOrderTimingLaw(config.lam),
+        plant=plant, path=car_path(), timing=FirstOrderTimingLaw(config.lam),
         Q=np.diag(config.q_hat), R=np.diag(config.r), horizon=config.horizon,
         intervals=config.intervals, u_offset=np.array(config.u_offset),
         v_bounds=(0.0, config.v_max),

@@ -3,7 +3,8 @@
 `AddPathFollowingLoop` closes the loop of (5.17) around a plant's ports: the timing
 law beside the plant, the MPFC measuring both; loggers for the plant state, the path
 state, u and v, and the decisions. `collect_logs` reads them after a simulation,
-`path_following_metrics` computes what every path-following run reports.
+`path_following_metrics` computes what every path-following run reports;
+`check_prediction_model` validates a Config's choice of prediction model.
 """
 
 from __future__ import annotations
@@ -31,6 +32,19 @@ class Mode(enum.Enum):
     """Iterate to convergence every sample."""
     RTI = "rti"
     """One SQP iteration (one QP) per sample, after a converged first sample."""
+
+
+PREDICTION_MODELS = ("hand_written", "symbolic")
+"""The prediction models a path-following Config can name: the plant's hand-written model
+or the same equations as a `SymbolicPlantModel` (derivatives generated)."""
+
+
+def check_prediction_model(model: str) -> str:
+    """``model`` if it is one of `PREDICTION_MODELS`, else a ValueError naming them."""
+    if model not in PREDICTION_MODELS:
+        raise ValueError(f"model must be one of {', '.join(map(repr, PREDICTION_MODELS))}, "
+                         f"got {model!r}")
+    return model
 
 
 def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode, max_iterations: int,

@@ -23,6 +23,7 @@ from drake_mpfc.thesis.robot import (
     ROBOT_V_BOUND,
     robot_path,
     robot_terminal_region,
+    two_link_arm_symbolic_model,
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
@@ -31,6 +32,7 @@ from .path_following import (
     AddPathFollowingLoop,
     Mode,
     PathFollowingLoopHandles,
+    check_prediction_model,
     collect_logs,
     mpfc_controller,
     path_following_metrics,
@@ -78,8 +80,13 @@ class Config:
     """Simulated time [s]."""
     meshcat: bool = True
     """Record the run in MeshCat and export OUT/meshcat.html."""
+    model: str = "hand_written"
+    """The OCP's prediction model: "hand_written" (`TwoLinkArmModel`) or "symbolic" (the
+    same (5.21) as a `SymbolicPlantModel`, `two_link_arm_symbolic_model`). The simulated
+    plant is the URDF's either way."""
 
     def __post_init__(self):
+        check_prediction_model(self.model)
         if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
             raise ValueError(f"x0 must be 4 finite numbers, got {self.x0}")
         if np.max(np.abs(self.x0[2:])) > PLANT_PARAMS.joint_speed_limit:
@@ -97,8 +104,9 @@ def problem(config: Config) -> MPFCProblem:
                                                                       config.v_bound))
     if config.terminal_radius is not None:
         region = region.with_radius(config.terminal_radius)
+    plant = model if config.model == "hand_written" else two_link_arm_symbolic_model(model)
     return MPFCProblem(
-        plant=model, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
+        plant=plant, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
         R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
         u_offset=model.gravity(path(0.0)), error_derivative=True,
         v_bounds=(-config.v_bound, config.v_bound),

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from drake_mpfc.bounds import Box
+from drake_mpfc.cli.overrides import apply_overrides
 from drake_mpfc.plants.car import CarModel
+from drake_mpfc.plants.symbolic import SymbolicPlantModel
 from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
 from drake_mpfc.scenarios import car_mpfc as car
 from drake_mpfc.scenarios.base import simulate
@@ -146,3 +148,31 @@ def test_bad_configs_are_refused():
         car.Config(theta0=5.0)
     with pytest.raises(ValueError, match="x0"):
         car.Config(x0=(0.0, np.nan, 0.0))
+
+
+def assert_same_closed_loop(a, b, atol):
+    """Two closed loops (h, logs, metrics) alike to ``atol``: states, θ, inputs, metrics."""
+    (_, logs_a, m_a), (_, logs_b, m_b) = a, b
+    for key in ("x", "z", "sample_u", "sample_v"):
+        np.testing.assert_allclose(logs_b[key], logs_a[key], rtol=0, atol=atol, err_msg=key)
+    for key in ("final_path_error", "theta_final", "min_theta_dot", "max_input_violation"):
+        assert m_b[key] == pytest.approx(m_a[key], abs=atol), key
+    assert m_a["solver"]["failures"] == m_b["solver"]["failures"] == 0
+
+
+def test_symbolic_prediction_model_gives_the_same_closed_loop():
+    """(5.13) as a `SymbolicPlantModel` (generated Jacobians) in the OCP: the closed loop
+    of `CarModel`'s, to the solver's tolerance, over the first 2 s (the car turning onto
+    the path, where the OCPs are hardest)."""
+    hand = closed_loop(duration=2.0)
+    sym = closed_loop(duration=2.0, model="symbolic")
+    assert isinstance(sym[0].loop.controller.problem.plant, SymbolicPlantModel)
+    assert type(hand[0].loop.controller.problem.plant) is CarModel
+    assert_same_closed_loop(hand, sym, 1e-6)
+
+
+def test_the_prediction_model_is_validated_and_set_from_the_command_line():
+    assert apply_overrides(car.Config(), ["model=symbolic"]).model == "symbolic"
+    with pytest.raises(ValueError, match="model must be one of 'hand_written', 'symbolic', "
+                                         "got 'casadi'"):
+        car.Config(model="casadi")

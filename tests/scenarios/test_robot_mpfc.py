@@ -10,6 +10,9 @@ path at the same time as the converged SQP.
 import numpy as np
 import pytest
 
+from drake_mpfc.cli.overrides import apply_overrides
+from drake_mpfc.plants.symbolic import SymbolicPlantModel
+from drake_mpfc.plants.two_link_arm import TwoLinkArmModel
 from drake_mpfc.scenarios import robot_mpfc as robot
 from drake_mpfc.thesis.robot import robot_path
 
@@ -115,3 +118,29 @@ def test_a_speed_out_of_reach_is_a_reported_failure():
 def test_config_rejects_an_initial_speed_beyond_the_bound():
     with pytest.raises(ValueError, match="joint speeds"):
         robot.Config(x0=(-5.86, 2.43, 5.0, 0.0))
+
+
+def test_symbolic_prediction_model_gives_the_same_closed_loop():
+    """(5.21) as a `SymbolicPlantModel` (generated Jacobians) in the OCP: over the first
+    0.3 s (60 samples, the arm accelerating onto the path) the closed loop of
+    `TwoLinkArmModel`'s to the SQP's tolerance: the converged iterates of two models equal
+    to round-off may differ within it (states by ~1e-7, torques by ~1e-6 of their bound)."""
+    runs = [robot.run(robot.Config(meshcat=False, model=m, duration=0.3), progress=False)
+            for m in ("hand_written", "symbolic")]
+    plants = [type(r.diagram.GetSubsystemByName("mpfc").problem.plant) for r in runs]
+    assert plants == [TwoLinkArmModel, SymbolicPlantModel]
+    hand, sym = (r.logs for r in runs)
+    for key, atol in (("x", 1e-6), ("z", 1e-6), ("sample_u", 1e-5 * 4000.0),
+                      ("sample_v", 1e-5 * 50.0)):
+        np.testing.assert_allclose(sym[key], hand[key], rtol=0, atol=atol, err_msg=key)
+    m_hand, m_sym = (r.metrics for r in runs)
+    for key in ("final_path_error", "theta_final", "min_theta_dot", "max_joint_speed"):
+        assert m_sym[key] == pytest.approx(m_hand[key], abs=1e-6), key
+    assert m_hand["solver"]["failures"] == m_sym["solver"]["failures"] == 0
+    assert m_hand["solver"]["fallbacks"] == m_sym["solver"]["fallbacks"] == 0
+
+
+def test_the_prediction_model_is_validated_and_set_from_the_command_line():
+    assert apply_overrides(robot.Config(), ["model=symbolic"]).model == "symbolic"
+    with pytest.raises(ValueError, match="model must be one of 'hand_written', 'symbolic'"):
+        robot.Config(model="Symbolic")

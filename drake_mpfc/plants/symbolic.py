@@ -17,6 +17,7 @@ are these generated Jacobians.
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -84,7 +85,7 @@ class SymbolicPlantModel(PlantModel):
         out, i = [], 0
         lead = values.shape[:-1]
         for shape in sizes:
-            n = int(np.prod(shape))
+            n = math.prod(shape)  # np.prod of a tuple costs microseconds per call
             out.append(values[..., i:i + n].reshape(lead + shape))
             i += n
         return out

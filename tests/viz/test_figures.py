@@ -82,8 +82,8 @@ def test_drawing_selects_no_backend_and_imports_no_pyplot(tmp_path):
 ])
 def test_figures_command_writes_the_thesis_figures(name, arguments, files, tmp_path, capsys):
     pytest.importorskip("matplotlib")
-    if name in ("robot_mpfc", "arm_cartesian") and shutil.which("dot") is None:  # Fig. 5.7's run draws
-        pytest.skip("graphviz's dot not installed")  # the block diagram too
+    if name in ("robot_mpfc", "arm_cartesian") and shutil.which("dot") is None:
+        pytest.skip("graphviz's dot not installed")  # the closed loop's run draws its diagram
     out = tmp_path / name
     assert cli.main(["figures", name, *arguments, "--out", str(out)]) == 0
     written = sorted(p.name for p in out.glob("*.png"))

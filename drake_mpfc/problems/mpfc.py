@@ -126,6 +126,7 @@ class MPFCProblem(Discretisation):
         self.output_constant_jacobian = pl.constant_output_jacobian()
         if self.output_constant_jacobian is None:
             self._check_nonlinear_output_options()
+        self._check_terminal_rate()
         if isinstance(self.timing, FirstOrderTimingLaw):
             self._check_state_space_assumptions()
         for i in self.periodic_states:
@@ -149,12 +150,15 @@ class MPFCProblem(Discretisation):
 
     def _check_nonlinear_output_options(self):
         """The terminal options of a nonlinear output y = h(x): none, or the zero-path-error
-        manifold e = 0 (and e' = 0 with e' in the cost, which needs y' independent of u:
-        relative degree >= 2). The ellipsoid (5.25) is designed for a linear output."""
+        manifold (`_check_terminal_rate`). The ellipsoid (5.25) is designed for a linear
+        output."""
         if isinstance(self.terminal, EllipsoidTerminalRegion):
             raise ValueError("the ellipsoidal terminal region (5.25) needs a linear output "
                              "y = C x; with a nonlinear output use terminal=None or "
                              "ZeroTerminalConstraint()")
+
+    def _check_terminal_rate(self):
+        """e'(T_p) = 0 is evaluated with the input held at ũ: y' must not depend on u."""
         if isinstance(self.terminal, ZeroTerminalConstraint) and self.error_derivative:
             pl = self.plant
             lo, hi = pl.state_bounds.lower, pl.state_bounds.upper
@@ -162,8 +166,8 @@ class MPFCProblem(Discretisation):
             x = np.clip(rng.normal(size=(4, pl.nx)), lo, hi)
             u = np.clip(rng.normal(size=(4, pl.nu)), pl.input_bounds.lower,
                         pl.input_bounds.upper)
-            y_u = pl.output_rate(x, u)[2]
-            if np.abs(y_u).max() > 1e-9 * (1.0 + np.abs(pl.output_rate(x, u)[1]).max()):
+            _, y_x, y_u = pl.output_rate(x, u)
+            if np.abs(y_u).max() > 1e-9 * (1.0 + np.abs(y_x).max()):
                 raise ValueError("e'(T_p) = 0 in the terminal constraint needs y' independent "
                                  "of u (relative degree >= 2), but ∂y'/∂u != 0; use "
                                  "terminal=None or drop e' from the cost")

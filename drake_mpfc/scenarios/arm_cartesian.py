@@ -25,10 +25,9 @@ from pydrake.systems.framework import DiagramBuilder
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.paths import FunctionPath
-from drake_mpfc.plants.symbolic import SymbolicPlantModel
 from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmToolModel
 from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
-from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_system
+from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_symbolic_model
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, simulate
@@ -113,13 +112,15 @@ def tool_model(kind: PredictionModel = PredictionModel.SYMBOLIC, params=PLANT_PA
     kind = PredictionModel(kind)
     if kind is PredictionModel.HAND_WRITTEN:
         return TwoLinkArmToolModel(params)
-    arm = TwoLinkArmModel(params)
-    system = two_link_arm_system(arm)
-    q1, q2 = system.x[0], system.x[1]
-    h = [params.a1 * cos(q1) + params.a2 * cos(q1 + q2),
-         params.a1 * sin(q1) + params.a2 * sin(q1 + q2)]
-    return SymbolicPlantModel(system.x, system.u, system.f, h, arm.state_bounds,
-                              arm.input_bounds, name="two-link arm, tool tip (5.21g)")
+
+    def tool_position(x):  # (5.21g)
+        q1, q2 = x[0], x[1]
+        return [params.a1 * cos(q1) + params.a2 * cos(q1 + q2),
+                params.a1 * sin(q1) + params.a2 * sin(q1 + q2)]
+
+    model = two_link_arm_symbolic_model(TwoLinkArmModel(params), h=tool_position)
+    model.name = "two-link arm, tool tip (5.21g)"
+    return model
 
 
 @dataclass(frozen=True)

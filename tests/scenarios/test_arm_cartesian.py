@@ -86,10 +86,31 @@ def test_other_starts_converge_with_real_time_iterations(x0):
     check_closed_loop(arm.run(config, progress=False), config)
 
 
-def test_the_lemniscate_with_the_zero_path_error_terminal_constraint():
-    config = arm.Config(figure=arm.Figure.LEMNISCATE, terminal=True, meshcat=False,
-                        duration=6.0)
+def test_the_lemniscate_converges_too():
+    config = arm.Config(figure=arm.Figure.LEMNISCATE, meshcat=False, duration=6.0)
     check_closed_loop(arm.run(config, progress=False), config)
+
+
+def test_the_zero_path_error_terminal_constraint_holds_in_every_prediction():
+    """terminal=True: e = h(q) - p(θ) = 0 and e' = J(q) q' - p'(θ) θ' = 0 at t_k + T_p."""
+    config = arm.Config(terminal=True, meshcat=False, duration=1.0)
+    h = arm.build(config)
+    from pydrake.systems.analysis import Simulator
+
+    sim = Simulator(h.diagram)
+    ctx = sim.get_context()
+    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
+                                      np.array(config.x0))
+    sim.AdvanceTo(config.duration)
+    pb = h.loop.controller.problem
+    decisions = h.loop.decisions.decisions
+    assert all(d.status.success for d in decisions)
+    for d in decisions:
+        x, z = d.x_pred[-1, :4], d.x_pred[-1, 4:]
+        e = pb.plant.h(x) - pb.path(z[0])
+        e_dot = pb.plant.output_rate(x, pb.u_offset)[0] - pb.path.derivatives(
+            np.array([z[0]]), 1)[1, 0] * z[1]
+        assert np.abs(e).max() < 1e-6 and np.abs(e_dot).max() < 1e-6
 
 
 def test_symbolic_and_hand_written_models_give_the_same_closed_loop():
@@ -101,7 +122,7 @@ def test_symbolic_and_hand_written_models_give_the_same_closed_loop():
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(center=(0.0, 0.0)), "leaves the workspace"),
+    (dict(center=(0.02, 0.0), size=0.05), "leaves the workspace"),
     (dict(size=1.5), "leaves the workspace"),
     (dict(figure="square"), "figure must be one of"),
     (dict(model="fast"), "model must be one of"),
@@ -123,3 +144,22 @@ def test_inverse_kinematics_inverts_the_tool_map():
             np.testing.assert_allclose(model.h(np.r_[q, 0.0, 0.0]), y, atol=1e-12)
     with pytest.raises(ValueError, match="cannot reach"):
         arm.inverse_kinematics([3.0, 0.0])
+
+
+def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(tmp_path):
+    pytest.importorskip("matplotlib")
+    import shutil
+
+    if shutil.which("dot") is None:
+        pytest.skip("graphviz's dot not installed")
+    from pydrake.geometry import Meshcat
+
+    meshcat = Meshcat()
+    result = arm.run(arm.Config(duration=0.1), out_dir=tmp_path, progress=False,
+                     meshcat=meshcat)
+    names = sorted(p.name for p in result.figures)
+    assert names == ["arm_cartesian_closed_loop.png", "meshcat.html"]
+    # the Cartesian path, the traced tool path and the reference marker are in the scene
+    assert all(meshcat.HasPath(p) for p in ("/path/desired", "/path/traced", "/reference"))
+    assert (tmp_path / "meshcat.html").stat().st_size > 100_000
+    assert (tmp_path / "diagram.svg").stat().st_size > 1000

@@ -14,7 +14,7 @@ VENV := .venv
 PYTHON := $(VENV)/bin/python
 STAMP := $(VENV)/.stamp
 DEMO ?= robot_mpfc
-FIGURES ?= car_mpfc robot_mpfc ship_mpfc cstr_tracking vdv_feedforward ship_followability
+FIGURES ?= car_mpfc robot_mpfc arm_cartesian ship_mpfc cstr_tracking vdv_feedforward ship_followability
 PYTEST_ARGS ?=
 
 # Prefix for apt-get when not running as root.

@@ -2,6 +2,7 @@
 
 from .base import PlantModel, PlantSystem, selection_output, selection_output_jacobian
 from .car import Car, CarModel, CarParameters
+from .checks import check_jacobians
 from .cstr import Cstr, CstrModel, CstrParameters
 from .ship import Ship, ShipModel, ShipParameters
 from .two_link_arm import (
@@ -17,6 +18,6 @@ __all__ = [
     "AddTwoLinkArm", "Car", "CarModel", "CarParameters", "ConfigureParser", "Cstr",
     "CstrModel", "CstrParameters", "PlantModel", "PlantSystem", "Ship", "ShipModel",
     "ShipParameters", "TwoLinkArmHandles", "TwoLinkArmModel", "TwoLinkArmParams",
-    "VanDeVusse", "VanDeVusseModel", "VanDeVusseParameters", "selection_output",
-    "selection_output_jacobian",
+    "VanDeVusse", "VanDeVusseModel", "VanDeVusseParameters", "check_jacobians",
+    "selection_output", "selection_output_jacobian",
 ]

@@ -60,6 +60,9 @@ class PlantModel:
     """
 
     parameters_type: type | None = None
+    exact_derivatives: bool = False
+    """True where the Jacobians are generated from f and h (`SymbolicPlantModel`): the
+    problems then skip their finite-difference check of them (`check_jacobians`)."""
 
     nx: int
     nu: int

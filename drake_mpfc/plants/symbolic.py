@@ -58,6 +58,9 @@ class SymbolicPlantModel(PlantModel):
     ``model.system(x0)`` is its Drake `LeafSystem` (`PlantSystem`).
     """
 
+    exact_derivatives = True
+    """The Jacobians are generated from the expressions: the problems do not check them."""
+
     def __init__(self, x, u, f, h=None, state_bounds=None, input_bounds=None,
                  state_names=None, input_names=None, name: str = ""):
         super().__init__()

@@ -14,6 +14,7 @@ from .end_penalties import (
     quadratic_tracking_end_penalty,
 )
 from .mpfc import MPFCProblem, PathErrorResidual, mpfc_ocp
+from .plant_problem import PlantProblem
 from .set_point import SetPointProblem, quadratic_stage_residual, set_point_ocp
 from .terminal import (
     EllipsoidTerminalRegion,
@@ -26,7 +27,7 @@ from .tracking import Tracking, TrackingProblem, tracking_ocp, tracking_residual
 __all__ = [
     "Discretisation", "EllipsoidTerminalRegion", "EndPenalty", "PowerEndPenalty",
     "SumOfEndPenalties", "quadratic_tracking_end_penalty", "MPFCProblem", "PathErrorResidual",
-    "SetPointProblem", "TimeVaryingTerminalRegion", "Tracking", "TrackingProblem",
-    "ZeroTerminalConstraint", "check_region", "mpfc_ocp", "quadratic_stage_residual",
-    "set_point_ocp", "tracking_ocp", "tracking_residual",
+    "PlantProblem", "SetPointProblem", "TimeVaryingTerminalRegion", "Tracking",
+    "TrackingProblem", "ZeroTerminalConstraint", "check_region", "mpfc_ocp",
+    "quadratic_stage_residual", "set_point_ocp", "tracking_ocp", "tracking_residual",
 ]

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_mpfc.bounds import Box, check_psd
-from drake_mpfc.ocp.discretisation import Discretisation
 from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 from drake_mpfc.ocp.shooting import linearize
@@ -32,11 +31,12 @@ from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.timing import FirstOrderTimingLaw, IntegratorChainTimingLaw, TimingLaw
 
 from .end_penalties import EndPenalty
+from .plant_problem import PlantProblem
 from .terminal import EllipsoidTerminalRegion, ZeroTerminalConstraint
 
 
 @dataclass
-class MPFCProblem(Discretisation):
+class MPFCProblem(PlantProblem):
     """Description of an MPFC problem (the thesis's data, no solver state).
 
     Attributes:
@@ -48,7 +48,11 @@ class MPFCProblem(Discretisation):
         u_offset: ũ (default zeros).
         horizon, intervals, substeps, state_scale, input_scale, soft_penalty: the
             `Discretisation` (keyword-only): T_p, the OCP grid, RK4 steps per interval,
-            the solver's scaling of (x, z) and (u, v), the soft bounds' penalty.
+            the solver's scaling of (x, z) and (u, v) (None: from the bounds of x, of u,
+            of Z (θ from the path's domain) and V, `solver_scales`), the soft bounds'
+            penalty.
+        check_model: compare the plant's Jacobians with finite differences here
+            (`PlantProblem`, keyword-only); False skips it.
         error_derivative: put e' = dh/dx f - p'(θ) θ' in the cost (output MPFC, Remark 5.2).
         v_bounds, z_bounds: V and Z (Z defaults to θ in the path's domain, θ' >= 0 for chains).
         terminal: None, `ZeroTerminalConstraint()` (e(T_p) = 0, Corollary 5.1) or an
@@ -98,6 +102,7 @@ class MPFCProblem(Discretisation):
         pl = self.plant
         if self.path.dim != pl.ny:
             raise ValueError(f"path dimension {self.path.dim} != plant output dimension {pl.ny}")
+        self.check_plant(pl)
         if self.error_derivative and not isinstance(self.timing, IntegratorChainTimingLaw):
             raise ValueError("e' in the cost needs θ' as a state: an integrator-chain timing law")
         ne = pl.ny * (2 if self.error_derivative else 1)

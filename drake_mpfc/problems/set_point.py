@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_mpfc.bounds import check_psd
-from drake_mpfc.ocp.discretisation import Discretisation
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.plants.base import PlantModel
 
+from .plant_problem import PlantProblem
 from .terminal import EllipsoidTerminalRegion, ZeroTerminalConstraint
 
 
@@ -39,7 +39,7 @@ def quadratic_stage_residual(Q, R, x_ref, u_ref) -> ResidualCost:
 
 
 @dataclass
-class SetPointProblem(Discretisation):
+class SetPointProblem(PlantProblem):
     """Description of a set-point NMPC problem (2.3) (data only, no solver state).
 
     Attributes:
@@ -48,7 +48,10 @@ class SetPointProblem(Discretisation):
         Q, R: stage weights (R > 0); P: terminal weight (None: no terminal cost).
         terminal: None, `ZeroTerminalConstraint()` or an `EllipsoidTerminalRegion` in
             x - x_s.
-        horizon, intervals, ...: the `Discretisation` (keyword-only).
+        horizon, intervals, ...: the `Discretisation` (keyword-only; scales None: from
+            the plant's bounds).
+        check_model: compare the plant's Jacobians with finite differences here
+            (`PlantProblem`, keyword-only); False skips it.
     """
 
     model: PlantModel
@@ -62,6 +65,7 @@ class SetPointProblem(Discretisation):
     def __post_init__(self):
         super().__post_init__()
         m = self.model
+        self.check_plant(m)
         self.x_s, self.u_s = m.check_state(self.x_s, "x_s"), m.check_input(self.u_s, "u_s")
         defect = np.abs(m.f(self.x_s, self.u_s)).max()
         if defect > 1e-6 * (1 + np.abs(self.x_s).max()):

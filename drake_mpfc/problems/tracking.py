@@ -29,12 +29,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_mpfc.bounds import check_psd
-from drake_mpfc.ocp.discretisation import Discretisation
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.plants.base import PlantModel
 
 from .end_penalties import quadratic_tracking_end_penalty
+from .plant_problem import PlantProblem
 from .terminal import TimeVaryingTerminalRegion, ZeroTerminalConstraint
 
 
@@ -46,7 +46,7 @@ class Tracking(enum.Enum):
 
 
 @dataclass
-class TrackingProblem(Discretisation):
+class TrackingProblem(PlantProblem):
     """Description of a tracking NMPC problem (data only, no solver state).
 
     Attributes:
@@ -56,7 +56,9 @@ class TrackingProblem(Discretisation):
             tracking also ``output(t)`` (default h(state(t))).
         Q, R: Q_F (on e) and R_F (on u - u_r) of Assumption 3.3; R > 0.
         horizon, intervals, substeps, state_scale, input_scale, soft_penalty: the
-            `Discretisation` (keyword-only).
+            `Discretisation` (keyword-only; scales None: from the plant's bounds).
+        check_model: compare the plant's Jacobians with finite differences here
+            (`PlantProblem`, keyword-only); False skips it.
         tracking: state (3.15) or output (3.5) tracking.
         terminal: None, `ZeroTerminalConstraint()` (e(t_k + T_p) = 0, Corollary 3.1) or a
             `TimeVaryingTerminalRegion` (the level sets (3.44): (P(t) + I, π~(t)) read at
@@ -79,6 +81,7 @@ class TrackingProblem(Discretisation):
     def __post_init__(self):
         super().__post_init__()
         m = self.model
+        self.check_plant(m)
         if not isinstance(self.tracking, Tracking):
             raise TypeError(f"tracking must be a Tracking, got {self.tracking!r}")
         if not (self.terminal is None

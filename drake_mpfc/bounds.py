@@ -54,6 +54,11 @@ class Box:
     def clip(self, w) -> np.ndarray:
         return np.clip(w, self.lower, self.upper)
 
+    def magnitude(self) -> np.ndarray:
+        """max(|lower|, |upper|) over the finite bounds of each entry, 0 where none is."""
+        finite = np.abs(np.stack([self.lower, self.upper]))
+        return np.max(np.where(np.isfinite(finite), finite, 0.0), axis=0)
+
 
 def as_box(bounds, n: int, name: str, names: Iterable[str] | None = None) -> Box:
     """``bounds`` (a `Box`, a ``(lower, upper)`` pair of n entries or scalars, or None for

@@ -100,7 +100,8 @@ def set_point_ocp(pb: SetPointProblem) -> OCP:
         sets.append(TerminalEquality(error, m.nx))
     elif isinstance(pb.terminal, EllipsoidTerminalRegion):
         sets.append(TerminalEllipsoid(error, pb.terminal.P, pb.terminal.radius))
-    return OCP(dynamics=m, **pb.discretisation(),
+    return OCP(dynamics=m, **pb.discretisation(m.state_bounds, m.input_bounds, m.state_names,
+                                               m.input_names),
                stage_cost=quadratic_stage_residual(pb.Q, pb.R, x_s, pb.u_s),
                input_bounds=m.input_bounds, state_bounds=m.state_bounds,
                terminal_cost=tcost, terminal_sets=sets)

@@ -198,7 +198,9 @@ def tracking_ocp(problem: TrackingProblem) -> OCP:
                                                   p[1:]).fun(x)
 
         terminal_cost = TerminalCost(end_penalty)
-    return OCP(dynamics=m, **pb.discretisation(), stage_cost=tracking_residual(pb),
+    return OCP(dynamics=m, **pb.discretisation(m.state_bounds, m.input_bounds, m.state_names,
+                                               m.input_names),
+               stage_cost=tracking_residual(pb),
                input_bounds=m.input_bounds, state_bounds=m.state_bounds,
                terminal_sets=sets, terminal_cost=terminal_cost, n_params=ne + m.nu,
                n_terminal_params=1 + ne)

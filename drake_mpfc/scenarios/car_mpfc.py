@@ -121,7 +121,11 @@ def problem(config: Config) -> MPFCProblem:
         intervals=config.intervals, u_offset=np.array(config.u_offset),
         v_bounds=(0.0, config.v_max),
         terminal=ZeroTerminalConstraint() if config.terminal is Terminal.ZERO_PATH else None,
-        end_penalty=end_penalty(config))
+        end_penalty=end_penalty(config),
+        # Unit scales, as the thesis's runs were made with: the car's states have no
+        # bounds to derive scales from, and the derived ones of θ, u and v would change
+        # the SQP's iterates (and the metrics).
+        state_scale=np.ones(4), input_scale=np.ones(3))
 
 
 def controller(config: Config) -> MPFC:

@@ -218,7 +218,7 @@ def test_example_3_1_is_not_output_trackable():
 def output_problem(**kw):
     args = dict(model=DoubleIntegrator(), reference=Ramp(), Q=[[10.0]], R=[[0.1]],
                 horizon=1.0, intervals=20, tracking=Tracking.OUTPUT,
-                terminal=ZeroTerminalConstraint())
+                terminal=ZeroTerminalConstraint(), state_scale=[1.0, 1.0], input_scale=[1.0])
     args.update(kw)
     return TrackingProblem(**args)
 

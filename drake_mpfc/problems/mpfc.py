@@ -270,7 +270,7 @@ class PathErrorResidual:
         return Hxx, np.zeros((n, nx + nz, nu)), np.zeros((n, nu, nu))
 
 
-def scale_bounds(pb: MPFCProblem, xb: Box, input_bounds: Box) -> tuple[Box, Box]:
+def _scale_bounds(pb: MPFCProblem, xb: Box, input_bounds: Box) -> tuple[Box, Box]:
     """The bounds the solver's default scales of (x, z), (u, v) come from (`solver_scales`):
     X, Z with θ on the path's domain [θ0, θ1] (whatever Z says), U × V."""
     z = pb.z_bounds
@@ -332,8 +332,9 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     input_bounds = Box(np.r_[pl.input_bounds.lower, pb.v_bounds[0]],
                        np.r_[pl.input_bounds.upper, pb.v_bounds[1]])
     ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), **pb.discretisation(
-                  *scale_bounds(pb, xb, input_bounds),
-                  pl.state_names + tuple(pb.timing.state_names), pl.input_names + ("v",)),
+                  *_scale_bounds(pb, xb, input_bounds),
+                  tuple(pl.state_names) + tuple(pb.timing.state_names),
+                  tuple(pl.input_names) + ("v",)),
               stage_cost=cost, input_bounds=input_bounds, state_bounds=state_bounds,
               soft_state_bounds=tuple([not pb.hard_state_bounds] * nx
                                       + [not pb.hard_path_state_bounds] * nz),

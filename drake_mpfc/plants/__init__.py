@@ -2,6 +2,7 @@
 
 from .base import PlantModel, PlantSystem, selection_output, selection_output_jacobian
 from .car import Car, CarModel, CarParameters
+from .checks import check_jacobians
 from .cstr import Cstr, CstrModel, CstrParameters
 from .ship import Ship, ShipModel, ShipParameters
 from .symbolic import SymbolicPlantModel
@@ -20,5 +21,6 @@ __all__ = [
     "CstrModel", "CstrParameters", "PlantModel", "PlantSystem", "Ship", "ShipModel",
     "ShipParameters", "SymbolicPlantModel", "TwoLinkArmHandles", "TwoLinkArmModel",
     "TwoLinkArmParams", "TwoLinkArmToolModel", "VanDeVusse", "VanDeVusseModel",
-    "VanDeVusseParameters", "selection_output", "selection_output_jacobian",
+    "VanDeVusseParameters", "check_jacobians", "selection_output",
+    "selection_output_jacobian",
 ]

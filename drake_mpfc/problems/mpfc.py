@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drake_mpfc.bounds import Box, check_psd
-from drake_mpfc.ocp.discretisation import Discretisation
 from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 from drake_mpfc.ocp.shooting import linearize
@@ -32,11 +31,12 @@ from drake_mpfc.plants.base import PlantModel
 from drake_mpfc.timing import FirstOrderTimingLaw, IntegratorChainTimingLaw, TimingLaw
 
 from .end_penalties import EndPenalty
+from .plant_problem import PlantProblem
 from .terminal import EllipsoidTerminalRegion, ZeroTerminalConstraint
 
 
 @dataclass
-class MPFCProblem(Discretisation):
+class MPFCProblem(PlantProblem):
     """Description of an MPFC problem (the thesis's data, no solver state).
 
     Attributes:
@@ -49,7 +49,11 @@ class MPFCProblem(Discretisation):
         u_offset: ũ (default zeros).
         horizon, intervals, substeps, state_scale, input_scale, soft_penalty: the
             `Discretisation` (keyword-only): T_p, the OCP grid, RK4 steps per interval,
-            the solver's scaling of (x, z) and (u, v), the soft bounds' penalty.
+            the solver's scaling of (x, z) and (u, v) (None: from the bounds of x, of u,
+            of Z (θ from the path's domain) and V, `solver_scales`), the soft bounds'
+            penalty.
+        check_model: compare the plant's Jacobians with finite differences here
+            (`PlantProblem`, keyword-only); False skips it.
         error_derivative: put e' = dh/dx f - p'(θ) θ' in the cost (output MPFC, Remark 5.2).
         v_bounds, z_bounds: V and Z (Z defaults to θ in the path's domain, θ' >= 0 for chains).
         terminal: None, `ZeroTerminalConstraint()` (e(T_p) = 0, and e'(T_p) = 0 with e'
@@ -102,6 +106,7 @@ class MPFCProblem(Discretisation):
         pl = self.plant
         if self.path.dim != pl.ny:
             raise ValueError(f"path dimension {self.path.dim} != plant output dimension {pl.ny}")
+        self.check_plant(pl)
         if self.error_derivative and not isinstance(self.timing, IntegratorChainTimingLaw):
             raise ValueError("e' in the cost needs θ' as a state: an integrator-chain timing law")
         ne = pl.ny * (2 if self.error_derivative else 1)
@@ -345,6 +350,15 @@ class PathErrorResidual:
         return np.concatenate([e[0]] + ([e_dot[0]] if e_dot is not None else []))
 
 
+def _scale_bounds(pb: MPFCProblem, xb: Box, input_bounds: Box) -> tuple[Box, Box]:
+    """The bounds the solver's default scales of (x, z), (u, v) come from (`solver_scales`):
+    X, Z with θ on the path's domain [θ0, θ1] (whatever Z says), U × V."""
+    z = pb.z_bounds
+    z_lower, z_upper = z.lower.copy(), z.upper.copy()
+    z_lower[0], z_upper[0] = pb.path.domain
+    return Box(np.r_[xb.lower, z_lower], np.r_[xb.upper, z_upper]), input_bounds
+
+
 def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     """The discretised OCP (5.6)/(5.19) of an MPFC problem."""
     residual = PathErrorResidual(pb)
@@ -382,8 +396,11 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     state_bounds = Box(np.r_[xb.lower, z_lower], np.r_[xb.upper, z_upper])
     input_bounds = Box(np.r_[pl.input_bounds.lower, pb.v_bounds[0]],
                        np.r_[pl.input_bounds.upper, pb.v_bounds[1]])
-    ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), **pb.discretisation(), stage_cost=cost,
-              input_bounds=input_bounds, state_bounds=state_bounds,
+    ocp = OCP(dynamics=StackedDynamics(pl, pb.timing), **pb.discretisation(
+                  *_scale_bounds(pb, xb, input_bounds),
+                  tuple(pl.state_names) + tuple(pb.timing.state_names),
+                  tuple(pl.input_names) + ("v",)),
+              stage_cost=cost, input_bounds=input_bounds, state_bounds=state_bounds,
               soft_state_bounds=tuple([not pb.hard_state_bounds] * nx
                                       + [not pb.hard_path_state_bounds] * nz),
               terminal_cost=terminal_cost, terminal_sets=sets)

@@ -28,8 +28,7 @@ def main(argv=None):
         plant=CarModel(), path=path, timing=dm.FirstOrderTimingLaw(1e-3),  # θ' = -λθ + v
         Q=np.diag([8e4, 8e5, 8e4, 0.5]), R=np.diag([10.0, 10.0, 1.0]),  # (x - p(θ), θ), (u, v)
         horizon=1.0, intervals=20, v_bounds=(0.0, 6.0), terminal=dm.ZeroTerminalConstraint(),
-        end_penalty=dm.PowerEndPenalty(1900.0, 1),          # E1(θ) = -1900 θ (5.12b)
-        state_scale=[20.0, 3.0, 1.0, 20.0])  # (x1, x2, x3, θ): the car's states have no bounds
+        end_penalty=dm.PowerEndPenalty(1900.0, 1))          # E1(θ) = -1900 θ (5.12b)
 
     builder = DiagramBuilder()
     car = builder.AddNamedSystem("car", Car(x0=[-20.0, 1.0, 0.0]))

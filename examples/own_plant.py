@@ -45,7 +45,8 @@ def main(argv=None) -> dict:
     problem = dm.MPFCProblem(
         plant=model, path=path, timing=dm.IntegratorChainTimingLaw(2),      # θ'' = v
         Q=np.diag([1e3, 1e3, 1.0, 1.0, 0.5]), R=np.diag([0.1, 0.1, 0.1]),  # (e, e', θ), (u, v)
-        error_derivative=True, horizon=2.0, intervals=20, v_bounds=(-2.0, 2.0))
+        error_derivative=True, horizon=2.0, intervals=20, v_bounds=(-2.0, 2.0),
+        periodic_states=(2,))                                              # ψ is an angle
 
     builder = DiagramBuilder()
     # Rolling start 0.8 m beside the path: at rest (v = 0) the turn rate ω has no effect

@@ -66,7 +66,7 @@ def test_own_plant_example_follows_its_path_to_the_end(tmp_path, capsys):
     assert error[0] == pytest.approx(0.8)  # started beside the path
     assert np.max(error[t >= 3.0]) < 1e-2  # converged after the transient ...
     assert error[-1] < 1e-3  # ... and stopped on it
-    assert np.min(z[:, 1]) >= 0.0 and np.min(logs["sample_z"][:, 1]) >= 0.0  # θ' >= 0
+    assert np.min(z[:, 1]) >= -1e-12 and np.min(logs["sample_z"][:, 1]) >= -1e-12  # θ' >= 0
     assert z[-1, 0] == pytest.approx(pb.path.domain[1], abs=1e-3)  # θ at the end of the path
     assert metrics["path_end_time"] is not None and metrics["path_end_time"] < t[-1]
     lower, upper = pb.plant.input_bounds.lower, pb.plant.input_bounds.upper

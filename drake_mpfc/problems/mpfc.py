@@ -352,11 +352,34 @@ class PathErrorResidual:
 
 def _scale_bounds(pb: MPFCProblem, xb: Box, input_bounds: Box) -> tuple[Box, Box]:
     """The bounds the solver's default scales of (x, z), (u, v) come from (`solver_scales`):
-    X, Z with θ on the path's domain [θ0, θ1] (whatever Z says), U × V."""
-    z = pb.z_bounds
-    z_lower, z_upper = z.lower.copy(), z.upper.copy()
-    z_lower[0], z_upper[0] = pb.path.domain
-    return Box(np.r_[xb.lower, z_lower], np.r_[xb.upper, z_upper]), input_bounds
+    X, Z with θ on the path's domain [θ0, θ1] (whatever Z says), U × V. Where a bound gives
+    no magnitude, the path does: a state that a linear output selects (y_j = x_i) from
+    the path's extent max |p_j|, a periodic state from π, θ's derivatives z_{i+1} from
+    L / T_p^i and v from L / T_p^nz (L = θ1 - θ0, one path length in one horizon)."""
+    lo, hi = pb.path.domain
+    length, T = hi - lo, pb.horizon
+    x_lo, x_hi = xb.lower.copy(), xb.upper.copy()
+    z_lo, z_hi = pb.z_bounds.lower.copy(), pb.z_bounds.upper.copy()
+    z_lo[0], z_hi[0] = lo, hi
+    typical = np.full(pb.nx, np.nan)
+    typical[list(pb.periodic_states)] = np.pi
+    C = pb.output_constant_jacobian
+    if C is not None:
+        extent = np.abs(pb.path(np.linspace(lo, hi, 201))).max(axis=0)
+        for j, row in enumerate(C):
+            i = np.flatnonzero(row)
+            if i.size == 1 and extent[j] > 0:
+                typical[i[0]] = extent[j] / abs(row[i[0]])
+    u_lo, u_hi = input_bounds.lower.copy(), input_bounds.upper.copy()
+    typical = np.r_[typical, length / T ** np.arange(pb.nz, dtype=float)]
+    typical_v = length / T ** pb.nz
+    lower, upper = np.r_[x_lo, z_lo], np.r_[x_hi, z_hi]
+    none = Box(lower, upper).magnitude() <= 0
+    fill = none & np.isfinite(typical)
+    lower[fill], upper[fill] = -typical[fill], typical[fill]
+    if Box(u_lo[-1:], u_hi[-1:]).magnitude()[0] <= 0:
+        u_lo[-1], u_hi[-1] = -typical_v, typical_v
+    return Box(lower, upper), Box(u_lo, u_hi)
 
 
 def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:

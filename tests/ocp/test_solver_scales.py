@@ -101,29 +101,55 @@ def robot_problem(**kw):
 @pytest.mark.parametrize("hard", [False, True])
 def test_mpfc_scales_from_bounds_and_the_path_domain(hard):
     pb = robot_problem(hard_path_state_bounds=hard)
-    (ocp, _), message = one_warning(lambda: mpfc_ocp(pb))
+    ocp, _ = no_warning(lambda: mpfc_ocp(pb))
     w, t = pb.plant.params.joint_speed_limit, pb.plant.params.torque_limit
-    # q free (angles), q' by its bound, θ by the domain [-5.3, 0], θ' >= 0 gives nothing
-    np.testing.assert_allclose(ocp.state_scale, [1.0, 1.0, w, w, 5.3, 1.0])
+    # q by the path's extent (y = q selects them), q' by its bound, θ by the domain
+    # [-5.3, 0], θ' >= 0 gives nothing: one path length per horizon, 5.3 / 0.75
+    q = robot_path()(np.linspace(-5.3, 0.0, 201))
+    np.testing.assert_allclose(ocp.state_scale, [np.abs(q[:, 0]).max(), np.abs(q[:, 1]).max(),
+                                                 w, w, 5.3, 5.3 / 0.75])
+    assert abs(ocp.state_scale[0] - (5.3 + np.pi / 3)) < 1e-9
     np.testing.assert_allclose(ocp.input_scale, [t, t, 50.0])
-    assert message == ("no nonzero finite bound and no scale for the states ('q1', 'q2', "
-                       "'theta_dot'): scale 1 used; give state_scale to the problem")
 
 
-def test_mpfc_names_exactly_the_unbounded_unscaled_variables():
+def test_mpfc_warns_about_a_state_neither_bounded_nor_given_by_the_path():
+    """A free angle that the output does not select and that is not declared periodic."""
+    from pydrake.symbolic import Variable, cos, sin
+
+    from drake_mpfc.paths import SplinePath
+    from drake_mpfc.plants.symbolic import SymbolicPlantModel
+
+    px, py, psi, s, r = (Variable(n) for n in ("px", "py", "psi", "s", "r"))
+    model = SymbolicPlantModel([px, py, psi], [s, r], [s * cos(psi), s * sin(psi), r],
+                               [px, py], input_bounds=([0.0, -1.0], [1.0, 1.0]))
+    path = SplinePath([[0.0, 0.0], [1.0, 0.5], [2.0, 0.0]])
+
+    def problem(**kw):
+        return MPFCProblem(plant=model, path=path, timing=IntegratorChainTimingLaw(2),
+                           Q=np.eye(3), R=np.eye(3), horizon=1.0, **kw)
+
+    (ocp, _), message = one_warning(lambda: mpfc_ocp(problem()))
+    assert message == ("no nonzero finite bound and no scale for the states ('psi'): "
+                       "scale 1 used; give state_scale to the problem")
+    ocp, _ = no_warning(lambda: mpfc_ocp(problem(periodic_states=(2,))))
+    assert ocp.state_scale[2] == pytest.approx(np.pi)
+    assert ocp.state_scale[0] == pytest.approx(2.0)  # the path's extent in px
+
+
+def test_mpfc_takes_the_magnitudes_of_a_state_space_path_where_the_states_are_free():
     def car(**kw):
         return MPFCProblem(plant=CarModel(), path=car_path(), timing=FirstOrderTimingLaw(1e-3),
                            Q=np.diag([8e4, 8e5, 8e4, 0.5]), R=np.diag([10.0, 10.0, 1.0]),
                            horizon=1.0, **kw)
 
-    (ocp, _), message = one_warning(lambda: mpfc_ocp(car(v_bounds=(0.0, 6.0))))
-    assert "('x1', 'x2', 'x3')" in message and "input" not in message.split(":")[0]
-    np.testing.assert_allclose(ocp.state_scale, [1.0, 1.0, 1.0, 30.0])  # θ in [-30, 0]
+    ocp, _ = no_warning(lambda: mpfc_ocp(car(v_bounds=(0.0, 6.0))))
+    extent = np.abs(car_path()(np.linspace(-30.0, 0.0, 201))).max(axis=0)
+    np.testing.assert_allclose(ocp.state_scale, np.r_[extent, 30.0])  # θ in [-30, 0]
     np.testing.assert_allclose(ocp.input_scale, [CarModel().input_bounds.upper[0],
                                                  CarModel().input_bounds.upper[1], 6.0])
-    _, message = one_warning(lambda: mpfc_ocp(car(v_bounds=(0.0, np.inf),
-                                                     state_scale=np.ones(4))))
-    assert message == ("no nonzero finite bound and no scale for the inputs ('v'): "
-                       "scale 1 used; give input_scale to the problem")
-    no_warning(lambda: mpfc_ocp(car(v_bounds=(0.0, np.inf), state_scale=np.ones(4),
-                                    input_scale=np.ones(3))))
+    # v >= 0 alone gives no magnitude: one path length per horizon (T_p = 1)
+    ocp, _ = no_warning(lambda: mpfc_ocp(car(v_bounds=(0.0, np.inf))))
+    assert ocp.input_scale[2] == pytest.approx(30.0)
+    ocp, _ = no_warning(lambda: mpfc_ocp(car(v_bounds=(0.0, np.inf), state_scale=np.ones(4),
+                                             input_scale=np.ones(3))))
+    np.testing.assert_array_equal(ocp.state_scale, np.ones(4))

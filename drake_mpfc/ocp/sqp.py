@@ -96,6 +96,11 @@ class SQPOptions:
     min_step_length: float = 1e-6
     regularization: float = 1e-9
     """Added to the scaled Hessian's diagonal, keeps every QP strictly convex."""
+    retry_regularization: float = 1e-6
+    """A QP that Clarabel fails on numerically (not an infeasible one) is solved once more
+    with this added to its scaled Hessian's diagonal (0: no retry): a proximal term that
+    leaves the step a descent direction and conditions the KKT system (e.g. a terminal
+    equality next to active hard bounds)."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
     qp_options: dict = field(default_factory=dict)
@@ -121,6 +126,9 @@ class SQPOptions:
                                  f"got {self.hessian!r}") from None
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
+        for name in ("regularization", "retry_regularization"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)}")
 
 
 @dataclass
@@ -326,18 +334,22 @@ class SQPSolver:
 
     def _solve_qp(self, st: _Solve):
         """(d, elastic slack sum) of the QP as set up, or (None, 0) with the failure."""
-        t0 = time.perf_counter()
-        result = self.qp.solve(self._solver, self._solver_options)
-        st.qp_time += time.perf_counter() - t0
-        st.qp_iterations += int(result.get_solver_details().iterations)
-        st.result = result
+        def infeasible(result):
+            return result.get_solution_result() in (SolutionResult.kInfeasibleConstraints,
+                                                    SolutionResult.kInfeasibleOrUnbounded)
+
+        result = self._run_qp(st)
+        extra = self.options.retry_regularization
+        if not (result.is_success() or infeasible(result)) and extra > 0:
+            (Hs, HNs), (gs, gNs) = self.qp.hessian, self.qp.gradient
+            self.qp.set_costs(Hs + extra * np.eye(Hs.shape[-1]), gs,
+                              HNs + extra * np.eye(HNs.shape[-1]), gNs)
+            result = self._run_qp(st)
         if not result.is_success():
+            code = result.get_solution_result()
             # The terminal sets are elastic: an infeasible QP has inconsistent hard
             # constraints (e.g. a state bound out of reach of the input bounds).
-            code = result.get_solution_result()
-            infeasible = code in (SolutionResult.kInfeasibleConstraints,
-                                  SolutionResult.kInfeasibleOrUnbounded)
-            st.status = SQPStatus.QP_INFEASIBLE if infeasible else SQPStatus.QP_FAILED
+            st.status = SQPStatus.QP_INFEASIBLE if infeasible(result) else SQPStatus.QP_FAILED
             st.message = f"{st.status.value} ({code.name})"
             return None, 0.0
         st.duals = self.qp.duals(result) if st.read_duals else None
@@ -346,6 +358,14 @@ class SQPSolver:
             st.lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)
                             for c, nodes, b in self.qp.node_constraints]
         return self.qp.step(result)
+
+    def _run_qp(self, st: _Solve):
+        t0 = time.perf_counter()
+        result = self.qp.solve(self._solver, self._solver_options)
+        st.qp_time += time.perf_counter() - t0
+        st.qp_iterations += int(result.get_solver_details().iterations)
+        st.result = result
+        return result
 
     def _qp_stationarity(self, z, dxN) -> float:
         """||H d||_inf / max(1, ||g||_inf): the Lagrangian gradient at the linearisation

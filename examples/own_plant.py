@@ -49,9 +49,8 @@ def main(argv=None) -> dict:
         periodic_states=(2,))                                              # ψ is an angle
 
     builder = DiagramBuilder()
-    # Rolling start 0.8 m beside the path: at rest (v = 0) the turn rate ω has no effect
-    # on y' = (v cos ψ, v sin ψ), and the first solve can stop where the unicycle stays put.
-    plant = builder.AddNamedSystem("unicycle", model.system(x0=[0.0, -0.8, 0.0, 0.5]))
+    # At rest 0.8 m beside the path.
+    plant = builder.AddNamedSystem("unicycle", model.system(x0=[0.0, -0.8, 0.0, 0.0]))
     # The timing law, the MPFC (a sample every 0.1 s) and loggers of x, z, u, v, decisions.
     loop = AddPathFollowingLoop(builder, plant.get_state_output_port(),
                                 plant.get_control_input_port(), dm.MPFC(problem, period=0.1),

@@ -7,6 +7,7 @@ import numpy as np
 from drake_mpfc.ocp.shooting import simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 from drake_mpfc.problems.mpfc import MPFCProblem, mpfc_ocp
+from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Decision, SampledDataController
 from .status import SolverStatus
@@ -145,13 +146,23 @@ class MPFC(SampledDataController):
                         memory=memory, offsets=offsets)
 
     def _cold_start(self, xa0, steps=None):
-        """First guess: the rollout under (ũ, 0) pulled 10% into the input box.
+        """First guess: the rollout under (ũ, v0) pulled 10% into the input box.
 
         On a bound the linearisation can be degenerate (the car with u1 = 0 cannot
-        steer), which the first SQP iterations would not leave.
+        steer), which the first SQP iterations would not leave. So can rest: a plant at
+        rest whose inputs act on y' only through its speed (a unicycle's turn rate at
+        v = 0) with θ at rest is a stationary point of the OCP. With an integrator chain
+        the guess therefore moves along the path: v0 = 0.1 θ'_typ / T_p, θ'_typ the
+        bound of θ' or, where there is none, one path length per horizon.
         """
-        box = self.ocp.input_bounds
-        w = np.r_[self.problem.u_offset, 0.0]
+        pb, box = self.problem, self.ocp.input_bounds
+        v0 = 0.0
+        if isinstance(pb.timing, IntegratorChainTimingLaw) and pb.nz > 1:
+            lo, hi = pb.path.domain
+            top = pb.z_bounds.upper[1]
+            typical = top if np.isfinite(top) and top > 0 else (hi - lo) / pb.horizon
+            v0 = 0.1 * typical / pb.horizon
+        w = np.r_[pb.u_offset, v0]
         width = np.where(np.isfinite(box.upper - box.lower), box.upper - box.lower, 0.0)
         w = np.clip(w, box.lower + 0.1 * width, box.upper - 0.1 * width)
         u = np.tile(w, (self.ocp.intervals, 1))

@@ -97,10 +97,11 @@ class SQPOptions:
     regularization: float = 1e-9
     """Added to the scaled Hessian's diagonal, keeps every QP strictly convex."""
     retry_regularization: float = 1e-6
-    """A QP that Clarabel fails on numerically (not an infeasible one) is solved once more
-    with this added to its scaled Hessian's diagonal (0: no retry): a proximal term that
-    leaves the step a descent direction and conditions the KKT system (e.g. a terminal
-    equality next to active hard bounds)."""
+    """After a QP that Clarabel fails on numerically (not an infeasible one), or a line
+    search without decrease, the solve goes on with this added to the scaled Hessian's
+    diagonal (the failed QP solved once more; 0: no retry): a proximal term on the step,
+    which vanishes at a solution, conditions the KKT system (e.g. a terminal equality next
+    to active hard bounds)."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
     qp_options: dict = field(default_factory=dict)
@@ -212,6 +213,9 @@ class _Solve:
     step: float = np.inf
     qp_time: float = 0.0
     qp_iterations: int = 0
+    boost: float = 0.0
+    """Regularisation added for the rest of the solve after a numerical QP failure or a
+    failed line search (`SQPOptions.retry_regularization`)."""
 
 
 class SQPSolver:
@@ -340,10 +344,11 @@ class SQPSolver:
 
         result = self._run_qp(st)
         extra = self.options.retry_regularization
-        if not (result.is_success() or infeasible(result)) and extra > 0:
+        if not (result.is_success() or infeasible(result)) and extra > st.boost:
             (Hs, HNs), (gs, gNs) = self.qp.hessian, self.qp.gradient
-            self.qp.set_costs(Hs + extra * np.eye(Hs.shape[-1]), gs,
-                              HNs + extra * np.eye(HNs.shape[-1]), gNs)
+            add, st.boost = extra - st.boost, extra
+            self.qp.set_costs(Hs + add * np.eye(Hs.shape[-1]), gs,
+                              HNs + add * np.eye(HNs.shape[-1]), gNs)
             result = self._run_qp(st)
         if not result.is_success():
             code = result.get_solution_result()
@@ -443,6 +448,9 @@ class SQPSolver:
             return False
         elif st.stat <= opts.tolerance:
             st.status = SQPStatus.INFEASIBLE  # stationary for the elastic problem
+        elif opts.retry_regularization > st.boost:  # a better-conditioned step first
+            st.boost = opts.retry_regularization
+            return False
         else:
             st.status = SQPStatus.LINE_SEARCH_FAILED
         return True
@@ -551,7 +559,7 @@ class SQPSolver:
         D = np.concatenate([Dx, Du])
         if self.options.hessian is Hessian.EXACT and np.any(st.lam_dyn):
             H = _project_psd(H + self._lagrangian_curvature(st, s[:-1], q, D))
-        reg = self.options.regularization
+        reg = self.options.regularization + st.boost
         self.qp.set_costs(H * D[None, :, None] * D[None, None, :] + reg * np.eye(nx + self.nu),
                           g * D, HN * Dx[:, None] * Dx[None, :] + reg * np.eye(nx), gN * Dx)
         terminal = self.qp.set_constraints(st.x0, s, q, Phi, A, B, st.rho_e, st.p_end)

@@ -60,6 +60,12 @@ class Box:
         return np.max(np.where(np.isfinite(finite), finite, 0.0), axis=0)
 
 
+class NonFiniteStateError(RuntimeError):
+    """A simulated state (or its derivative) became NaN or infinite: the simulation
+    cannot go on (raised by the plants' systems and by the scenarios' simulator monitor,
+    one line naming the time and the system)."""
+
+
 def as_box(bounds, n: int, name: str, names: Iterable[str] | None = None) -> Box:
     """``bounds`` (a `Box`, a ``(lower, upper)`` pair of n entries or scalars, or None for
     unbounded) as a Box of n entries; a ValueError naming the entry where a bound is NaN,

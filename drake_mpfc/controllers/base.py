@@ -8,7 +8,11 @@ sample, never when an output is evaluated.
 
 A failed solve never raises inside a simulation: the controller falls back to the
 previous decision's prediction shifted to the current time (then to the
-subclass's terminal law) and says so in ``solver_status``.
+subclass's terminal law) and says so in ``solver_status``. A failed solve is one that
+returns an unusable solution (a typed `SQPStatus`, e.g. ``NON_FINITE`` where the model
+gave NaN) or raises anything at all: an exception of the model or the solver, and also
+``SystemExit``, which is how a failed check inside Drake arrives in Python. Only
+``KeyboardInterrupt`` (and the generator protocol's exits) pass through.
 """
 
 from __future__ import annotations
@@ -90,6 +94,11 @@ class Decision:
     def input_at(self, t: float) -> np.ndarray:
         """The predicted (real and virtual) input at time t (held after the horizon)."""
         return self.u_pred[int(interval_index(self.grid, t - self.t, self.step))]
+
+
+def _one_line(err: BaseException) -> str:
+    """An exception's message on one line (Drake's failure messages span several)."""
+    return " ".join(str(err).split())
 
 
 def usable(sol: OCPSolution | None) -> bool:
@@ -186,8 +195,9 @@ class SampledDataController(LeafSystem):
         """One sample's decision from the measured state x (and path state z).
 
         Raises ValueError for malformed measurements (wrong size, not finite, outside
-        what the controller is defined for) and a non-finite t; a numerical failure is
-        returned as a fallback decision with ``status.fallback`` set.
+        what the controller is defined for) and a non-finite t; any failure of the solve
+        itself (see the module's notes) is returned as a fallback decision with
+        ``status.fallback`` set and the failure in ``status.message``.
         """
         x = check_vector(x, self.nx, "estimated_state")
         z = check_vector(z, self.nz, "path_state") if self.nz else np.zeros(0)
@@ -199,8 +209,8 @@ class SampledDataController(LeafSystem):
             # A subclass may return its own fallback (status.fallback set); keep it.
             ok = decision.status.fallback or usable(decision.solution)
             failure = None if ok else decision.status.message
-        except (ArithmeticError, np.linalg.LinAlgError, RuntimeError, ValueError) as err:
-            decision, failure = None, f"{type(err).__name__}: {err}"
+        except (Exception, SystemExit) as err:  # not KeyboardInterrupt: see the module
+            decision, failure = None, f"{type(err).__name__}: {_one_line(err)}"
         if failure is None:
             return decision
         return self._fall_back(float(t), x, z, previous, decision, failure,

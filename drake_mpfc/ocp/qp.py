@@ -26,6 +26,23 @@ from .problem import OCP
 from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 
 
+class NonFiniteQPData(ValueError):
+    """A QP coefficient or bound that is NaN (or an infinite coefficient): the
+    linearisation or the cost is not defined at the iterate. Raised before anything is
+    handed to Drake, whose checks of such data end the process."""
+
+
+def check_finite(what: str, *arrays) -> None:
+    """Raise `NonFiniteQPData` naming ``what`` where an array holds a NaN or an
+    infinite entry."""
+    for a in arrays:
+        a = a.data if sp.issparse(a) else np.asarray(a, dtype=float)
+        bad = ~np.isfinite(a)
+        if np.any(bad):
+            raise NonFiniteQPData(f"non-finite {what} ({int(np.sum(bad))} of {a.size} "
+                                  f"entries)")
+
+
 class QPSubproblem:
     """The QP of one SQP iteration of an `OCP`, in the scaled step variables ``w``."""
 
@@ -221,7 +238,9 @@ class QPSubproblem:
         return float(np.abs(grad[: self.w.size]).max(initial=0.0)) / gnorm, abs(comp) / gnorm
     # ------------------------------------------------------------------ coefficients
     def set_costs(self, Hs, gs, HNs, gNs):
-        """The QP's Hessian blocks (N, m, m), (nx, nx) and gradients, scaled."""
+        """The QP's Hessian blocks (N, m, m), (nx, nx) and gradients, scaled
+        (`NonFiniteQPData` where one is not finite, the program left as it was)."""
+        check_finite("cost (Hessian or gradient)", Hs, gs, HNs, gNs)
         for k, binding in enumerate(self._stage_costs):
             binding.evaluator().UpdateCoefficients(Hs[k], gs[k], 0.0, True)
         self._terminal_cost.evaluator().UpdateCoefficients(HNs, gNs, 0.0, True)
@@ -230,9 +249,14 @@ class QPSubproblem:
 
     def set_constraints(self, x0, s, q, Phi, A, B, rho_e: float, p_end=None) -> list:
         """Continuity, initial state, boxes, node constraints and the (elastic) terminal
-        sets linearised at (s, q); returns the terminal sets' violations at s[-1]."""
+        sets linearised at (s, q); returns the terminal sets' violations at s[-1].
+
+        Every coefficient and bound is checked before it is handed to Drake
+        (`NonFiniteQPData`); the first check covers the dynamics, the others fail after
+        earlier rows were updated, and the next solve sets every row again."""
         o, nx = self.ocp, self.nx
         Dx, Du = self.Dx, self.Du
+        check_finite("linearisation of the dynamics", Phi, A, B, s, q)
         At = A * (Dx[None, None, :] / Dx[None, :, None])
         Bt = B * (Du[None, None, :] / Dx[None, :, None])
         defect = (Phi - s[1:]) / Dx
@@ -255,6 +279,7 @@ class QPSubproblem:
             self._state_box.evaluator().set_bounds(*box_bounds(self.hard_states))
         for c, nodes, binding in self.node_constraints:
             val, cx, cu = c.fun(s[nodes], q[nodes])
+            check_finite("node constraint", val, cx, cu)
             blocks = np.concatenate([cx * Dx[None, None, :], cu * Du[None, None, :]], axis=2)
             Ac = self._A[id(binding)] = sp.block_diag([sp.csc_matrix(b) for b in blocks],
                                                       format="csc")
@@ -265,6 +290,7 @@ class QPSubproblem:
             cost.evaluator().UpdateCoefficients(np.full(e.size, rho_e), 0.0)
             if isinstance(ts, TerminalEquality):
                 gv, G = ts.evaluate(s[-1], p_end)
+                check_finite("terminal constraint", gv, G)
                 Ae = self._A[id(binding)] = np.hstack([G * Dx[None, :], np.eye(ts.size),
                                                        -np.eye(ts.size)])
                 binding.evaluator().UpdateCoefficients(Ae, -np.asarray(gv))
@@ -272,6 +298,7 @@ class QPSubproblem:
             elif isinstance(ts, TerminalEllipsoid):
                 r, R = ts.evaluate(s[-1], p_end)
                 L, radius = ts.factor(p_end)
+                check_finite("terminal constraint", r, R, L, radius)
                 Aq = np.zeros((ts.size + 1, nx + 1))
                 Aq[0, nx] = 1.0
                 Aq[1:, :nx] = L @ R * Dx[None, :]
@@ -280,6 +307,7 @@ class QPSubproblem:
                 binding.evaluator().UpdateCoefficients(*self._A[id(binding)])
                 terminal.append(np.atleast_1d(max(float(np.linalg.norm(Lr)) - radius, 0.0)))
             else:
+                check_finite("terminal constraint", ts.b - ts.A @ s[-1])
                 binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
                                                ts.b - ts.A @ s[-1])
                 terminal.append(np.atleast_1d(ts.violation(s[-1])))

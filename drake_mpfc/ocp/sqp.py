@@ -34,7 +34,7 @@ import numpy as np
 from pydrake.solvers import ClarabelSolver, SolutionResult, SolverOptions
 
 from .problem import OCP
-from .qp import QPSubproblem
+from .qp import NonFiniteQPData, QPSubproblem, check_finite
 from .sets import TerminalEquality
 from .shooting import rk4, rk4_with_sensitivities
 
@@ -60,6 +60,9 @@ class SQPStatus(enum.Enum):
     """A QP had inconsistent hard constraints (e.g. a state bound out of reach)."""
     QP_FAILED = "qp_failed"
     """Clarabel failed on a QP (the message names its code)."""
+    NON_FINITE = "non_finite"
+    """The model gave a non-finite value (NaN or inf) in the linearisation or the cost at
+    an iterate: no QP could be set up there (the message names what was not finite)."""
 
 
 class Hessian(enum.Enum):
@@ -248,7 +251,12 @@ class SQPSolver:
         t_start = time.perf_counter()
         while st.iterations < st.limit:
             st.iterations += 1
-            if self._iterate(st):
+            try:
+                if self._iterate(st):
+                    break
+            except NonFiniteQPData as err:
+                st.status, st.message = SQPStatus.NON_FINITE, f"non_finite: {err}"
+                st.iterations -= 1  # no QP solved in this iteration
                 break
         return self._finish(st, time.perf_counter() - t_start)
 
@@ -409,9 +417,13 @@ class SQPSolver:
             # The full step, after a full step: the next QP set up there, kept if taken
             # (where steps were cut, a trial costs only the merit function).
             if alpha == 1.0 and st.last_alpha == 1.0:
-                trial_point = self._linearize(st, st.s + ds, st.q + dq)
-                J_t, _, h_t, vmax_t = trial_point
-                trial = J_t + st.mu * h_t
+                try:
+                    trial_point = self._linearize(st, st.s + ds, st.q + dq)
+                except NonFiniteQPData:  # the model is not defined there: step shorter
+                    trial_point, J_t, h_t, vmax_t, trial = None, np.inf, np.inf, np.inf, np.inf
+                else:
+                    J_t, _, h_t, vmax_t = trial_point
+                    trial = J_t + st.mu * h_t
             else:
                 trial, J_t, h_t, vmax_t = self._merit(st, st.s + alpha * ds, st.q + alpha * dq,
                                                       st.mu)
@@ -542,15 +554,24 @@ class SQPSolver:
     # ------------------------------------------------------------------ QP update
     def _linearize(self, st: _Solve, s, q):
         """Set the QP up at (s, q); the OCP there: (J + rho soft violation, soft violation,
-        hard violation, its largest entry), the line search's merit function in parts."""
+        hard violation, its largest entry), the line search's merit function in parts.
+
+        `NonFiniteQPData` where the model or the cost is not finite there (checked before
+        anything reaches the QP)."""
         o, nx = self.ocp, self.nx
         Dx, Du = self.Dx, self.Du
-        Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, st.h, o.substeps)
-        J, g, H = self._stage(st, s[:-1], q, True)
-        JN, gN, HN = self._terminal_value(st, s[-1])
-        D = np.concatenate([Dx, Du])
-        if self.options.hessian is Hessian.EXACT and np.any(st.lam_dyn):
-            H = _project_psd(H + self._lagrangian_curvature(st, s[:-1], q, D))
+        with np.errstate(all="ignore"):  # a non-finite value is reported, not warned of
+            Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, st.h, o.substeps)
+            check_finite("linearisation of the dynamics", Phi, A, B)
+            try:
+                J, g, H = self._stage(st, s[:-1], q, True)
+                JN, gN, HN = self._terminal_value(st, s[-1])
+                check_finite("cost", J, g, H, JN, gN, HN)
+                D = np.concatenate([Dx, Du])
+                if self.options.hessian is Hessian.EXACT and np.any(st.lam_dyn):
+                    H = _project_psd(H + self._lagrangian_curvature(st, s[:-1], q, D))
+            except np.linalg.LinAlgError as err:  # eigh of a non-finite Hessian
+                raise NonFiniteQPData(f"non-finite cost curvature ({err})") from None
         reg = self.options.regularization
         self.qp.set_costs(H * D[None, :, None] * D[None, None, :] + reg * np.eye(nx + self.nu),
                           g * D, HN * Dx[:, None] * Dx[None, :] + reg * np.eye(nx), gN * Dx)

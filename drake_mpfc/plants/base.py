@@ -16,6 +16,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_mpfc.bounds import (
     Box,
+    NonFiniteStateError,
     broadcast_pair,
     check_last_axis,
     check_vector,
@@ -155,6 +156,12 @@ class PlantModel:
         return check_vector(u, self.nu, name, self.input_names)
 
 
+def _name(system) -> str:
+    """A system's name, its class where Drake generated one."""
+    name = system.get_name()
+    return type(system).__name__ if not name or "@" in name else name
+
+
 class PlantSystem(LeafSystem):
     """A `PlantModel` as a continuous-time Drake system.
 
@@ -206,9 +213,18 @@ class PlantSystem(LeafSystem):
         context.SetContinuousState(self.model.check_state(x))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
+        """x' = f(x, u); `NonFiniteStateError` where it is not finite (an error-controlled
+        integrator would otherwise shrink its step for ever on a NaN derivative)."""
         x = context.get_continuous_state_vector().CopyToVector()
         u = self._control.Eval(context)
-        derivatives.get_mutable_vector().SetFromVector(self.model.f(x, u))
+        xdot = np.asarray(self.model.f(x, u), dtype=float)
+        if not (np.all(np.isfinite(xdot)) and np.all(np.isfinite(x))):
+            raise NonFiniteStateError(
+                f"{_name(self)}: non-finite "
+                f"{'state' if not np.all(np.isfinite(x)) else 'derivative'} at t = "
+                f"{context.get_time():.6g}: x = {x.tolist()}, u = {np.asarray(u).tolist()}, "
+                f"x' = {xdot.tolist()}")
+        derivatives.get_mutable_vector().SetFromVector(xdot)
 
     def _calc_output(self, context, output):
         x = context.get_continuous_state_vector().CopyToVector()

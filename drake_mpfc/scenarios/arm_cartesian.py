@@ -30,7 +30,7 @@ from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
 from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_symbolic_model
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, simulate
+from .base import Result, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
     Mode,
@@ -259,11 +259,11 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     sim.get_mutable_integrator().set_target_accuracy(1e-8)
     if h.visualizer is not None:
         h.visualizer.StartRecording()
-    simulate(h.diagram, sim, config.duration if duration is None else duration, progress,
-             label="arm_cartesian")
+    _, error = simulate_to_failure(h.diagram, sim, config.duration if duration is None
+                                   else duration, progress, label="arm_cartesian")
     logs = collect_logs(h.loop, ctx)
     pb = h.loop.controller.problem
-    metrics = path_following_metrics("arm_cartesian", h.loop.controller, logs)
+    metrics = path_following_metrics("arm_cartesian", h.loop.controller, logs, error)
     logs["tool_error"] = tool_error(pb, logs)
     metrics["tool_error_final"] = float(logs["tool_error"][-1])
     metrics["tool_convergence_time"] = convergence_time(logs["t"], logs["tool_error"])

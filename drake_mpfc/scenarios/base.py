@@ -1,7 +1,9 @@
 """What every scenario shares: results, simulation, metrics and their storage.
 
 - `Result` is what a scenario's ``run`` returns: metrics, logs and the diagram.
-- `simulate` advances a Drake Simulator with a progress bar on a terminal.
+- `simulate` advances a Drake Simulator with a progress bar on a terminal and stops it
+  with a `SimulationError` where a state becomes non-finite; `simulate_to_failure`
+  returns that error instead, so a scenario can report the run up to it.
 - `write_metrics`, `write_logs` / `read_logs` store a run in its output folder.
 - `solver_summary` aggregates the controllers' `SolverStatus` records.
 """
@@ -19,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from drake_mpfc.bounds import NonFiniteStateError
 
 METRICS_FILE = "metrics.json"
 LOGS_FILE = "logs.npz"
@@ -43,6 +47,62 @@ class Result:
     """Paths of the figures the run wrote (when it was given an output folder)."""
 
 
+class SimulationError(RuntimeError):
+    """The simulation stopped before its end: a state (or a plant's derivative) became
+    NaN or infinite. One line; ``t`` is the time it stopped at."""
+
+    def __init__(self, message: str, t: float):
+        super().__init__(" ".join(message.split()))
+        self.t = float(t)
+
+
+def _finite_state_monitor(diagram):
+    """A Simulator monitor that ends the simulation (a failure) when the continuous or
+    discrete state of ``diagram`` is not finite."""
+    from pydrake.systems.framework import EventStatus
+
+    def monitor(context):
+        xc = context.get_continuous_state_vector().CopyToVector()
+        bad = not np.all(np.isfinite(xc))
+        if not bad and context.num_discrete_state_groups():
+            bad = not all(np.all(np.isfinite(context.get_discrete_state(i).get_value()))
+                          for i in range(context.num_discrete_state_groups()))
+        if bad:
+            return EventStatus.Failed(diagram, f"non-finite state at t = "
+                                               f"{context.get_time():.6g}")
+        return EventStatus.Succeeded()
+
+    return monitor
+
+
+def _advance(simulator, t: float) -> None:
+    try:
+        simulator.AdvanceTo(t)
+    except NonFiniteStateError as err:
+        raise SimulationError(f"simulation stopped: {err}",
+                              simulator.get_context().get_time()) from None
+    except RuntimeError as err:
+        if "non-finite state" not in str(err):
+            raise
+        raise SimulationError(f"simulation stopped: {err}",
+                              simulator.get_context().get_time()) from None
+
+
+def simulate_to_failure(diagram, sim=None, duration: float | None = None,
+                        progress: bool = True, **kwargs):
+    """`simulate`, returning (Simulator, None) or, where the run stopped on a
+    non-finite state, (Simulator, the `SimulationError`): the loggers hold the run up
+    to that time."""
+    from pydrake.systems.analysis import Simulator
+
+    if not isinstance(sim, Simulator):
+        sim = Simulator(diagram, sim) if sim is not None else Simulator(diagram)
+    try:
+        return simulate(diagram, sim, duration, progress, **kwargs), None
+    except SimulationError as err:
+        return sim, err
+
+
 def simulate(diagram, sim=None, duration: float | None = None, progress: bool = True, *,
              chunks: int = 100, label: str | None = None, stream=None):
     """Advance ``diagram`` by ``duration`` seconds and return the Simulator.
@@ -51,6 +111,9 @@ def simulate(diagram, sim=None, duration: float | None = None, progress: bool = 
     made for it) or None (default context). With ``progress`` and a terminal on
     ``stream`` (default stderr) the time is advanced in ``chunks`` steps with a
     progress bar; otherwise in one call, silently.
+
+    A monitor ends the run where a state becomes NaN or infinite (and a plant raises
+    `NonFiniteStateError` on a non-finite derivative): `SimulationError`, one line.
     """
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import Context
@@ -71,19 +134,24 @@ def simulate(diagram, sim=None, duration: float | None = None, progress: bool = 
         simulator = Simulator(diagram)
     else:
         raise TypeError(f"sim must be a Simulator, a Context or None, got {type(sim).__name__}")
+    simulator.set_monitor(_finite_state_monitor(diagram))
 
     stream = sys.stderr if stream is None else stream
     t0 = simulator.get_context().get_time()
     t_end = t0 + duration
     is_tty = bool(getattr(stream, "isatty", lambda: False)())
     if not (progress and is_tty) or duration == 0.0:
-        simulator.AdvanceTo(t_end)
+        _advance(simulator, t_end)
         return simulator
     chunks = max(1, int(chunks))
     name = label or diagram.get_name() or "simulation"
     start = time.perf_counter()
     for k in range(1, chunks + 1):
-        simulator.AdvanceTo(t_end if k == chunks else t0 + duration * k / chunks)
+        try:
+            _advance(simulator, t_end if k == chunks else t0 + duration * k / chunks)
+        except SimulationError:
+            stream.write("\n")  # end the progress bar's line
+            raise
         _draw_progress(stream, name, k / chunks, simulator.get_context().get_time() - t0,
                        duration, time.perf_counter() - start)
     stream.write("\n")

@@ -35,7 +35,7 @@ from drake_mpfc.thesis.car import (
 )
 from drake_mpfc.timing import FirstOrderTimingLaw
 
-from .base import Result, simulate
+from .base import Result, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
     Mode,
@@ -168,10 +168,10 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     """Simulate one closed loop; with ``out_dir``: the block diagram and the figures of
     this run (plane and signals, Figs. 5.3 and 5.4)."""
     h = build(config)
-    sim = simulate(h.diagram, None, config.duration if duration is None else duration,
-                   progress, label="car_mpfc")
+    sim, error = simulate_to_failure(h.diagram, None, config.duration if duration is None
+                                     else duration, progress, label="car_mpfc")
     logs = collect_logs(h.loop, sim.get_context())
-    metrics = path_following_metrics("car_mpfc", h.loop.controller, logs)
+    metrics = path_following_metrics("car_mpfc", h.loop.controller, logs, error)
     metrics["theta0"] = h.theta0
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:

@@ -126,11 +126,13 @@ def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.nda
     }
 
 
-def path_following_metrics(name: str, controller: MPFC, logs: dict,
+def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
                            end_tolerance: float = 0.01) -> dict:
     """The metrics every path-following run reports (see the CLI's metrics.json).
 
     The path error is measured on the branch of the angles the controller chose.
+    ``error``: the `SimulationError` that stopped the run early (reported as
+    ``error``, the metrics being those of the run up to it), or None.
     """
     pb = controller.problem
     th = logs["z"][:, 0]
@@ -146,7 +148,7 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict,
                  "solve_time": 1e-3 * ms, "iterations": int(i)} for s, c, f, ms, i in zip(
                      logs["success"], logs["converged"], logs["fallback"], logs["solve_ms"],
                      logs["iterations"])]
-    return {
+    metrics = {
         "scenario": name,
         "sim_time": float(logs["t"][-1]),
         "final_path_error": float(e[-1]),
@@ -158,3 +160,6 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict,
                                             initial=0.0)),
         "solver": solver_summary(statuses),
     }
+    if error is not None:
+        metrics["error"] = str(error)
+    return metrics

@@ -27,7 +27,7 @@ from drake_mpfc.thesis.robot import (
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, simulate
+from .base import Result, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
     Mode,
@@ -168,10 +168,10 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     sim.get_mutable_integrator().set_target_accuracy(1e-8)
     if h.visualizer is not None:
         h.visualizer.StartRecording()
-    simulate(h.diagram, sim, config.duration if duration is None else duration, progress,
-             label="robot_mpfc")
+    _, error = simulate_to_failure(h.diagram, sim, config.duration if duration is None
+                                   else duration, progress, label="robot_mpfc")
     logs = collect_logs(h.loop, ctx)
-    metrics = path_following_metrics("robot_mpfc", h.loop.controller, logs)
+    metrics = path_following_metrics("robot_mpfc", h.loop.controller, logs, error)
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:

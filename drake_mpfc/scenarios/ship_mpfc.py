@@ -46,7 +46,7 @@ from drake_mpfc.thesis.ship import (
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, simulate
+from .base import Result, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
     PathFollowingLoopHandles,
@@ -306,9 +306,9 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     sim = Simulator(h.diagram)
     ResetIntegratorFromFlags(sim, config.integrator, config.max_step)
     sim.get_mutable_integrator().set_target_accuracy(config.accuracy)
-    simulate(h.diagram, sim, duration, progress, label="ship_mpfc")
+    _, error = simulate_to_failure(h.diagram, sim, duration, progress, label="ship_mpfc")
     logs = collect_logs(h.loop, sim.get_context())
-    metrics = path_following_metrics("ship_mpfc", h.loop.controller, logs)
+    metrics = path_following_metrics("ship_mpfc", h.loop.controller, logs, error)
     metrics["theta0"], metrics["theta_dot0"] = float(h.z0[0]), float(h.z0[1])
     metrics["max_applied_abs_u"] = float(np.max(np.abs(logs["u"])))
     metrics["max_applied_abs_v"] = float(np.max(np.abs(logs["v"])))

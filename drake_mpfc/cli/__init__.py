@@ -15,7 +15,10 @@ Config, and writes the figures into DIR; nothing is read from an earlier run.
 ``--set`` assignments are converted and validated by
 `drake_mpfc.cli.overrides.apply_overrides`; a bad ``--set`` or an unknown name prints
 one line on stderr and exits with status 2 (argparse refuses a bad ``--duration`` with
-status 2 too). ``--duration`` is in the scenario's time unit (minutes for
+status 2 too), as does a Config that cannot be built and an ``--out`` that cannot be
+written. A simulation stopped by a non-finite state prints one line and exits with
+status 1 (metrics.json of the run up to it written where the scenario reports it).
+``--duration`` is in the scenario's time unit (minutes for
 cstr_tracking, hours for vdv_feedforward).
 """
 
@@ -28,6 +31,7 @@ from pathlib import Path
 
 PROG = "drake_mpfc"
 EXIT_USAGE = 2
+EXIT_FAILURE = 1
 _SUMMARY_LINES = 20
 
 
@@ -151,14 +155,26 @@ def _config(module, assignments):
 
 
 def _cmd_run(args) -> int:
-    from drake_mpfc.scenarios.base import read_metrics, write_config, write_logs, write_metrics
+    from drake_mpfc.scenarios.base import (
+        ConfigError,
+        SimulationError,
+        read_metrics,
+        write_config,
+        write_logs,
+        write_metrics,
+    )
 
     module = _scenario(args.name)
     config = _config(module, args.assignments)
-    out = args.out if args.out is not None else Path("out") / args.name
-    out.mkdir(parents=True, exist_ok=True)
-    result = module.run(config, out_dir=out, duration=args.duration,
-                        progress=not args.no_progress)
+    out = _output_folder(args)
+    try:
+        result = module.run(config, out_dir=out, duration=args.duration,
+                            progress=not args.no_progress)
+    except ConfigError as exc:
+        raise _UsageError(str(exc)) from None
+    except SimulationError as exc:
+        _error(str(exc))
+        return EXIT_FAILURE
     metrics_path = write_metrics(result.metrics, out)
     write_config(config, out)
     if result.logs:
@@ -170,7 +186,27 @@ def _cmd_run(args) -> int:
     if len(lines) > _SUMMARY_LINES:
         print(f"  ... {len(lines) - _SUMMARY_LINES} more in {metrics_path}")
     _print_figures(result.figures)
+    if result.metrics.get("error"):
+        _error(result.metrics["error"])  # the run stopped early; its metrics are written
+        return EXIT_FAILURE
     return 0
+
+
+def _output_folder(args) -> Path:
+    """The output folder, made and checked writable before anything runs."""
+    out = args.out if args.out is not None else Path("out") / args.name
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write_test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise _UsageError(f"cannot write to --out {out}: {exc.strerror or exc}") from None
+    return out
+
+
+def _error(message: str) -> None:
+    print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
 
 
 def _cmd_figures(args) -> int:
@@ -182,9 +218,13 @@ def _cmd_figures(args) -> int:
         print(f"{PROG}: figures skipped: {exc} (pip install 'drake_mpfc[plot]')",
               file=sys.stderr)
         return 0
-    out = args.out if args.out is not None else Path("out") / args.name
-    out.mkdir(parents=True, exist_ok=True)
-    paths = module.figures(out, config=config, duration=args.duration)
+    from drake_mpfc.scenarios.base import ConfigError
+
+    out = _output_folder(args)
+    try:
+        paths = module.figures(out, config=config, duration=args.duration)
+    except ConfigError as exc:
+        raise _UsageError(str(exc)) from None
     print(f"{args.name}: figures in {out}")
     _print_figures(paths)
     return 0
@@ -196,6 +236,5 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.handler(args)
     except _UsageError as exc:
-        message = " ".join(str(exc).split())  # one line
-        print(f"{PROG}: error: {message}", file=sys.stderr)
+        _error(str(exc))  # one line
         return EXIT_USAGE

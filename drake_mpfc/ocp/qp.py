@@ -26,20 +26,20 @@ from .problem import OCP
 from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 
 
-class NonFiniteQPData(ValueError):
+class NonFiniteQPDataError(ValueError):
     """A QP coefficient or bound that is NaN (or an infinite coefficient): the
     linearisation or the cost is not defined at the iterate. Raised before anything is
     handed to Drake, whose checks of such data end the process."""
 
 
 def check_finite(what: str, *arrays) -> None:
-    """Raise `NonFiniteQPData` naming ``what`` where an array holds a NaN or an
+    """Raise `NonFiniteQPDataError` naming ``what`` where an array holds a NaN or an
     infinite entry."""
     for a in arrays:
         a = a.data if sp.issparse(a) else np.asarray(a, dtype=float)
         bad = ~np.isfinite(a)
         if np.any(bad):
-            raise NonFiniteQPData(f"non-finite {what} ({int(np.sum(bad))} of {a.size} "
+            raise NonFiniteQPDataError(f"non-finite {what} ({int(np.sum(bad))} of {a.size} "
                                   f"entries)")
 
 
@@ -239,7 +239,7 @@ class QPSubproblem:
     # ------------------------------------------------------------------ coefficients
     def set_costs(self, Hs, gs, HNs, gNs):
         """The QP's Hessian blocks (N, m, m), (nx, nx) and gradients, scaled
-        (`NonFiniteQPData` where one is not finite, the program left as it was)."""
+        (`NonFiniteQPDataError` where one is not finite, the program left as it was)."""
         check_finite("cost (Hessian or gradient)", Hs, gs, HNs, gNs)
         for k, binding in enumerate(self._stage_costs):
             binding.evaluator().UpdateCoefficients(Hs[k], gs[k], 0.0, True)
@@ -252,7 +252,7 @@ class QPSubproblem:
         sets linearised at (s, q); returns the terminal sets' violations at s[-1].
 
         Every coefficient and bound is checked before it is handed to Drake
-        (`NonFiniteQPData`); the first check covers the dynamics, the others fail after
+        (`NonFiniteQPDataError`); the first check covers the dynamics, the others fail after
         earlier rows were updated, and the next solve sets every row again."""
         o, nx = self.ocp, self.nx
         Dx, Du = self.Dx, self.Du

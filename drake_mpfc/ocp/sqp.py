@@ -34,7 +34,7 @@ import numpy as np
 from pydrake.solvers import ClarabelSolver, SolutionResult, SolverOptions
 
 from .problem import OCP
-from .qp import NonFiniteQPData, QPSubproblem, check_finite
+from .qp import NonFiniteQPDataError, QPSubproblem, check_finite
 from .sets import TerminalEquality
 from .shooting import rk4, rk4_with_sensitivities
 
@@ -254,7 +254,7 @@ class SQPSolver:
             try:
                 if self._iterate(st):
                     break
-            except NonFiniteQPData as err:
+            except NonFiniteQPDataError as err:
                 st.status, st.message = SQPStatus.NON_FINITE, f"non_finite: {err}"
                 st.iterations -= 1  # no QP solved in this iteration
                 break
@@ -419,7 +419,7 @@ class SQPSolver:
             if alpha == 1.0 and st.last_alpha == 1.0:
                 try:
                     trial_point = self._linearize(st, st.s + ds, st.q + dq)
-                except NonFiniteQPData:  # the model is not defined there: step shorter
+                except NonFiniteQPDataError:  # the model is not defined there: step shorter
                     trial_point, J_t, h_t, vmax_t, trial = None, np.inf, np.inf, np.inf, np.inf
                 else:
                     J_t, _, h_t, vmax_t = trial_point
@@ -556,7 +556,7 @@ class SQPSolver:
         """Set the QP up at (s, q); the OCP there: (J + rho soft violation, soft violation,
         hard violation, its largest entry), the line search's merit function in parts.
 
-        `NonFiniteQPData` where the model or the cost is not finite there (checked before
+        `NonFiniteQPDataError` where the model or the cost is not finite there (checked before
         anything reaches the QP)."""
         o, nx = self.ocp, self.nx
         Dx, Du = self.Dx, self.Du
@@ -571,7 +571,7 @@ class SQPSolver:
                 if self.options.hessian is Hessian.EXACT and np.any(st.lam_dyn):
                     H = _project_psd(H + self._lagrangian_curvature(st, s[:-1], q, D))
             except np.linalg.LinAlgError as err:  # eigh of a non-finite Hessian
-                raise NonFiniteQPData(f"non-finite cost curvature ({err})") from None
+                raise NonFiniteQPDataError(f"non-finite cost curvature ({err})") from None
         reg = self.options.regularization
         self.qp.set_costs(H * D[None, :, None] * D[None, None, :] + reg * np.eye(nx + self.nu),
                           g * D, HN * Dx[:, None] * Dx[None, :] + reg * np.eye(nx), gN * Dx)

@@ -30,7 +30,7 @@ from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
 from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_symbolic_model
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, simulate_to_failure
+from .base import Result, config_errors, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
     Mode,
@@ -213,6 +213,7 @@ class Handles:
     meshcat: object | None
 
 
+@config_errors
 def build(config: Config, meshcat=None) -> Handles:
     """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
     builder = DiagramBuilder()
@@ -268,8 +269,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     metrics["tool_error_final"] = float(logs["tool_error"][-1])
     metrics["tool_convergence_time"] = convergence_time(logs["t"], logs["tool_error"])
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
-    nodes = [d.x_pred[1:, 2:4] for d in h.loop.decisions.decisions if d.x_pred is not None]
-    metrics["max_node_joint_speed"] = float(max((np.abs(s).max() for s in nodes), default=0))
+    metrics["max_node_joint_speed"] = float(np.max(
+        h.loop.decisions.column("max_node_joint_speed"), initial=0.0))
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

@@ -47,6 +47,28 @@ class Result:
     """Paths of the figures the run wrote (when it was given an output folder)."""
 
 
+class ConfigError(ValueError):
+    """A Config that passed its own checks but cannot be built (e.g. a terminal radius
+    above the largest the bounds allow): the command line reports it as a usage error."""
+
+
+def config_errors(build):
+    """Decorate a scenario's ``build(config, ...)``: a ValueError or TypeError raised while
+    building becomes a `ConfigError` (nothing has been simulated yet)."""
+    import functools
+
+    @functools.wraps(build)
+    def wrapper(*args, **kwargs):
+        try:
+            return build(*args, **kwargs)
+        except (ValueError, TypeError, ZeroDivisionError) as err:
+            if isinstance(err, ConfigError):
+                raise
+            raise ConfigError(f"invalid configuration: {err}") from err
+
+    return wrapper
+
+
 class SimulationError(RuntimeError):
     """The simulation stopped before its end: a state (or a plant's derivative) became
     NaN or infinite. One line; ``t`` is the time it stopped at."""

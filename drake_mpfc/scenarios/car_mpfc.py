@@ -35,13 +35,17 @@ from drake_mpfc.thesis.car import (
 )
 from drake_mpfc.timing import FirstOrderTimingLaw
 
-from .base import Result, simulate_to_failure
+from .base import Result, config_errors, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
+    Faults,
     Mode,
     PathFollowingLoopHandles,
+    check_faults,
     check_prediction_model,
+    check_sampling,
     collect_logs,
+    fault_metrics,
     mpfc_controller,
     path_following_metrics,
 )
@@ -100,9 +104,25 @@ class Config:
     model: str = "hand_written"
     """The OCP's prediction model: "hand_written" (`CarModel`) or "symbolic" (the same
     (5.13) as a `SymbolicPlantModel`, `car_symbolic_model`). The simulated car is `Car`."""
+    measurement_noise: tuple[float, ...] = ()
+    """Standard deviation of the noise on each measured state (empty: none; see
+    `drake_mpfc.scenarios.path_following.Faults`)."""
+    input_bias: tuple[float, ...] = ()
+    """A constant added to each input the plant receives (empty: none)."""
+    delay: bool = False
+    """The input computed at t_k is applied at t_{k+1}."""
+    seed: int = 0
+    """Seed of the measurement noise."""
 
     def __post_init__(self):
         check_prediction_model(self.model)
+        check_faults(self, 3, 2)
+        check_sampling(self.period, self.horizon, self.intervals)
+        if not (np.isfinite(self.lam) and self.lam > 0):
+            raise ValueError(f"lam (λ of θ' = -λθ + v) must be positive and finite, got "
+                             f"{self.lam}")
+        if not (np.isfinite(self.v_max) and self.v_max > 0):
+            raise ValueError(f"v_max must be positive and finite, got {self.v_max}")
         if len(self.x0) != 3 or not np.all(np.isfinite(self.x0)):
             raise ValueError(f"x0 must be 3 finite numbers, got {self.x0}")
         if self.theta0 is not None and not -30.0 <= self.theta0 <= 0.0:
@@ -150,6 +170,7 @@ class Handles:
     theta0: float = field(default=0.0)
 
 
+@config_errors
 def build(config: Config) -> Handles:
     """Car + timing law + MPFC + loggers in one Diagram."""
     builder = DiagramBuilder()
@@ -158,7 +179,8 @@ def build(config: Config) -> Handles:
     theta0 = (ctrl.problem.path.closest_parameter(np.array(config.x0))
               if config.theta0 is None else config.theta0)
     loop = AddPathFollowingLoop(builder, car.get_state_output_port(),
-                                car.get_control_input_port(), ctrl, [theta0])
+                                car.get_control_input_port(), ctrl, [theta0],
+                                faults=Faults.of(config))
     diagram = builder.Build()
     diagram.set_name("car_mpfc")
     return Handles(diagram, car, loop, theta0)
@@ -173,6 +195,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     logs = collect_logs(h.loop, sim.get_context())
     metrics = path_following_metrics("car_mpfc", h.loop.controller, logs, error)
     metrics["theta0"] = h.theta0
+    metrics["faults"] = fault_metrics(h.loop.faults)
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

@@ -246,7 +246,11 @@ def build(config: Config, x0=None, kind: Controller = Controller.NMPC) -> Handle
     builder.Connect(ctrl.get_control_output_port(), plant.get_control_input_port())
     decisions = None
     if kind is Controller.NMPC:
-        decisions = builder.AddNamedSystem("decision_log", DecisionLogger(config.period))
+        bounds = d.model.state_bounds
+        decisions = builder.AddNamedSystem("decision_log", DecisionLogger(
+            config.period, reducers={
+                "terminal_violation": ctrl.terminal_violation,
+                "prediction_state_violation": lambda dd: np.max(bounds.violation(dd.x_pred))}))
         builder.Connect(ctrl.get_predicted_trajectory_output_port(),
                         decisions.get_decision_input_port())
     state_log = LogVectorOutput(plant.get_state_output_port(), builder, config.period)
@@ -262,7 +266,6 @@ def simulate_loop(config: Config, x0, kind: Controller, duration: float,
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
     h = build(config, x0, kind)
-    bounds = design(config).model.state_bounds
     sim = Simulator(h.diagram)
     # Fifth-order error-controlled steps of at most δ: the clipped 2-DoF input has kinks
     # and the runaway of the 2-DoF loop is fast; accurate far below the 1e-4 error tested.
@@ -272,19 +275,14 @@ def simulate_loop(config: Config, x0, kind: Controller, duration: float,
     xs, us = h.state_log.FindLog(ctx), h.control_log.FindLog(ctx)
     out = {"t": xs.sample_times(), "x": xs.data().T, "u": us.data().T}
     if h.decisions is not None:
-        ds = h.decisions.decisions
+        log = h.decisions
         out.update(
-            sample_t=np.array([dd.t for dd in ds]),
-            solve_ms=np.array([1e3 * dd.status.solve_time for dd in ds]),
-            iterations=np.array([dd.status.iterations for dd in ds]),
-            success=np.array([dd.status.success for dd in ds]),
-            fallback=np.array([dd.status.fallback for dd in ds]),
-            converged=np.array([dd.status.converged for dd in ds]),
-            terminal_violation=np.array([h.controller.terminal_violation(dd) for dd in ds]),
-            sample_u=np.array([dd.u for dd in ds]),
-            x_end=np.array([dd.x_pred[-1] for dd in ds]),
-            prediction_state_violation=np.array([np.max(bounds.violation(dd.x_pred))
-                                                 for dd in ds]))
+            sample_t=log.column("t"), solve_ms=1e3 * log.column("solve_time"),
+            iterations=log.column("iterations"), success=log.column("success"),
+            fallback=log.column("fallback"), converged=log.column("converged"),
+            terminal_violation=log.column("terminal_violation"),
+            sample_u=log.column("u"), x_end=log.column("x_end"),
+            prediction_state_violation=log.column("prediction_state_violation"))
     return out
 
 

@@ -2,9 +2,11 @@
 
 `AddPathFollowingLoop` closes the loop of (5.17) around a plant's ports: the timing
 law beside the plant, the MPFC measuring both; loggers for the plant state, the path
-state, u and v, and the decisions. `collect_logs` reads them after a simulation,
-`path_following_metrics` computes what every path-following run reports;
-`check_prediction_model` validates a Config's choice of prediction model.
+state, u and v, and the decisions; between plant and controller the `Faults` of a run
+(seeded measurement noise, a constant input bias, a one-period delay of the input).
+`collect_logs` reads them after a simulation, `path_following_metrics` computes what
+every path-following run reports; `check_prediction_model`, `check_sampling` and
+`check_faults` validate a Config's fields.
 """
 
 from __future__ import annotations
@@ -13,9 +15,10 @@ import enum
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_mpfc.bounds import check_vector
 from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.ocp.sqp import SQPOptions
@@ -54,6 +57,155 @@ def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode, max_iterati
     return MPFC(problem, period, SQPOptions(max_iterations=iterations, hessian=hessian))
 
 
+@dataclass(frozen=True)
+class Faults:
+    """What a closed loop suffers besides its model: all off by default, all deterministic.
+
+    The scenarios' Configs carry the same four fields (``measurement_noise``,
+    ``input_bias``, ``delay``, ``seed``; `Faults.of` reads them), so ``--set`` reaches
+    them, and metrics.json records them under ``faults``.
+    """
+
+    measurement_noise: tuple[float, ...] = ()
+    """Standard deviation of a Gaussian noise on each measured state (nx entries; empty:
+    none), drawn anew at every sample t_k = k δ: w_k from a generator seeded by
+    (``seed``, k), the same in every run. The timing law's z is the controller's own
+    state and is measured exactly."""
+    input_bias: tuple[float, ...] = ()
+    """A constant added to each input the plant receives (nu entries; empty: none)."""
+    delay: bool = False
+    """The input computed from the measurement at t_k reaches the plant at t_{k+1}
+    (the hold's pieces delayed by δ); ũ of the problem is applied over [t_0, t_1)."""
+    seed: int = 0
+
+    @classmethod
+    def of(cls, config) -> Faults:
+        return cls(tuple(config.measurement_noise), tuple(config.input_bias),
+                   bool(config.delay), int(config.seed))
+
+    def check(self, nx: int, nu: int) -> Faults:
+        """Sizes and signs (a ValueError naming the field); returns self."""
+        if self.measurement_noise:
+            noise = check_vector(self.measurement_noise, nx, "measurement_noise")
+            if np.any(noise < 0):
+                raise ValueError(f"measurement_noise must be >= 0, got {noise.tolist()}")
+        if self.input_bias:
+            check_vector(self.input_bias, nu, "input_bias")
+        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        return self
+
+    @property
+    def active(self) -> bool:
+        return bool(self.noisy or self.input_bias and any(self.input_bias) or self.delay)
+
+    @property
+    def noisy(self) -> bool:
+        return bool(self.measurement_noise) and any(self.measurement_noise)
+
+
+def check_sampling(period, horizon, intervals) -> None:
+    """δ > 0, T_p >= δ and a positive integer number of intervals (a ValueError naming
+    the field)."""
+    for name, value in (("period", period), ("horizon", horizon)):
+        if isinstance(value, bool) or not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive and finite, got {value}")
+    if horizon < period:
+        raise ValueError(f"horizon T_p = {horizon} is shorter than the period δ = {period}")
+    if isinstance(intervals, bool) or int(intervals) != intervals or intervals < 1:
+        raise ValueError(f"intervals must be a positive integer, got {intervals}")
+
+
+def check_faults(config, nx: int, nu: int) -> None:
+    """Validate a Config's fault fields (call it in ``__post_init__``)."""
+    Faults.of(config).check(nx, nu)
+
+
+class MeasurementNoise(LeafSystem):
+    """y = x + w_k on [t_k, t_{k+1}), w_k ~ N(0, diag(σ²)) from a generator seeded by
+    (seed, k): deterministic, the same noise in every run with the same seed.
+
+    @system
+    name: MeasurementNoise
+    input_ports:
+    - x
+    output_ports:
+    - y
+    @endsystem
+    """
+
+    def __init__(self, sigma, period: float, seed: int = 0):
+        super().__init__()
+        self.sigma = np.asarray(sigma, dtype=float)
+        self.period, self.seed = float(period), int(seed)
+        n = self.sigma.size
+        self._x = self.DeclareVectorInputPort("x", n)
+        self.DeclareVectorOutputPort(
+            "y", n, lambda c, o: o.SetFromVector(self._x.Eval(c) + self.noise(c.get_time())),
+            {self.time_ticket(), self._x.ticket()})
+
+    def noise(self, t: float) -> np.ndarray:
+        """w_k of the sample holding t."""
+        k = int(np.floor(t / self.period + 1e-9))
+        return self.sigma * np.random.default_rng([self.seed, k]).standard_normal(self.sigma.size)
+
+
+class InputBias(LeafSystem):
+    """y = u + b.
+
+    @system
+    name: InputBias
+    input_ports:
+    - u
+    output_ports:
+    - y
+    @endsystem
+    """
+
+    def __init__(self, bias):
+        super().__init__()
+        self.bias = np.asarray(bias, dtype=float)
+        self._u = self.DeclareVectorInputPort("u", self.bias.size)
+        self.DeclareVectorOutputPort("y", self.bias.size,
+                                     lambda c, o: o.SetFromVector(self._u.Eval(c) + self.bias),
+                                     {self._u.ticket()})
+
+
+class InputDelay(LeafSystem):
+    """The piecewise-constant input u (pieces of h) delayed by ``steps`` pieces; the
+    initial value before.
+
+    @system
+    name: InputDelay
+    input_ports:
+    - u
+    output_ports:
+    - y
+    @endsystem
+
+    At each t_j = j h (j >= 1) the value held over [t_{j-1}, t_j) (Drake's discrete
+    updates read the state before the instant's updates) enters a buffer of ``steps``
+    pieces; the output is the oldest.
+    """
+
+    def __init__(self, initial, h: float, steps: int):
+        super().__init__()
+        initial = np.asarray(initial, dtype=float).reshape(-1)
+        self.n, self.steps = initial.size, int(steps)
+        self._u = self.DeclareVectorInputPort("u", self.n)
+        self._buffer = self.DeclareDiscreteState(BasicVector(np.tile(initial, self.steps)))
+        self.DeclarePeriodicDiscreteUpdateEvent(h, h, self._push)
+        self.DeclareVectorOutputPort(
+            "y", self.n, lambda c, o: o.SetFromVector(
+                c.get_discrete_state(self._buffer).get_value()[: self.n]),
+            {self.discrete_state_ticket(self._buffer)})
+
+    def _push(self, context, state):
+        buffer = context.get_discrete_state(self._buffer).get_value()
+        state.get_mutable_vector(self._buffer).SetFromVector(
+            np.r_[buffer[self.n:], self._u.Eval(context)])
+
+
 @dataclass
 class PathFollowingLoopHandles:
     """What `AddPathFollowingLoop` added; loggers are read after a simulation."""
@@ -65,10 +217,13 @@ class PathFollowingLoopHandles:
     control_log: object
     virtual_input_log: object
     decisions: DecisionLogger
+    faults: Faults = Faults()
 
 
 def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, controller: MPFC,
-                         z0, log_period: float | None = None) -> PathFollowingLoopHandles:
+                         z0, log_period: float | None = None, faults: Faults | None = None,
+                         predictions: bool = False,
+                         reducers=None) -> PathFollowingLoopHandles:
     """Add the timing law, the controller and loggers to ``builder`` and close the loop.
 
     ``state_port`` is the plant's state output (the controller's measurement),
@@ -76,15 +231,40 @@ def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, cont
     the systems "mpfc", "timing_law" and "decision_log" (the controller's decision at
     every sample) and loggers "state_log", "path_state_log", "control_log" and "v_log"
     of x, z, u and v every ``log_period`` seconds (default: the controller's period).
+    The state log is the plant's true state, the control log the controller's output.
+
+    ``faults``: "measurement_noise" between the plant's state and the controller,
+    "input_bias" and (with ``delay``) "input_delay" between the controller's control
+    and the plant. ``predictions`` and ``reducers`` go to the `DecisionLogger`.
     """
+    faults = Faults() if faults is None else faults.check(controller.nx, controller.nu)
     controller = builder.AddNamedSystem("mpfc", controller)
     timing = builder.AddNamedSystem("timing_law",
                                     TimingLawSystem(controller.problem.timing, z0))
-    builder.Connect(state_port, controller.get_estimated_state_input_port())
+    measured = state_port
+    if faults.noisy:
+        noise = builder.AddNamedSystem("measurement_noise", MeasurementNoise(
+            faults.measurement_noise, controller.period, faults.seed))
+        builder.Connect(state_port, noise.get_input_port())
+        measured = noise.get_output_port()
+    builder.Connect(measured, controller.get_estimated_state_input_port())
     builder.Connect(timing.get_z_output_port(), controller.get_path_state_input_port())
-    builder.Connect(controller.get_control_output_port(), control_port)
+    applied = controller.get_control_output_port()
+    if faults.delay:
+        step = controller.ocp.step
+        h = step if step < controller.period * (1 - 1e-9) else controller.period
+        delay = builder.AddNamedSystem("input_delay", InputDelay(
+            controller.problem.u_offset, h, int(round(controller.period / h))))
+        builder.Connect(applied, delay.get_input_port())
+        applied = delay.get_output_port()
+    if faults.input_bias and any(faults.input_bias):
+        bias = builder.AddNamedSystem("input_bias", InputBias(faults.input_bias))
+        builder.Connect(applied, bias.get_input_port())
+        applied = bias.get_output_port()
+    builder.Connect(applied, control_port)
     builder.Connect(controller.get_virtual_input_output_port(), timing.get_v_input_port())
-    decisions = builder.AddNamedSystem("decision_log", DecisionLogger(controller.period))
+    decisions = builder.AddNamedSystem("decision_log", DecisionLogger(
+        controller.period, predictions=predictions, reducers=reducers))
     builder.Connect(controller.get_predicted_trajectory_output_port(),
                     decisions.get_decision_input_port())
     log_period = controller.period if log_period is None else log_period
@@ -93,7 +273,7 @@ def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, cont
         controller.get_virtual_input_output_port())]
     for log, name in zip(logs, ("state_log", "path_state_log", "control_log", "v_log")):
         log.set_name(name)
-    return PathFollowingLoopHandles(controller, timing, *logs, decisions)
+    return PathFollowingLoopHandles(controller, timing, *logs, decisions, faults)
 
 
 def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.ndarray]:
@@ -106,23 +286,23 @@ def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.nda
     _, z = read(handles.path_state_log)
     _, u = read(handles.control_log)
     _, v = read(handles.virtual_input_log)
-    ds = handles.decisions.decisions
+    log, nx = handles.decisions, handles.controller.nx
+    x0 = log.column("x0").reshape(len(log), -1)
     return {
         "t": t, "x": x, "z": z, "u": u, "v": v,
-        "sample_t": np.array([d.t for d in ds]),
-        "sample_u": np.array([d.u for d in ds]),
-        "sample_v": np.array([d.v for d in ds]),
-        "sample_z": np.array([d.x_pred[0, handles.controller.nx:] for d in ds]),
-        "sample_x": np.array([d.x_pred[0, :handles.controller.nx] for d in ds]),
-        "solve_ms": np.array([1e3 * d.status.solve_time for d in ds]),
-        "iterations": np.array([d.status.iterations for d in ds]),
-        "kkt": np.array([d.status.kkt_residual for d in ds]),
-        "objective": np.array([d.solution.objective if d.solution else np.nan for d in ds]),
-        "success": np.array([d.status.success for d in ds]),
-        "converged": np.array([d.status.converged for d in ds]),
-        "fallback": np.array([d.status.fallback for d in ds]),
-        "branch_offset": (ds[0].memory.get("offset", np.zeros(handles.controller.nx))
-                          if ds else np.zeros(handles.controller.nx)),
+        "sample_t": log.column("t"),
+        "sample_u": log.column("u"),
+        "sample_v": log.column("v"),
+        "sample_z": x0[:, nx:],
+        "sample_x": x0[:, :nx],
+        "solve_ms": 1e3 * log.column("solve_time"),
+        "iterations": log.column("iterations"),
+        "kkt": log.column("kkt"),
+        "objective": log.column("objective"),
+        "success": log.column("success"),
+        "converged": log.column("converged"),
+        "fallback": log.column("fallback"),
+        "branch_offset": log.first_memory.get("offset", np.zeros(nx)),
     }
 
 
@@ -163,3 +343,10 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
     if error is not None:
         metrics["error"] = str(error)
     return metrics
+
+
+def fault_metrics(faults: Faults) -> dict:
+    """The faults of a run as metrics.json records them."""
+    return {"measurement_noise": list(faults.measurement_noise),
+            "input_bias": list(faults.input_bias), "delay": faults.delay,
+            "seed": faults.seed}

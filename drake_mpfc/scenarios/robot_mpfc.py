@@ -27,13 +27,17 @@ from drake_mpfc.thesis.robot import (
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, simulate_to_failure
+from .base import Result, config_errors, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
+    Faults,
     Mode,
     PathFollowingLoopHandles,
+    check_faults,
     check_prediction_model,
+    check_sampling,
     collect_logs,
+    fault_metrics,
     mpfc_controller,
     path_following_metrics,
 )
@@ -84,9 +88,24 @@ class Config:
     """The OCP's prediction model: "hand_written" (`TwoLinkArmModel`) or "symbolic" (the
     same (5.21) as a `SymbolicPlantModel`, `two_link_arm_symbolic_model`). The simulated
     plant is the URDF's either way."""
+    measurement_noise: tuple[float, ...] = ()
+    """Standard deviation of the noise on each measured state (empty: none; see
+    `drake_mpfc.scenarios.path_following.Faults`)."""
+    input_bias: tuple[float, ...] = ()
+    """A constant added to each input the plant receives (empty: none)."""
+    delay: bool = False
+    """The input computed at t_k is applied at t_{k+1}."""
+    seed: int = 0
+    """Seed of the measurement noise."""
 
     def __post_init__(self):
         check_prediction_model(self.model)
+        check_faults(self, 4, 2)
+        check_sampling(self.period, self.horizon, self.intervals)
+        if self.terminal_radius is not None and not (np.isfinite(self.terminal_radius)
+                                                     and self.terminal_radius > 0):
+            raise ValueError(f"terminal_radius must be positive (or null for the radius "
+                             f"(F.9)), got {self.terminal_radius}")
         if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
             raise ValueError(f"x0 must be 4 finite numbers, got {self.x0}")
         if np.max(np.abs(self.x0[2:])) > PLANT_PARAMS.joint_speed_limit:
@@ -134,13 +153,14 @@ class Handles:
     meshcat: object | None
 
 
+@config_errors
 def build(config: Config, meshcat=None) -> Handles:
     """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
     builder = DiagramBuilder()
     arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat)
     loop = AddPathFollowingLoop(builder, arm.plant.get_state_output_port(),
                                 arm.plant.get_actuation_input_port(), controller(config),
-                                [config.theta0, 0.0])
+                                [config.theta0, 0.0], faults=Faults.of(config))
     diagram = builder.Build()
     diagram.set_name("robot_mpfc")
     return Handles(diagram, arm.plant, loop, arm.visualizer, meshcat)
@@ -173,6 +193,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     logs = collect_logs(h.loop, ctx)
     metrics = path_following_metrics("robot_mpfc", h.loop.controller, logs, error)
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
+    metrics["faults"] = fault_metrics(h.loop.faults)
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

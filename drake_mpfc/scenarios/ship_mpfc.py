@@ -46,11 +46,15 @@ from drake_mpfc.thesis.ship import (
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, simulate_to_failure
+from .base import Result, config_errors, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
+    Faults,
     PathFollowingLoopHandles,
+    check_faults,
+    check_sampling,
     collect_logs,
+    fault_metrics,
     path_following_metrics,
 )
 
@@ -123,8 +127,19 @@ class Config:
     window: float = 600.0
     """The closing window of the run [s] (≈ one period of the path) over which the
     deviations from u_P, v_P and from the limit cycle are reported."""
+    measurement_noise: tuple[float, ...] = ()
+    """Standard deviation of the noise on each measured state (empty: none; see
+    `drake_mpfc.scenarios.path_following.Faults`)."""
+    input_bias: tuple[float, ...] = ()
+    """A constant added to each input the plant receives (empty: none)."""
+    delay: bool = False
+    """The input computed at t_k is applied at t_{k+1}."""
+    seed: int = 0
+    """Seed of the measurement noise."""
 
     def __post_init__(self):
+        check_faults(self, 4, 1)
+        check_sampling(self.period, self.horizon, self.intervals)
         if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
             raise ValueError(f"x0 must be 4 finite numbers, got {self.x0}")
         if self.duration <= 0 or self.period <= 0 or self.horizon < self.period:
@@ -188,6 +203,7 @@ class Handles:
     z0: np.ndarray
 
 
+@config_errors
 def build(config: Config) -> Handles:
     """Ship + timing law + MPFC + loggers: the closed loop of (5.17)."""
     builder = DiagramBuilder()
@@ -195,7 +211,8 @@ def build(config: Config) -> Handles:
     ctrl = controller(config)
     z0 = initial_path_state(config, ctrl.problem)
     loop = AddPathFollowingLoop(builder, ship.get_state_output_port(),
-                                ship.get_control_input_port(), ctrl, z0, config.log_period)
+                                ship.get_control_input_port(), ctrl, z0, config.log_period,
+                                faults=Faults.of(config))
     diagram = builder.Build()
     diagram.set_name("ship_mpfc")
     return Handles(diagram, ship, loop, z0)
@@ -312,6 +329,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     metrics["theta0"], metrics["theta_dot0"] = float(h.z0[0]), float(h.z0[1])
     metrics["max_applied_abs_u"] = float(np.max(np.abs(logs["u"])))
     metrics["max_applied_abs_v"] = float(np.max(np.abs(logs["v"])))
+    metrics["faults"] = fault_metrics(h.loop.faults)
     metrics |= convergence(logs, config)
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:

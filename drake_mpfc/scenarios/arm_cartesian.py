@@ -221,7 +221,9 @@ def build(config: Config, meshcat=None) -> Handles:
     ctrl = controller(config)
     loop = AddPathFollowingLoop(builder, arm.plant.get_state_output_port(),
                                 arm.plant.get_actuation_input_port(), ctrl,
-                                [ctrl.problem.path.domain[0], 0.0])
+                                [ctrl.problem.path.domain[0], 0.0], reducers={
+                                    "max_node_joint_speed":
+                                        lambda d: np.abs(d.x_pred[1:, 2:4]).max()})
     diagram = builder.Build()
     diagram.set_name("arm_cartesian")
     return Handles(diagram, arm.plant, loop, arm.visualizer, meshcat)

@@ -212,7 +212,7 @@ def build(config: Config) -> Handles:
     z0 = initial_path_state(config, ctrl.problem)
     loop = AddPathFollowingLoop(builder, ship.get_state_output_port(),
                                 ship.get_control_input_port(), ctrl, z0, config.log_period,
-                                faults=Faults.of(config))
+                                faults=Faults.of(config), predictions=True)
     diagram = builder.Build()
     diagram.set_name("ship_mpfc")
     return Handles(diagram, ship, loop, z0)

@@ -108,10 +108,10 @@ def test_the_zero_path_error_terminal_constraint_holds_in_every_prediction():
     sim.get_mutable_integrator().set_target_accuracy(1e-8)
     sim.AdvanceTo(config.duration)
     pb = h.loop.controller.problem
-    decisions = h.loop.decisions.decisions
-    assert all(d.status.success for d in decisions)
-    for d in decisions:
-        x, z = d.x_pred[-1, :4], d.x_pred[-1, 4:]
+    log = h.loop.decisions
+    assert np.all(log.column("success"))
+    for x_end in log.column("x_end"):
+        x, z = x_end[:4], x_end[4:]
         e = pb.plant.h(x) - pb.path(z[0])
         e_dot = pb.plant.output_rate(x, pb.u_offset)[0] - pb.path.derivatives(
             np.array([z[0]]), 1)[1, 0] * z[1]

@@ -57,8 +57,7 @@ def check_theorem_5_1(h, logs, metrics, end_tolerance=2e-3):
     assert np.all((u[:, 0] >= 0) & (u[:, 0] <= 6) & (np.abs(u[:, 1]) <= 0.63))
     assert np.all((v >= 0) & (v <= 6))
     # the zero-path terminal constraint holds for every accepted prediction
-    for d in h.loop.decisions.decisions:
-        xN = d.x_pred[-1]
+    for xN in h.loop.decisions.column("x_end"):
         assert np.linalg.norm(xN[:3] - path(np.clip(xN[3], -30, 0))) < 1e-6
     assert metrics["solver"]["failures"] == 0 and metrics["solver"]["fallbacks"] == 0
 
@@ -94,10 +93,12 @@ def test_value_function_decreases_between_samples(which, request):
     h, logs, _ = request.getfixturevalue(which)
     ctrl = h.loop.controller
     cost = ctrl.ocp.stage_cost
-    ds = h.loop.decisions.decisions
-    V = np.array([d.solution.objective for d in ds])
+    log = h.loop.decisions
+    V = log.column("objective")
+    w0 = np.concatenate([log.column("u"), log.column("v")], axis=1)
     F0 = np.array([ctrl.ocp.step * float(r @ cost.weights @ r) for r in
-                   (cost.residual(d.x_pred[:1], d.u_pred[:1], None)[0][0] for d in ds)])
+                   (cost.residual(x[None], w[None], None)[0][0]
+                    for x, w in zip(log.column("x0"), w0))])
     assert np.all(np.diff(V) + F0[:-1] <= 1e-9 * V[0])
 
 

@@ -8,6 +8,7 @@ dynamics (4.45a), and on the path the loop's (θ, x3) is a solution of (4.45a).
 """
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -49,7 +50,10 @@ def test_initial_conditions_include_headings_away_from_the_path(thesis_runs):
 
 
 def decisions(result):
-    return result.diagram.GetSubsystemByName("decision_log").decisions
+    """The predictions of every sample (the ship's log keeps them, 30 samples a run)."""
+    log = result.diagram.GetSubsystemByName("decision_log")
+    return [SimpleNamespace(t=t, x_pred=x, u_pred=u) for t, x, u in zip(
+        log.column("t"), log.column("x_pred"), log.column("u_pred"))]
 
 
 def test_constraints_and_solver_over_several_periods(thesis_runs):

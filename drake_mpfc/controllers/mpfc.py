@@ -140,9 +140,27 @@ class MPFC(SampledDataController):
         relaxed = sol.status is SQPStatus.INFEASIBLE
         status = SolverStatus.of(sol, fallback=relaxed, message=(
             "infeasible; terminal set relaxed" if relaxed else None))
+        beyond = self._beyond_end(sol.x[:, self.nx], offsets)
+        if beyond is not None:
+            # A relaxed (or merely iterated) plan that takes θ past the path's end: not
+            # applied; the base falls back on the previous plan, which kept θ inside.
+            status = SolverStatus(False, False, sol.iterations, sol.kkt_residual,
+                                  sol.solve_time, f"{sol.message}; θ = {beyond:.6g} beyond "
+                                  f"the path's end in the first sample", outcome=sol.status)
+            return Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,
+                            u_pred=sol.u, step=self.ocp.step, status=status, solution=None,
+                            memory=memory, offsets=offsets)
         return Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,
                         u_pred=sol.u, step=self.ocp.step, status=status, solution=sol,
                         memory=memory, offsets=offsets)
+
+    def _beyond_end(self, theta, offsets):
+        """The largest θ past the path's end (up to 1e-6 of its length) at the nodes of
+        the first sample [t, t + δ] (and the first node after it), else None."""
+        lo, hi = self.problem.path.domain
+        k = int(np.searchsorted(offsets, self.period * (1 - 1e-9))) + 1
+        worst = float(np.max(theta[:k + 1]))
+        return worst if worst > hi + 1e-6 * (hi - lo) else None
 
     def _cold_start(self, xa0, steps=None):
         """First guess: the rollout under (ũ, 0) pulled 10% into the input box.

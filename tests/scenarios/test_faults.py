@@ -303,3 +303,19 @@ def test_measurement_noise_is_seeded_and_drawn_per_sample():
     assert np.array_equal(again.noise(0.35), w[7])
     assert not np.array_equal(MeasurementNoise([0.1, 0.0, 2.0], 0.05, seed=4).noise(0.35),
                               w[7])
+
+
+def test_car_under_noise_and_steering_bias_keeps_theta_inside_the_path():
+    """1 cm and 0.002 rad of noise on the measured state, 0.02 rad of steering bias: θ
+    stays in the path's domain (a plan taking θ past the end is not applied). Measured
+    over 20 s: 80 fallbacks, all after the path's end (199 before the end-of-path rule)."""
+    config = car_mpfc.Config(measurement_noise=(0.01, 0.01, 0.002), input_bias=(0.0, 0.02))
+    result = car_mpfc.run(config, progress=False)
+    m, logs = result.metrics, result.logs
+    assert m["sim_time"] == pytest.approx(20.0) and "error" not in m
+    assert np.max(logs["z"][:, 0]) <= 1e-6 * 30
+    assert m["path_end_time"] is not None
+    assert m["faults"] == {"measurement_noise": [0.01, 0.01, 0.002], "input_bias": [0.0, 0.02],
+                           "delay": False, "seed": 0}
+    before_end = logs["sample_t"] < m["path_end_time"]
+    assert not np.any(logs["fallback"][before_end])

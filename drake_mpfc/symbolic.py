@@ -75,6 +75,7 @@ class NumpyFunction:
         self._outputs = [self._compile(expression(e)) for e in exprs.reshape(-1)]
         del self._memo
         self._program_fn = self._generate()
+        self._jacobian_fn = None
 
     def _new_slot(self) -> int:
         self._nslots += 1
@@ -187,15 +188,124 @@ class NumpyFunction:
              namespace)
         return namespace["program"]
 
-    def __call__(self, values) -> np.ndarray:
+    def _generate_with_jacobian(self):
+        """The program with forward-mode derivatives: each slot's tangent ∂s/∂w, shape
+        (..., n), beside its value (constants have none), by the derivative rule of its
+        operation (`_TANGENT_RULES`). The cost grows with the program, not with the size
+        of expression trees, as symbolic differentiation's does."""
+        value_of = {i: repr(c) for c, i in self._constants.items()}
+        names = {"_unit": np.eye(self.n)}
+        tangent = {i: f"_unit[{i}]" for i in range(self.n)}
+
+        def ref(i):
+            return value_of.get(i, f"s{i}")
+
+        def col(i):  # a value broadcast against tangents
+            return value_of[i] if i in value_of else f"s{i}[..., None]"
+
+        lines = ["def program(w, out, jac):"]
+        lines += [f"    s{i} = w[..., {i}]" for i in range(self.n)]
+        for out, op, args in self._program:
+            names[op.__name__] = op
+            lines.append(f"    s{out} = {op.__name__}({', '.join(map(ref, args))})")
+            d = _TANGENT_RULES[op](f"s{out}", [col(a) for a in args],
+                                   [tangent.get(a) for a in args])
+            if d is not None:
+                tangent[out] = f"d{out}"
+                lines.append(f"    d{out} = {d}")
+        for j, i in enumerate(self._outputs):
+            lines.append(f"    out[..., {j}] = {ref(i)}")
+            if i in tangent:
+                lines.append(f"    jac[..., {j}, :] = {tangent[i]}")
+        namespace = dict(names, sign=np.sign, sqrt=np.sqrt, where=np.where, log=np.log)
+        namespace.update(sin=np.sin, cos=np.cos, cosh=np.cosh, sinh=np.sinh)
+        exec(compile("\n".join(lines) + "\n", f"<NumpyFunction jacobian {self.shape}>",
+                     "exec"), namespace)
+        return namespace["program"]
+
+    def _check(self, values) -> np.ndarray:
         w = np.asarray(values, dtype=float)
         if w.ndim == 0 or w.shape[-1] != self.n:
             raise ValueError(f"values must have shape (..., {self.n}) for the variables "
                              f"{[v.get_name() for v in self.variables]}, got {w.shape}")
+        return w
+
+    def __call__(self, values) -> np.ndarray:
+        w = self._check(values)
         lead = w.shape[:-1]
         out = np.empty(lead + (len(self._outputs),))
         self._program_fn(w, out)
         return out.reshape(lead + self.shape)
+
+    def value_and_jacobian(self, values) -> tuple[np.ndarray, np.ndarray]:
+        """The values, shape (..., *shape), and their exact derivatives with respect to the
+        variables, shape (..., *shape, n), by forward-mode differentiation of the compiled
+        program (generated on first use)."""
+        if self._jacobian_fn is None:
+            self._jacobian_fn = self._generate_with_jacobian()
+        w = self._check(values)
+        lead = w.shape[:-1]
+        out = np.empty(lead + (len(self._outputs),))
+        jac = np.zeros(lead + (len(self._outputs), self.n))
+        self._jacobian_fn(w, out, jac)
+        return out.reshape(lead + self.shape), jac.reshape(lead + self.shape + (self.n,))
+
+
+def _sum(*terms) -> str | None:
+    """The sum of tangent terms (None: zero) as source, None if all are zero."""
+    terms = [t for t in terms if t is not None]
+    return " + ".join(f"({t})" for t in terms) if terms else None
+
+
+def _scaled(factor: str, d: str | None) -> str | None:
+    return None if d is None else f"{factor} * {d}"
+
+
+def _power_rule(out, a, d):
+    (x, y), (dx, dy) = a, d
+    return _sum(_scaled(f"({y} * {x} ** ({y} - 1.0))", dx),
+                _scaled(f"({out}[..., None] * log({x}))", dy))
+
+
+def _minmax_rule(pick_first):
+    def rule(out, a, d):
+        if d[0] is None and d[1] is None:
+            return None
+        da, db = (t if t is not None else "0.0" for t in d)
+        return f"where({a[0]} {pick_first} {a[1]}, {da}, {db})"
+    return rule
+
+
+_TANGENT_RULES = {
+    # rule(out, value columns of the arguments, their tangents) -> tangent source or None
+    np.add: lambda out, a, d: _sum(*d),
+    np.subtract: lambda out, a, d: _sum(d[0], _scaled("-1.0", d[1])),
+    np.negative: lambda out, a, d: _scaled("-1.0", d[0]),
+    np.multiply: lambda out, a, d: _sum(_scaled(a[1], d[0]), _scaled(a[0], d[1])),
+    np.divide: lambda out, a, d: None if d[0] is None and d[1] is None else
+    f"({_sum(d[0], _scaled(f'-{out}[..., None]', d[1]))}) / {a[1]}",
+    np.power: _power_rule,
+    np.sqrt: lambda out, a, d: _scaled(f"(0.5 / {out}[..., None])", d[0]),
+    np.sin: lambda out, a, d: _scaled(f"cos({a[0]})", d[0]),
+    np.cos: lambda out, a, d: _scaled(f"(-sin({a[0]}))", d[0]),
+    np.tan: lambda out, a, d: _scaled(f"(1.0 + {out}[..., None] ** 2)", d[0]),
+    np.exp: lambda out, a, d: _scaled(f"{out}[..., None]", d[0]),
+    np.log: lambda out, a, d: _scaled(f"(1.0 / {a[0]})", d[0]),
+    np.arctan2: lambda out, a, d: None if d[0] is None and d[1] is None else
+    f"({_sum(_scaled(a[1], d[0]), _scaled(f'-{a[0]}', d[1]))}) / ({a[0]} ** 2 + {a[1]} ** 2)",
+    np.arcsin: lambda out, a, d: _scaled(f"(1.0 / sqrt(1.0 - {a[0]} ** 2))", d[0]),
+    np.arccos: lambda out, a, d: _scaled(f"(-1.0 / sqrt(1.0 - {a[0]} ** 2))", d[0]),
+    np.arctan: lambda out, a, d: _scaled(f"(1.0 / (1.0 + {a[0]} ** 2))", d[0]),
+    np.sinh: lambda out, a, d: _scaled(f"cosh({a[0]})", d[0]),
+    np.cosh: lambda out, a, d: _scaled(f"sinh({a[0]})", d[0]),
+    np.tanh: lambda out, a, d: _scaled(f"(1.0 - {out}[..., None] ** 2)", d[0]),
+    np.abs: lambda out, a, d: _scaled(f"sign({a[0]})", d[0]),
+    np.minimum: _minmax_rule("<="),
+    np.maximum: _minmax_rule(">="),
+    np.ceil: lambda out, a, d: None,
+    np.floor: lambda out, a, d: None,
+}
+"""Forward-mode derivative rules of the operations a `NumpyFunction` program uses."""
 
 
 def _product(factors) -> Expression:

@@ -24,3 +24,25 @@ def test_numpy_function_equals_drake_evaluate():
         fn(np.zeros(3))
     with pytest.raises(ValueError, match="depends on"):
         NumpyFunction([a + b], [a])
+
+
+def test_value_and_jacobian_differentiates_the_compiled_program_exactly():
+    """Forward mode on the program equals the compiled symbolic Jacobian, for every
+    operation the compiler emits (constants, repeated subexpressions, x⁻¹, x², √x)."""
+    from pydrake.symbolic import asin, atan, atan2, cos, cosh, exp, log, sin, sinh, sqrt, tan, tanh
+    from pydrake.symbolic import pow as spow
+
+    from drake_mpfc.symbolic import jacobian
+
+    x, y, z = (Variable(n) for n in "xyz")
+    es = [x * y + 3.0, x / y - z, sin(x) * cos(y * z), exp(x) * log(y * y + 1.0),
+          sqrt(y * y + 2.0) * x, atan2(y, x + 3.0), tanh(z) ** 3, spow(y * y + 1.0, x),
+          asin(0.3 * x), atan(x * z), tan(0.5 * z) + sinh(x) - cosh(y), 2.0 + 0.0 * x,
+          (x + y) ** 2, -x, 1.0 / (x * y), sin(x) * sin(x) - sin(x)]
+    fn = NumpyFunction(np.array(es, dtype=object).reshape(4, 4), [x, y, z])
+    exact = NumpyFunction(jacobian(es, [x, y, z]).reshape(4, 4, 3), [x, y, z])
+    w = np.random.default_rng(0).uniform(0.2, 1.5, (2, 5, 3))
+    value, jac = fn.value_and_jacobian(w)
+    assert value.shape == (2, 5, 4, 4) and jac.shape == (2, 5, 4, 4, 3)
+    np.testing.assert_array_equal(value, fn(w))
+    np.testing.assert_allclose(jac, exact(w), rtol=1e-13, atol=1e-13)

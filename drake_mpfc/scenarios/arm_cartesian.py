@@ -4,10 +4,11 @@ The robot of Section 5.2.2 draws a closed figure in its plane with the tool tip:
 output is the tool position y_ca = h(q) of (5.21g), not the joints, so the path error
 e = h(q) - p(θ) and e' = J(q) q' - p'(θ) θ' are nonlinear in the state (5.19). The plant
 is the URDF's `MultibodyPlant`; the controller predicts with the dynamics (5.21) and the
-tool-tip output, written symbolically (`SymbolicPlantModel`, every derivative generated)
-or by hand (`TwoLinkArmToolModel`). Timing law θ'' = v, the cost of Remark 5.2, torque
-bounds (5.22a), joint-speed bounds (5.22b) hard at the nodes; no terminal constraint, or
-the zero-path-error manifold e = e' = 0 at the end of the horizon.
+tool-tip output, written symbolically (`SymbolicPlantModel`, every derivative generated),
+by hand (`TwoLinkArmToolModel`) or taken from the URDF's plant (`MultibodyPlantModel`).
+Timing law θ'' = v, the cost of Remark 5.2, torque bounds (5.22a), joint-speed bounds
+(5.22b) hard at the nodes; no terminal constraint, or the zero-path-error manifold
+e = e' = 0 at the end of the horizon.
 
 The figure (a circle or a lemniscate of Gerono) lies inside the annulus the tool can
 reach, away from the stretched and folded arm (q2 = 0, π, where J(q) is singular).
@@ -19,13 +20,22 @@ import enum
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.symbolic import cos, sin
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.paths import FunctionPath
-from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel, TwoLinkArmToolModel
+from drake_mpfc.plants.multibody import MultibodyPlantModel
+from drake_mpfc.plants.two_link_arm import (
+    TWO_LINK_ARM_URL,
+    AddTwoLinkArm,
+    ConfigureParser,
+    TwoLinkArmModel,
+    TwoLinkArmToolModel,
+)
 from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
 from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_symbolic_model
 from drake_mpfc.timing import IntegratorChainTimingLaw
@@ -58,6 +68,8 @@ class PredictionModel(enum.Enum):
     """`SymbolicPlantModel`: f of (5.21) and h of (5.21g) as expressions."""
     HAND_WRITTEN = "hand_written"
     """`TwoLinkArmToolModel`: the hand-written model with the tool-tip output."""
+    MULTIBODY = "multibody"
+    """`MultibodyPlantModel` of the URDF's plant: Drake's dynamics, frame ``tool``'s (x, z)."""
 
 
 def tool_path(figure: Figure = Figure.CIRCLE, center=(1.0, -0.6), size: float = 0.4
@@ -112,6 +124,12 @@ def tool_model(kind: PredictionModel = PredictionModel.SYMBOLIC, params=PLANT_PA
     kind = PredictionModel(kind)
     if kind is PredictionModel.HAND_WRITTEN:
         return TwoLinkArmToolModel(params)
+    if kind is PredictionModel.MULTIBODY:  # the URDF's parameters (g2 = 245.25)
+        plant = MultibodyPlant(0.0)
+        ConfigureParser(Parser(plant)).AddModelsFromUrl(TWO_LINK_ARM_URL)
+        plant.Finalize()
+        return MultibodyPlantModel(plant, "tool", output_axes=(0, 2),
+                                   name="two-link arm URDF, tool tip")
 
     def tool_position(x):  # (5.21g)
         q1, q2 = x[0], x[1]

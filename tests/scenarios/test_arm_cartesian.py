@@ -122,12 +122,17 @@ def test_the_zero_path_error_terminal_constraint_holds_in_every_prediction():
     assert metrics["solver"]["failures"] == 0 and metrics["solver"]["fallbacks"] == 0
 
 
-def test_symbolic_and_hand_written_models_give_the_same_closed_loop():
+@pytest.mark.parametrize("kind", [arm.PredictionModel.HAND_WRITTEN,
+                                  arm.PredictionModel.MULTIBODY])
+def test_symbolic_hand_written_and_multibody_models_give_the_same_closed_loop(kind):
     config = arm.Config(meshcat=False, duration=0.5)
     a = arm.run(config, progress=False)
-    b = arm.run(replace(config, model=arm.PredictionModel.HAND_WRITTEN), progress=False)
+    b = arm.run(replace(config, model=kind), progress=False)
     for key in ("x", "z", "sample_u", "sample_v"):
         np.testing.assert_allclose(a.logs[key], b.logs[key], rtol=1e-6, atol=1e-6)
+    for key in ("tool_error_final", "max_joint_speed", "max_node_joint_speed"):
+        np.testing.assert_allclose(a.metrics[key], b.metrics[key], rtol=1e-6, atol=1e-8)
+    assert a.metrics["solver"]["failures"] == b.metrics["solver"]["failures"] == 0
 
 
 @pytest.mark.parametrize("kwargs, message", [

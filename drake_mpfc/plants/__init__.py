@@ -4,6 +4,7 @@ from .base import PlantModel, PlantSystem, selection_output, selection_output_ja
 from .car import Car, CarModel, CarParameters
 from .checks import check_jacobians
 from .cstr import Cstr, CstrModel, CstrParameters
+from .multibody import MultibodyPlantModel
 from .ship import Ship, ShipModel, ShipParameters
 from .symbolic import SymbolicPlantModel
 from .two_link_arm import (
@@ -18,7 +19,8 @@ from .van_de_vusse import VanDeVusse, VanDeVusseModel, VanDeVusseParameters
 
 __all__ = [
     "AddTwoLinkArm", "Car", "CarModel", "CarParameters", "ConfigureParser", "Cstr",
-    "CstrModel", "CstrParameters", "PlantModel", "PlantSystem", "Ship", "ShipModel",
+    "CstrModel", "CstrParameters", "MultibodyPlantModel", "PlantModel", "PlantSystem",
+    "Ship", "ShipModel",
     "ShipParameters", "SymbolicPlantModel", "TwoLinkArmHandles", "TwoLinkArmModel",
     "TwoLinkArmParams", "TwoLinkArmToolModel", "VanDeVusse", "VanDeVusseModel",
     "VanDeVusseParameters", "check_jacobians", "selection_output",

@@ -10,7 +10,10 @@ optimises the real input u and the virtual input v together on the augmented sys
          (x, z)(Tp) in E  (zero path, ellipsoid + polytope, or none)
 
 F is quadratic (5.11), Remark 5.2: ||(e, e', θ)||^2_Q + ||(u - ũ, v)||^2_R with the
-input offset ũ (the steady input at the path's end). The residuals' curvature along
+input offset ũ (the steady input at the path's end). With a speed reference θ'_ref(θ)
+(velocity assignment, Faulwasser & Findeisen, IEEE TAC 2016) the θ entry of the residual
+is θ' - θ'_ref(θ) instead of θ; with a posture q_rest the residual ends with q - q_rest
+(a redundant arm: more joints than outputs). The residuals' curvature along
 θ (p'', p''' θ') enters the SQP Hessian: the problem is flat in the direction of
 progress and plain Gauss–Newton crawls along it.
 """
@@ -32,6 +35,7 @@ from drake_mpfc.timing import FirstOrderTimingLaw, IntegratorChainTimingLaw, Tim
 
 from .end_penalties import EndPenalty
 from .plant_problem import PlantProblem
+from .speed_reference import SpeedReference, as_speed_reference
 from .terminal import EllipsoidTerminalRegion, ZeroTerminalConstraint
 
 
@@ -99,6 +103,21 @@ class MPFCProblem(PlantProblem):
     terminal_law: object | None = None
     """Optional (x, z) -> (u, v), the safe law applied when no prediction is left."""
     input_weight_semidefinite: bool = False
+    speed_reference: SpeedReference | float | object | None = None
+    """Velocity assignment: θ'_ref(θ), a number, a callable of θ (differentiated exactly by
+    jets) or a `SpeedReference` such as `tool_speed_reference(path, speed)` (θ'_ref =
+    speed / |p'(θ)|: the output moves at ``speed`` along the path). Needs an
+    integrator-chain timing law. The residual's θ entry becomes θ' - θ'_ref(θ), weighted
+    by the θ entry of Q (the last one); the progress term θ is dropped. Where the
+    constraints forbid θ'_ref the optimum is slower and keeps them."""
+    posture: np.ndarray | None = None
+    """q_rest of a joint-space posture term (q - q_rest)^T W (q - q_rest), q the first
+    len(posture) states (the positions of x = (q, q')), appended to the residual. With more
+    joints than outputs it fixes the self-motion the path error leaves free."""
+    posture_weight: np.ndarray | float = 1e-2
+    """W of the posture term: a number (W = w I), its diagonal or the matrix. The default
+    1e-2 [1/rad^2] is small against path-error weights of 1e4 and more: it moves the tool
+    by micrometres and only selects a posture among those on the path."""
     output_constant_jacobian: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -152,6 +171,19 @@ class MPFCProblem(PlantProblem):
                             f"PowerEndPenalty(eta, k)), got {type(self.end_penalty).__name__}")
         if self.terminal_law is None and isinstance(self.terminal, EllipsoidTerminalRegion):
             self.terminal_law = self.terminal.terminal_law
+        self.speed_reference = as_speed_reference(self.speed_reference)
+        if self.speed_reference is not None and not (
+                isinstance(self.timing, IntegratorChainTimingLaw) and self.timing.nz >= 2):
+            raise ValueError("a speed reference needs θ' as a state: an integrator-chain "
+                             "timing law of order >= 2")
+        if self.posture is not None:
+            self.posture = np.asarray(self.posture, dtype=float).reshape(-1)
+            k = self.posture.size
+            if not (0 < k <= pl.nx and np.all(np.isfinite(self.posture))):
+                raise ValueError(f"posture must be 1..{pl.nx} finite numbers, got {k}")
+            W = np.asarray(self.posture_weight, dtype=float)
+            W = W * np.eye(k) if W.ndim == 0 else (np.diag(W) if W.ndim == 1 else W)
+            self.posture_weight = check_psd(W, "posture_weight", k)
 
     def _check_nonlinear_output_options(self):
         """The terminal options of a nonlinear output y = h(x): none, or the zero-path-error
@@ -218,7 +250,11 @@ class PathErrorResidual:
         self.C = problem.output_constant_jacobian
         """C of a linear output y = C x, None for a nonlinear one."""
         self.ny = problem.plant.ny
-        self.size = self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu + 1
+        self.speed = problem.speed_reference
+        """θ'_ref of the residual's θ entry θ' - θ'_ref(θ), or None (the entry is θ)."""
+        self.posture = problem.posture
+        self.size = (self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu
+                     + 1 + (0 if self.posture is None else self.posture.size))
         self.extension = 3 if problem.error_derivative else 2
         """Degree of the path's Taylor extension beyond its domain: the highest derivative
         the residual and its curvature use."""
@@ -278,11 +314,19 @@ class PathErrorResidual:
             return e, None, P
         return e, terms[2] - P[1] * z[:, 1:2], P
 
-    def _stack(self, xa, ua, e, e_dot):
+    def _stack(self, xa, ua, e, e_dot, speed=None):
         nx, nu = self.pb.nx, self.pb.plant.nu
         parts = [e] + ([e_dot] if e_dot is not None else [])
-        return np.concatenate(parts + [xa[:, nx:nx + 1], ua[:, :nu] - self.pb.u_offset,
-                                       ua[:, nu:]], 1)
+        if self.speed is None:
+            progress = xa[:, nx:nx + 1]
+        else:
+            if speed is None:
+                speed = self.speed.derivatives(xa[:, nx], 0)
+            progress = xa[:, nx + 1:nx + 2] - speed[0][:, None]
+        parts += [progress, ua[:, :nu] - self.pb.u_offset, ua[:, nu:]]
+        if self.posture is not None:
+            parts.append(xa[:, :self.posture.size] - self.posture)
+        return np.concatenate(parts, 1)
 
     def value(self, xa, ua, params):
         """r alone (the line search's merit function)."""
@@ -296,7 +340,8 @@ class PathErrorResidual:
         terms = self.output_terms(xa[:, :nx], ua[:, :nu], True)
         # One order more than needed here: `curvature` then finds p''' in the path's memo.
         e, e_dot, P = self.errors(xa, ua, order=1, terms=terms)
-        r = self._stack(xa, ua, e, e_dot)
+        speed = None if self.speed is None else self.speed.derivatives(xa[:, nx], 1)
+        r = self._stack(xa, ua, e, e_dot, speed)
         rx = np.zeros((n, self.size, nx + nz))
         ru = np.zeros((n, self.size, nu + 1))
         rx[:, :ny, :nx] = terms[1]
@@ -308,13 +353,21 @@ class PathErrorResidual:
             rx[:, ny:2 * ny, nx + 1] = -P[1]
             ru[:, ny:2 * ny, :nu] = terms[4]
             row = 2 * ny
-        rx[:, row, nx] = 1.0
-        ru[:, row + 1:, :] = np.eye(nu + 1)
+        if speed is None:
+            rx[:, row, nx] = 1.0
+        else:  # θ' - θ'_ref(θ)
+            rx[:, row, nx] = -speed[1]
+            rx[:, row, nx + 1] = 1.0
+        ru[:, row + 1:row + 2 + nu, :] = np.eye(nu + 1)
+        if self.posture is not None:
+            k = self.posture.size
+            rx[:, row + 2 + nu:, :k] = np.eye(k)
         return r, rx, ru
 
     def curvature(self, xa, ua, params, lam):
         """sum_i lam_i Hess(r_i): in (θ, θ') -p'' for e, -p''' θ' and -p'' for e'; for a
-        nonlinear output also the output's own second-order terms."""
+        nonlinear output also the output's own second-order terms; -θ'_ref'' in (θ, θ) for the
+        speed residual θ' - θ'_ref(θ)."""
         pb, nx, nz, ny = self.pb, self.pb.nx, self.pb.nz, self.ny
         n, nu = xa.shape[0], pb.plant.nu
         P = self.path_derivatives(xa[:, nx], 3 if pb.error_derivative else 2)
@@ -327,6 +380,9 @@ class PathErrorResidual:
             Hxx[:, nx, nx] -= np.sum(le * P[3], axis=1) * xa[:, nx + 1]
             cross = -np.sum(le * P[2], axis=1)
             Hxx[:, nx, nx + 1] = Hxx[:, nx + 1, nx] = cross
+        if self.speed is not None:
+            row = ny * (2 if pb.error_derivative else 1)
+            Hxx[:, nx, nx] -= lam[:, row] * self.speed.derivatives(xa[:, nx], 2)[2]
         if self.C is None:
             x = xa[:, :nx]
             Hxx[:, :nx, :nx] = pb.plant.output_curvature(x, lam[:, :ny])
@@ -386,8 +442,10 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     """The discretised OCP (5.6)/(5.19) of an MPFC problem."""
     residual = PathErrorResidual(pb)
     W = np.zeros((residual.size, residual.size))
-    nq = pb.Q.shape[0]
-    W[:nq, :nq], W[nq:, nq:] = pb.Q, pb.R
+    nq, nr = pb.Q.shape[0], pb.Q.shape[0] + pb.R.shape[0]
+    W[:nq, :nq], W[nq:nr, nq:nr] = pb.Q, pb.R
+    if pb.posture is not None:
+        W[nr:, nr:] = pb.posture_weight
     cost = ResidualCost(residual, residual.size, W, curvature=residual.curvature,
                         value=residual.value)
     nx, nz = pb.nx, pb.nz

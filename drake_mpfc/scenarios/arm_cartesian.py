@@ -36,7 +36,7 @@ from drake_mpfc.plants.two_link_arm import (
     TwoLinkArmModel,
     TwoLinkArmToolModel,
 )
-from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint
+from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint, tool_speed_reference
 from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_symbolic_model
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
@@ -165,6 +165,13 @@ class Config:
     r: tuple[float, float, float] = (1e-6, 1e-6, 1e-4)
     """R on (u - ũ, v); ũ = g(q) at the path's end."""
     v_bound: float = 50.0
+    speed_reference: float | None = None
+    """Velocity assignment: the tool's speed along the figure [m/s] (θ'_ref = s / |p'(θ)|),
+    penalised by ``speed_weight`` on θ' - θ'_ref (the θ entry of Q); None: the progress
+    term θ, weighted by the last entry of ``q``."""
+    speed_weight: float = 1e3
+    """Q's θ entry with a speed reference: large enough that the torque cost (moving
+    away from ũ costs) does not slow the tool down by more than a fraction of a percent."""
     speed_margin: float = 0.01
     """Back-off of the joint-speed bound at the nodes [rad/s]."""
     terminal: bool = False
@@ -189,6 +196,8 @@ class Config:
                              f"{PLANT_PARAMS.joint_speed_limit:.4f} rad/s (1.5π)")
         if not (self.theta_dot_max > 0 and self.v_bound > 0 and self.elbow != 0):
             raise ValueError("need theta_dot_max > 0, v_bound > 0 and elbow = +1 or -1")
+        if self.speed_reference is not None and not 0 < self.speed_reference:
+            raise ValueError(f"speed_reference must be > 0 [m/s], got {self.speed_reference}")
         if not (self.duration > 0 and 0 < self.period <= self.horizon):
             raise ValueError("need duration > 0 and 0 < period <= horizon")
         check_workspace(tool_path(self.figure, self.center, self.size), PLANT_PARAMS.a1,
@@ -203,12 +212,16 @@ def problem(config: Config) -> MPFCProblem:
     speeds = np.array([0.0, 0.0, 1.0, 1.0])
     q_end = inverse_kinematics(path(0.0), config.elbow)
     return MPFCProblem(
-        plant=model, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
+        plant=model, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(
+            config.q if config.speed_reference is None
+            else config.q[:-1] + (config.speed_weight,)),
         R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
         u_offset=TwoLinkArmModel(PLANT_PARAMS).gravity(q_end), error_derivative=True,
         v_bounds=(-config.v_bound, config.v_bound),
         z_bounds=Box([theta0, 0.0], [0.0, config.theta_dot_max]),
         terminal=ZeroTerminalConstraint() if config.terminal else None,
+        speed_reference=(None if config.speed_reference is None
+                         else tool_speed_reference(path, config.speed_reference)),
         periodic_states=(0, 1),
         # the magnitudes of the bounds and of the path's domain
         state_scale=[1.0, 1.0, w, w, -theta0, config.theta_dot_max],
@@ -254,6 +267,26 @@ def tool_error(problem: MPFCProblem, logs: dict) -> np.ndarray:
                           - path(np.clip(logs["z"][:, 0], *path.domain)), axis=1)
 
 
+def tool_speed(problem: MPFCProblem, logs: dict) -> np.ndarray:
+    """|y'| = |J(q) q'| along the logged run [m/s]."""
+    return np.linalg.norm(problem.plant.output_rate(logs["x"], logs["u"])[0], axis=1)
+
+
+def speed_metrics(problem: MPFCProblem, logs: dict, converged: float) -> dict:
+    """The tool speed against the reference after ``converged`` and before the last
+    horizon of the path (where the bound θ <= θ1 brakes): the largest relative deviation
+    and the time-averaged one."""
+    theta = logs["z"][:, 0]
+    reference = problem.speed_reference(theta) * np.linalg.norm(
+        problem.path.derivatives(np.clip(theta, *problem.path.domain), 1)[1], axis=1)
+    end = problem.path.domain[1] - problem.horizon * reference
+    window = (logs["t"] >= converged) & (theta <= end)
+    deviation = np.abs(logs["tool_speed"] - reference) / np.maximum(reference, 1e-12)
+    return {"speed_window": float(np.sum(window) * np.mean(np.diff(logs["t"]))),
+            "speed_error_max": float(np.max(deviation[window])) if window.any() else np.inf,
+            "speed_error_mean": float(np.mean(deviation[window])) if window.any() else np.inf}
+
+
 def convergence_time(t, error, level: float = 1e-3) -> float:
     """The first time after which the error stays below ``level`` (inf if never)."""
     above = np.flatnonzero(error >= level)
@@ -289,6 +322,9 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     metrics["tool_error_final"] = float(logs["tool_error"][-1])
     metrics["tool_convergence_time"] = convergence_time(logs["t"], logs["tool_error"])
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
+    logs["tool_speed"] = tool_speed(pb, logs)
+    if pb.speed_reference is not None:
+        metrics.update(speed_metrics(pb, logs, metrics["tool_convergence_time"]))
     metrics["max_node_joint_speed"] = float(np.max(
         h.loop.decisions.column("max_node_joint_speed"), initial=0.0))
     result = Result(metrics, logs, h.diagram)

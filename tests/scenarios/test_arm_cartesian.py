@@ -177,3 +177,36 @@ def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(
     assert all(meshcat.HasPath(p) for p in ("/path/desired", "/path/traced", "/reference"))
     assert (tmp_path / "meshcat.html").stat().st_size > 100_000
     assert (tmp_path / "diagram.svg").stat().st_size > 1000
+
+
+def check_speed_run(result, config):
+    logs, m = result.logs, result.metrics
+    assert np.all(np.abs(logs["sample_u"]) <= TORQUE + 1e-6)
+    assert np.all(np.abs(logs["sample_v"]) <= config.v_bound + 1e-6)
+    assert m["max_node_joint_speed"] <= SPEED - config.speed_margin + 1e-6
+    theta_dot = logs["z"][:, 1]
+    assert theta_dot.min() >= -1e-9 and theta_dot.max() <= config.theta_dot_max + 1e-9
+    assert m["solver"]["failures"] == 0 and m["solver"]["fallbacks"] == 0
+    after = logs["t"] >= m["tool_convergence_time"]
+    assert m["tool_convergence_time"] < 1.0
+    assert np.all(logs["tool_error"][after] < 1e-3)
+
+
+def test_velocity_assignment_moves_the_tool_at_the_reference_speed():
+    """speed_reference = 0.3 m/s: once the tool is on the circle (and a horizon before its
+    end) |J(q) q'| stays within 2 % of 0.3 m/s."""
+    config = arm.Config(meshcat=False, speed_reference=0.3, mode=Mode.RTI, duration=2.5)
+    result = arm.run(config, progress=False)
+    check_speed_run(result, config)
+    m = result.metrics
+    assert m["speed_window"] > 2.0
+    assert m["speed_error_max"] < 0.02 and m["speed_error_mean"] < 0.005
+
+
+def test_an_infeasible_speed_reference_is_followed_as_fast_as_the_bounds_allow():
+    """0.8 m/s is above the bound θ' <= 0.5: the tool goes slower, every bound holds."""
+    config = arm.Config(meshcat=False, speed_reference=0.8, mode=Mode.RTI, duration=1.5)
+    result = arm.run(config, progress=False)
+    check_speed_run(result, config)
+    after = result.logs["t"] > 0.8
+    assert np.all(result.logs["z"][after, 1] > config.theta_dot_max - 0.02)

@@ -8,13 +8,14 @@ Drake `Parser`; `ur5_plant` parses the Universal Robots UR5 into a finalised pla
 
 from __future__ import annotations
 
+import re
 from importlib import metadata
 from pathlib import Path
 
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-__all__ = ["EXAMPLE_ROBOT_DATA", "UR5_URL", "ConfigureExampleRobotData",
+__all__ = ["EXAMPLE_ROBOT_DATA", "UR5_URL", "AddUR5", "ConfigureExampleRobotData",
            "example_robot_data_dir", "ur5_plant"]
 
 EXAMPLE_ROBOT_DATA = "example-robot-data"
@@ -56,3 +57,19 @@ def ur5_plant(time_step: float = 0.0) -> MultibodyPlant:
     ConfigureExampleRobotData(Parser(plant)).AddModelsFromUrl(UR5_URL)
     plant.Finalize()
     return plant
+
+
+def AddUR5(plant: MultibodyPlant, collision: bool = False):
+    """Parse the UR5 into ``plant`` (not finalised; e.g. one registered with a SceneGraph)
+    and return its model instance. Its visual meshes are COLLADA files; its collision
+    meshes are STL files, which Drake's SceneGraph does not take as convex hulls, so
+    ``collision=False`` (the default) drops the collision elements (the dynamics do not
+    use them)."""
+    parser = ConfigureExampleRobotData(Parser(plant))
+    if collision:
+        (instance,) = parser.AddModelsFromUrl(UR5_URL)
+        return instance
+    path = example_robot_data_dir() / UR5_URL.split("/", 3)[3]
+    text = re.sub(r"<collision\b.*?</collision>", "", path.read_text(), flags=re.S)
+    (instance,) = parser.AddModelsFromString(text, "urdf")
+    return instance

@@ -43,6 +43,7 @@ SCENARIOS: dict[str, str] = {
     "ship_followability": "drake_mpfc.scenarios.ship_followability",
     "ship_mpfc": "drake_mpfc.scenarios.ship_mpfc",
     "vdv_feedforward": "drake_mpfc.scenarios.vdv_feedforward",
+    "ur5_path": "drake_mpfc.scenarios.ur5_path",
 }
 
 __all__ = ["AddPathFollowingLoop", "Mode", "PathFollowingLoopHandles", "Result", "SCENARIOS",

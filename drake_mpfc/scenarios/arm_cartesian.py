@@ -272,15 +272,16 @@ def tool_speed(problem: MPFCProblem, logs: dict) -> np.ndarray:
     return np.linalg.norm(problem.plant.output_rate(logs["x"], logs["u"])[0], axis=1)
 
 
-def speed_metrics(problem: MPFCProblem, logs: dict, converged: float) -> dict:
-    """The tool speed against the reference after ``converged`` and before the last
-    horizon of the path (where the bound θ <= θ1 brakes): the largest relative deviation
-    and the time-averaged one."""
+def speed_metrics(problem: MPFCProblem, logs: dict, converged: float,
+                  settle: float = 0.0) -> dict:
+    """The tool speed against the reference from ``converged`` + ``settle`` on and before
+    the last horizon of the path (where the bound θ <= θ1 brakes): the window's length,
+    the largest relative deviation and the mean one."""
     theta = logs["z"][:, 0]
     reference = problem.speed_reference(theta) * np.linalg.norm(
         problem.path.derivatives(np.clip(theta, *problem.path.domain), 1)[1], axis=1)
     end = problem.path.domain[1] - problem.horizon * reference
-    window = (logs["t"] >= converged) & (theta <= end)
+    window = (logs["t"] >= converged + settle) & (theta <= end)
     deviation = np.abs(logs["tool_speed"] - reference) / np.maximum(reference, 1e-12)
     return {"speed_window": float(np.sum(window) * np.mean(np.diff(logs["t"]))),
             "speed_error_max": float(np.max(deviation[window])) if window.any() else np.inf,

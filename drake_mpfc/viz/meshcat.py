@@ -38,29 +38,39 @@ _REFERENCE = Rgba(0.9, 0.1, 0.1, 0.6)
 
 
 def _in_tool_plane(xz) -> np.ndarray:
-    """3 x K world points of tool positions (K, 2): the arm moves in the world x-z plane."""
+    """3 x K world points of tool positions: (K, 3) as they are, (K, 2) in the arm's
+    plane (the planar arm moves in the world x-z plane)."""
     xz = np.asarray(xz, dtype=float)
+    if xz.shape[1] == 3:
+        return xz.T.copy()
     return np.vstack([xz[:, 0], np.full(len(xz), TOOL_PLANE_Y), xz[:, 1]])
 
 
-def _frame_camera(meshcat, reach: float):
-    """Look at the shoulder from where the disc the tool can reach (radius a1 + a2, plus
-    a margin) fills the view's height."""
+def _frame_camera(meshcat, reach: float, target=None, direction=None):
+    """Look at ``target`` (default the planar arm's shoulder) from ``direction`` (default
+    nearly normal to its plane) where a sphere of radius ``reach`` (plus a margin) fills
+    the view's height."""
     distance = 1.1 * reach / np.tan(_FIELD_OF_VIEW / 2)
-    direction = _CAMERA_DIRECTION / np.linalg.norm(_CAMERA_DIRECTION)
-    target = np.array([0.0, TOOL_PLANE_Y, 0.0])
+    direction = np.asarray(_CAMERA_DIRECTION if direction is None else direction, float)
+    direction = direction / np.linalg.norm(direction)
+    target = (np.array([0.0, TOOL_PLANE_Y, 0.0]) if target is None
+              else np.asarray(target, dtype=float))
     meshcat.SetCameraPose(target + distance * direction, target)
 
 
 def export_robot_recording(handles, logs, out_dir, fps: float = 50.0, *, tool=None,
-                           reference=None, reach=None) -> Path:
+                           reference=None, reach=None, marker_radius: float = 0.075,
+                           camera_target=None, camera_direction=None) -> Path:
     """Add path, trace and reference to the recording; write OUT/meshcat.html.
 
     ``fps`` is the rate at which the reference marker is sampled along the run. The
     tool's positions (K, 2) in the arm's plane: ``tool(x)`` of the logged states and
     ``reference(θ)`` of the path; by default the joint-space path's image under the
     forward kinematics (5.21g) of the problem's plant (``tool_position``). ``reach``:
-    a1 + a2 by default, the radius the camera frames.
+    a1 + a2 by default, the radius the camera frames. A robot whose tool moves in space
+    returns (K, 3) world points from ``tool`` and ``reference``; ``camera_target`` and
+    ``camera_direction`` then place the camera (default: the planar arm's shoulder,
+    looking nearly normal to its plane), ``marker_radius`` sizes the reference marker.
     """
     if not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
@@ -81,10 +91,10 @@ def export_robot_recording(handles, logs, out_dir, fps: float = 50.0, *, tool=No
     meshcat.SetLine("/path/traced", _in_tool_plane(tool(logs["x"])), 2.0, _TRACED)
     # Slightly larger than the tool tip's sphere (r = 0.06) and translucent: on the
     # path the dark tip shows through a red halo, off the path the two separate.
-    meshcat.SetObject("/reference", Sphere(0.075), _REFERENCE)
+    meshcat.SetObject("/reference", Sphere(marker_radius), _REFERENCE)
     meshcat.SetProperty("/Grid", "visible", False)
     meshcat.SetProperty("/Axes", "visible", False)
-    _frame_camera(meshcat, reach)
+    _frame_camera(meshcat, reach, camera_target, camera_direction)
 
     vis.StopRecording()
     animation = vis.get_mutable_recording()

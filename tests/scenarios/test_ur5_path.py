@@ -1,0 +1,81 @@
+"""The UR5 draws a tilted circle at 0.2 m/s (output MPFC in 3-D with velocity assignment).
+
+What must hold in a short closed loop (URDF plant, prediction by `MultibodyPlantModel`,
+real-time iterations): the flange converges to the circle (error below 1 mm once
+converged), moves at the reference speed (within 2 % one horizon later), θ' >= 0, the
+URDF's effort limits at every sample and its joint position and speed limits at the
+nodes, no failed solve.
+"""
+
+from __future__ import annotations
+
+from importlib import metadata
+
+import numpy as np
+import pytest
+
+try:
+    metadata.distribution("example-robot-data")
+except metadata.PackageNotFoundError:
+    pytest.skip("the extra robots (example-robot-data) is not installed",
+                allow_module_level=True)
+
+from drake_mpfc.plants.robots import ur5_plant  # noqa: E402
+from drake_mpfc.scenarios import get_scenario  # noqa: E402
+from drake_mpfc.scenarios import ur5_path as ur  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    config = ur.Config(meshcat=False, duration=1.5)
+    return config, ur.run(config, progress=False)
+
+
+def test_the_flange_converges_to_the_circle_at_the_reference_speed(short_run):
+    config, result = short_run
+    m, logs = result.metrics, result.logs
+    assert m["tool_convergence_time"] < 0.5
+    assert m["tool_error_max_converged"] < 1e-3
+    assert m["speed_window"] > 0.5
+    assert m["speed_error_max"] < 0.02
+    theta_dot = logs["z"][:, 1]
+    assert theta_dot.min() >= -1e-9 and theta_dot.max() <= config.theta_dot_max + 1e-9
+    assert m["solver"]["failures"] == 0 and m["solver"]["fallbacks"] == 0
+
+
+def test_the_urdf_limits_hold(short_run):
+    config, result = short_run
+    plant = ur5_plant()
+    m, logs = result.metrics, result.logs
+    torque = plant.GetEffortUpperLimits()
+    assert np.all(np.abs(logs["sample_u"]) <= torque + 1e-6)
+    speed = plant.GetVelocityUpperLimits()
+    assert np.all(np.array(m["max_node_joint_speed"]) <= speed - config.speed_margin + 1e-6)
+    assert np.all(np.array(m["max_node_joint_position"])
+                  <= plant.GetPositionUpperLimits() + 1e-6)
+    # between the nodes the plant stays near the limits (the start is 0.21 m off the path:
+    # torques and speeds saturate while the flange gets there)
+    assert np.all(np.array(m["max_joint_speed"]) <= speed + 1e-2)
+    assert np.abs(logs["sample_u"]).max(axis=0)[0] > torque[0] - 1.0
+
+
+def test_it_is_registered():
+    assert get_scenario("ur5_path") is ur
+
+
+def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(tmp_path):
+    pytest.importorskip("matplotlib")
+    import shutil
+
+    if shutil.which("dot") is None:
+        pytest.skip("graphviz's dot not installed")
+    from pydrake.geometry import Meshcat
+
+    meshcat = Meshcat()
+    result = ur.run(ur.Config(duration=0.05), out_dir=tmp_path, progress=False,
+                    meshcat=meshcat)
+    names = sorted(p.name for p in result.figures)
+    assert names == ["meshcat.html", "ur5_path_closed_loop.png"]
+    assert all(meshcat.HasPath(p) for p in ("/path/desired", "/path/traced", "/reference"))
+    # the robot's visual meshes are in the scene
+    assert (tmp_path / "meshcat.html").stat().st_size > 1_000_000

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_mpfc.ocp.shooting import simulate
+from drake_mpfc.ocp.rti import RealTimeIteration
+from drake_mpfc.ocp.shooting import rk4, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 from drake_mpfc.problems.mpfc import MPFCProblem, mpfc_ocp
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Decision, SampledDataController
+from .base import Decision, SampledDataController, usable
 from .status import SolverStatus
 
 
@@ -45,10 +46,20 @@ class MPFC(SampledDataController):
     (its inputs are constant between the same instants). Shifting a uniform grid by δ
     instead asks each piece of v to do what two pieces did: at the end of the path a
     plan that stops exactly at θ = 0 has no successor with θ' >= 0, θ <= 0.
+
+    A real-time iteration is split into its two phases (`drake_mpfc.ocp.rti`): at the
+    end of a sample's update the QP of the next sample is prepared at the shifted
+    prediction, its first node the state predicted from the measurement under the
+    applied input; the next sample only puts its measurement into the initial-state
+    constraint and solves that QP (``status.solve_time``: the feedback time,
+    ``status.preparation_time``: the preparation's). ``rti_qp_tolerance`` is the
+    Clarabel tolerance of those QPs (default: ``options.qp_tolerance``); the
+    converged first sample keeps ``options.qp_tolerance``.
     """
 
     def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
-                 first_iterations: int = 200, fixed_grid: bool | None = None):
+                 first_iterations: int = 200, fixed_grid: bool | None = None,
+                 rti_qp_tolerance: float | None = None):
         pl = problem.plant
         super().__init__(period, pl.nx, pl.nu, nz=problem.nz, nv=1)
         if period > problem.horizon:
@@ -65,6 +76,10 @@ class MPFC(SampledDataController):
             raise ValueError(f"fixed_grid needs an OCP interval h = {self.ocp.step:g} that is "
                              f"a multiple (> 1) of the period δ = {period:g}")
         self.fixed_grid = multiple if fixed_grid is None else bool(fixed_grid)
+        self._rti = self._prepared = None
+        opts = self.solver.options
+        if opts.max_iterations == 1 and (opts.real_time_full_step or not opts.line_search):
+            self._rti = RealTimeIteration(self.solver, qp_tolerance=rti_qp_tolerance)
         self._theta = self.DeclareVectorOutputPort(
             "path_parameter", 1, lambda c, o: o.SetFromVector(self._z_now(c)[:1]),
             {self.all_state_ticket()})
@@ -128,22 +143,71 @@ class MPFC(SampledDataController):
         xa0 = np.r_[x + memory["offset"], z]
         nu = self.nu
         steps, offsets = self.grid(t, memory["grid_origin"])
-        if previous is not None:
+        prepared, preparation = self._take_preparation(t, previous), 0.0
+        if prepared is not None:
+            sol = self._rti.feedback(prepared, xa0)
+            preparation = prepared.preparation_time
+        elif previous is not None:
             xg, ug = previous.shifted(t, offsets)
             xg[0] = xa0
-            iterations = None
+            if self._rti is not None:  # both phases now: the measurement waits for both
+                prepared = self._rti.prepare(xg, ug, steps=steps)
+                sol = self._rti.feedback(prepared, xa0)
+                preparation = prepared.preparation_time
+                sol.solve_time += preparation
+            else:
+                sol = self.solver.solve(xa0, xg, ug, steps=steps)
         else:
             xg, ug = self._cold_start(xa0, steps)
             iterations = max(self.first_iterations, self.solver.options.max_iterations)
-        sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
+            sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
         # Locally infeasible (e.g. far from the path, the terminal set out of reach in
         # T_p): apply the least-violation (elastic) solution, flagged as a fallback.
         relaxed = sol.status is SQPStatus.INFEASIBLE
         status = SolverStatus.of(sol, fallback=relaxed, message=(
-            "infeasible; terminal set relaxed" if relaxed else None))
-        return Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,
-                        u_pred=sol.u, step=self.ocp.step, status=status, solution=sol,
-                        memory=memory, offsets=offsets)
+            "infeasible; terminal set relaxed" if relaxed else None),
+            preparation_time=preparation)
+        decision = Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,
+                            u_pred=sol.u, step=self.ocp.step, status=status, solution=sol,
+                            memory=memory, offsets=offsets)
+        if self._rti is not None and not relaxed and usable(sol):
+            self._prepare_next(decision, xa0)
+        return decision
+
+    # ------------------------------------------------------------------ RTI phases
+    def _prepare_next(self, decision: Decision, xa0):
+        """The preparation phase of the next sample (t + δ): the QP set up at this
+        decision's prediction shifted there, its first node the state predicted from
+        xa0 under the inputs this decision applies."""
+        t_next = decision.t + self.period
+        steps, offsets = self.grid(t_next, decision.memory["grid_origin"])
+        xg, ug = decision.shifted(t_next, offsets)
+        xg[0] = self._predicted_state(decision, xa0, self.period)
+        self._prepared = (decision, t_next, self._rti.prepare(xg, ug, steps=steps))
+
+    def _take_preparation(self, t, previous):
+        """The prepared iteration for (t, previous), if one was prepared for them."""
+        if self._prepared is None or previous is None:
+            return None
+        source, t_next, prepared = self._prepared
+        self._prepared = None
+        # (the decision may come back as a copy of itself, e.g. from a Drake context)
+        same = source is previous or (
+            source.t == previous.t and np.array_equal(source.x_pred, previous.x_pred)
+            and np.array_equal(source.u_pred, previous.u_pred))
+        return prepared if same and abs(t - t_next) <= 1e-9 * self.period else None
+
+    def _predicted_state(self, decision: Decision, xa0, tau: float):
+        """The (augmented) state at decision.t + tau from xa0 under the decision's
+        piecewise constant inputs (RK4, the OCP's substeps per interval h)."""
+        grid, x, t, k = decision.grid, np.asarray(xa0, dtype=float), 0.0, 0
+        N, h = self.ocp.intervals, self.ocp.step
+        while t < tau * (1 - 1e-12):
+            end = min(grid[k + 1], tau) if k < N else tau
+            n = max(1, int(np.ceil(self.ocp.substeps * (end - t) / h - 1e-9)))
+            x = rk4(self.ocp.dynamics, x, decision.u_pred[min(k, N - 1)], end - t, n)
+            t, k = end, k + 1
+        return x
 
     def _cold_start(self, xa0, steps=None):
         """First guess: the rollout under (ũ, v0) pulled 10% into the input box.

@@ -29,19 +29,25 @@ class SolverStatus:
     kkt_residual: float
     """Infinity norm of the KKT residual at the returned iterate."""
     solve_time: float
-    """Wall-clock time of the solve, in seconds."""
+    """Wall-clock time of the solve, in seconds: for a prepared real-time iteration its
+    feedback phase, the time a measurement waits for."""
     message: str = ""
     """Solver or fallback diagnostics, empty when there is nothing to say."""
     converged: bool = False
     """The KKT conditions held to tolerance (possibly with a soft bound missed)."""
     outcome: SQPStatus | None = None
     """How the SQP ended (None where no solve ran)."""
+    preparation_time: float = 0.0
+    """Wall-clock time of a real-time iteration's preparation phase (linearisation and
+    QP set-up before the measurement), in seconds; 0 for other solves."""
 
     @classmethod
-    def of(cls, sol: OCPSolution, fallback: bool = False, message: str | None = None):
+    def of(cls, sol: OCPSolution, fallback: bool = False, message: str | None = None,
+           preparation_time: float = 0.0):
         """The status of a sample whose input comes from ``sol``."""
         return cls(success=sol.success and not fallback, fallback=fallback,
                    iterations=sol.iterations, kkt_residual=sol.kkt_residual,
                    solve_time=sol.solve_time,
                    message=sol.message if message is None else message,
-                   converged=sol.converged, outcome=sol.status)
+                   converged=sol.converged, outcome=sol.status,
+                   preparation_time=float(preparation_time))

@@ -52,6 +52,9 @@ class QPSubproblem:
         # The current A (and b of a cone) of every constraint binding that is not a box,
         # by id of the binding held here (for `_kkt_with`).
         self._A = {}
+        self.revision = 0
+        """Counts the set-ups of the program's coefficients (`set_costs`, `set_constraints`)."""
+        self._eye_x = np.eye(nx)
 
         # Costs: one quadratic per node block (x_k, u_k) and one on x_N.
         m = nx + nu
@@ -222,6 +225,7 @@ class QPSubproblem:
     # ------------------------------------------------------------------ coefficients
     def set_costs(self, Hs, gs, HNs, gNs):
         """The QP's Hessian blocks (N, m, m), (nx, nx) and gradients, scaled."""
+        self.revision += 1
         for k, binding in enumerate(self._stage_costs):
             binding.evaluator().UpdateCoefficients(Hs[k], gs[k], 0.0, True)
         self._terminal_cost.evaluator().UpdateCoefficients(HNs, gNs, 0.0, True)
@@ -231,6 +235,7 @@ class QPSubproblem:
     def set_constraints(self, x0, s, q, Phi, A, B, rho_e: float, p_end=None) -> list:
         """Continuity, initial state, boxes, node constraints and the (elastic) terminal
         sets linearised at (s, q); returns the terminal sets' violations at s[-1]."""
+        self.revision += 1
         o, nx = self.ocp, self.nx
         Dx, Du = self.Dx, self.Du
         At = A * (Dx[None, None, :] / Dx[None, :, None])
@@ -284,6 +289,11 @@ class QPSubproblem:
                                                ts.b - ts.A @ s[-1])
                 terminal.append(np.atleast_1d(ts.violation(s[-1])))
         return terminal
+
+    def set_initial_state(self, x0, s0):
+        """Only the measured initial state's constraint dx_0 = (x0 - s0) / D_x (the
+        feedback phase of a real-time iteration; the rest stays as set up)."""
+        self._init.evaluator().UpdateCoefficients(self._eye_x, (x0 - s0) / self.Dx)
 
     # ------------------------------------------------------------------ solution
     def solve(self, solver, options):

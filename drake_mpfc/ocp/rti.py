@@ -1,0 +1,115 @@
+"""The real-time iteration split into its preparation and feedback phases.
+
+A real-time iteration (Diehl, Bock, Schlöder 2005) is one full SQP step per sample.
+Everything but the measured initial state is known before the measurement arrives:
+the linearisation point (the previous prediction shifted to the next sample, its first
+node the state predicted there), the shooting sensitivities, the costs, the boxes and
+the terminal sets. `RealTimeIteration.prepare` sets the QP up there after a sample's
+input is applied; `RealTimeIteration.feedback` then only updates the initial-state
+constraint dx_0 = x_0 - s_0 with the measurement and solves the QP. The feedback time
+is what a measurement waits for.
+
+The QP is the solver's one `MathematicalProgram`: a preparation is valid until the
+solver sets its QP up again (any other solve), which `feedback` detects (it then
+linearises again, at the prepared point with the measured x_0 as its constraint).
+The feedback QP may be solved to its own tolerance (``qp_tolerance``): a real-time
+iteration's step is one Newton-type step, far less accurate than the converged
+solve's 1e-9.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.solvers import SolverOptions
+
+from .sqp import CLARABEL_DEFAULTS, OCPSolution, SQPSolver, _Solve
+
+
+@dataclass
+class PreparedIteration:
+    """A real-time iteration set up at a predicted point, waiting for the measured state."""
+
+    state: _Solve
+    revision: int
+    """The QP's revision when it was set up (stale once the solver sets it up again)."""
+    preparation_time: float
+    """Wall time of the preparation [s]."""
+    used: bool = False
+
+    @property
+    def predicted_state(self) -> np.ndarray:
+        """The first node of the linearisation point: the state predicted at the sample."""
+        return self.state.s[0]
+
+
+class RealTimeIteration:
+    """Preparation and feedback phases of one-iteration solves of an `SQPSolver`.
+
+    The solver's options must describe a full-step real-time iteration
+    (``max_iterations = 1`` and ``real_time_full_step``); a line search would weigh
+    the initial state's constraint, which the preparation does not know yet.
+    ``qp_tolerance`` (default: the solver's) and ``qp_options`` set Clarabel for the
+    feedback QPs only; the solver's other solves keep theirs.
+    """
+
+    def __init__(self, solver: SQPSolver, qp_tolerance: float | None = None,
+                 qp_options: dict | None = None):
+        opts = solver.options
+        if opts.max_iterations != 1 or (opts.line_search and not opts.real_time_full_step):
+            raise ValueError("a prepared real-time iteration needs max_iterations = 1 and "
+                             "the full step (real_time_full_step)")
+        self.solver = solver
+        tol = opts.qp_tolerance if qp_tolerance is None else float(qp_tolerance)
+        if not tol > 0:
+            raise ValueError(f"qp_tolerance must be positive, got {qp_tolerance}")
+        self.qp_tolerance = tol
+        self.qp_options = {**CLARABEL_DEFAULTS, **opts.qp_options, **(qp_options or {})}
+        self._options = _clarabel_options(solver, tol, opts.qp_max_iterations, self.qp_options)
+
+    def prepare(self, x_guess, u_guess, params=None, steps=None,
+                terminal_params=None) -> PreparedIteration:
+        """Set the QP up at (x_guess, u_guess); x_guess[0] is the predicted initial
+        state (the measurement replaces it in `feedback`)."""
+        t0 = time.perf_counter()
+        x_guess = np.asarray(x_guess, dtype=float)
+        st = self.solver._start(x_guess[0], x_guess, u_guess, params, 1, steps,
+                                terminal_params)
+        st.point = self.solver._linearize(st, st.s, st.q)
+        return PreparedIteration(st, self.solver.qp.revision, time.perf_counter() - t0)
+
+    def feedback(self, prepared: PreparedIteration, x0) -> OCPSolution:
+        """The real-time iteration from the measured state x0 on a prepared QP."""
+        if prepared.used:
+            raise ValueError("a prepared iteration is fed back once")
+        solver, st = self.solver, prepared.state
+        t0 = time.perf_counter()
+        x0 = np.asarray(x0, dtype=float).reshape(-1)
+        if x0.size != solver.nx or not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 must be {solver.nx} finite numbers, got {x0}")
+        prepared.used = True
+        st.x0 = x0
+        if prepared.revision == solver.qp.revision:
+            solver.qp.set_initial_state(x0, st.s[0])
+        else:  # the QP was set up for another solve since: again at the prepared point
+            st.point = solver._linearize(st, st.s, st.q)
+        kept, solver._solver_options = solver._solver_options, self._options
+        try:
+            st.iterations = 1
+            solver._iterate(st)
+        finally:
+            solver._solver_options = kept
+        return solver._finish(st, time.perf_counter() - t0)
+
+
+def _clarabel_options(solver: SQPSolver, tol: float, max_iter: int, extra: dict):
+    options = SolverOptions()
+    sid = solver._solver.solver_id()
+    for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas"):
+        options.SetOption(sid, key, tol)
+    options.SetOption(sid, "max_iter", int(max_iter))
+    for key, value in extra.items():
+        options.SetOption(sid, key, value)
+    return options

@@ -63,6 +63,7 @@ class Loop:
     def __init__(self, name, dynamics, xa0, steps):
         self.name, self.dynamics, self.xa, self.steps = name, dynamics, xa0.copy(), steps
         self.times, self.iterations, self.failures = [], [], 0
+        self.feedback, self.preparation = [], []  # our controllers' two phases
         self.qp_time = self.sqp_time = 0.0
         self.theta_reached = None
 
@@ -81,6 +82,12 @@ class Loop:
                     max=float(t.max()), mean_iterations=float(np.mean(self.iterations[1:])),
                     failures=self.failures, theta_reached=self.theta_reached,
                     clarabel_share=(self.qp_time / self.sqp_time if self.sqp_time else None),
+                    feedback=(float(np.median(1e3 * np.array(self.feedback[1:])))
+                              if self.feedback else None),
+                    feedback_p99=(float(np.percentile(1e3 * np.array(self.feedback[1:]), 99))
+                                  if self.feedback else None),
+                    preparation=(float(np.median(1e3 * np.array(self.preparation[1:])))
+                                 if self.feedback else None),
                     theta_final=float(self.xa[4]))
 
 
@@ -93,6 +100,8 @@ def run_ours(name, rp, options, steps):
         t0 = time.perf_counter()
         d = ctrl.solve(loop.xa[:4], loop.xa[4:], k * PERIOD, previous)
         elapsed = time.perf_counter() - t0
+        loop.feedback.append(d.status.solve_time)
+        loop.preparation.append(d.status.preparation_time)
         if d.solution is not None:
             loop.qp_time += d.solution.qp_time
             loop.sqp_time += d.solution.solve_time
@@ -201,6 +210,18 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
         lines.append(f"| {s['name']} | {s['median']:.1f} | {s['p99']:.1f} | {s['max']:.1f} "
                      f"| {s['first']:.0f} | {s['mean_iterations']:.2f} | {s['failures']} "
                      f"| {_fmt(s['theta_reached'], 3)} | {s['theta_final']:.4f} |")
+    lines += ["", "Our controllers' solves in their phases (median and p99 over samples 2..): "
+              "the feedback is what a measurement waits for (the whole solve of the SQP; "
+              "the RTI's QP with the measured initial state), the preparation the RTI's "
+              "next QP set up after the input is applied (benchmarks/robot_rti.py splits "
+              "both further):", "",
+              "| controller | feedback median [ms] | feedback p99 [ms] | preparation median [ms] |",
+              "|---|---|---|---|"]
+    for lp in loops:
+        s = lp.summary()
+        if s["feedback"] is not None:
+            lines.append(f"| {s['name']} | {s['feedback']:.1f} | {s['feedback_p99']:.1f} "
+                         f"| {s['preparation']:.1f} |")
     lines += ["", "Where our SQP's time goes (closed loop, summed over all samples):", "",
               "| controller | Clarabel Solve | rest (linearisation, QP update, line search) |",
               "|---|---|---|"]
@@ -274,7 +295,8 @@ def main(argv=None):
         s = lp.summary()
         print(f"{s['name']}: median {s['median']:.1f} ms, p99 {s['p99']:.1f} ms, first "
               f"{s['first']:.0f} ms, iterations {s['mean_iterations']:.2f}, failures "
-              f"{s['failures']}, θ > {THETA_END} at {s['theta_reached']}, θ_end "
+              f"{s['failures']}, feedback {s['feedback']}, preparation {s['preparation']}, "
+              f"θ > {THETA_END} at {s['theta_reached']}, θ_end "
               f"{s['theta_final']:.4f}, Clarabel share {s['clarabel_share']} "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
         loops.append(lp)

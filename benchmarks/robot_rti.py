@@ -45,7 +45,7 @@ import scipy.sparse as sp
 from pydrake.solvers import BoundingBoxConstraint, LorentzConeConstraint
 
 import drake_mpfc.ocp.sqp as sqp_module
-from drake_mpfc.ocp.rti import RealTimeIteration
+from drake_mpfc.ocp.rti import RTI_QP_TOLERANCE, RealTimeIteration
 from drake_mpfc.ocp.sqp import SQPOptions
 
 START, END = common.markers("robot_rti")
@@ -235,8 +235,9 @@ def _captured_stdout(fn) -> str:
 
 def make_controller(rp, rti_tol=None, qp_options=None, prepared=True):
     ctrl = rp.controller(SQPOptions(max_iterations=1), rb.PERIOD)
-    if rti_tol is not None or qp_options:
-        ctrl._rti = RealTimeIteration(ctrl.solver, qp_tolerance=rti_tol, qp_options=qp_options)
+    # (the MPFC's default feedback tolerance is RTI_QP_TOLERANCE; a variant names its own)
+    ctrl._rti = RealTimeIteration(ctrl.solver, qp_tolerance=rti_tol or 1e-9,
+                                  qp_options=qp_options)
     if not prepared:
         ctrl._rti = None  # one SQP iteration after the measurement, as before the split
     return ctrl
@@ -286,7 +287,7 @@ LEVERS = (
     ("prepared RTI, feedback QP tol 1e-9 (as the SQP)", {}),
     ("prepared, feedback QP tol 1e-8", dict(rti_tol=1e-8)),
     ("prepared, feedback QP tol 1e-7", dict(rti_tol=1e-7)),
-    ("prepared, feedback QP tol 1e-6", dict(rti_tol=1e-6)),
+    ("prepared, feedback QP tol 1e-6 (the MPFC's default)", dict(rti_tol=1e-6)),
     ("prepared, tol 1e-9, static_regularization_constant 1e-7",
      dict(qp_options={"static_regularization_constant": 1e-7})),
     ("prepared, tol 1e-9, iterative_refinement_max_iter 2",
@@ -461,7 +462,7 @@ def main(argv=None):
     info = common.machine() | {"load_start": os.getloadavg()[0]}
     rp = rb.load_peer().robot_problem()
     if args.tolerance is None:
-        args.tolerance = make_controller(rp)._rti.qp_tolerance
+        args.tolerance = RTI_QP_TOLERANCE
     samples, run, top = profile(rp, steps, args.tolerance)
     direct = direct_clarabel(rp, args.tolerance, min(steps, 40))
     names = [name for name, _ in LEVERS]

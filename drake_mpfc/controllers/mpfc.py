@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_mpfc.ocp.rti import RealTimeIteration
+from drake_mpfc.ocp.rti import RTI_QP_TOLERANCE, RealTimeIteration
 from drake_mpfc.ocp.shooting import rk4, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 from drake_mpfc.problems.mpfc import MPFCProblem, mpfc_ocp
@@ -53,13 +53,13 @@ class MPFC(SampledDataController):
     applied input; the next sample only puts its measurement into the initial-state
     constraint and solves that QP (``status.solve_time``: the feedback time,
     ``status.preparation_time``: the preparation's). ``rti_qp_tolerance`` is the
-    Clarabel tolerance of those QPs (default: ``options.qp_tolerance``); the
-    converged first sample keeps ``options.qp_tolerance``.
+    Clarabel tolerance of those QPs (`RTI_QP_TOLERANCE`; None: ``options.qp_tolerance``);
+    the converged first sample keeps ``options.qp_tolerance``.
     """
 
     def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
                  first_iterations: int = 200, fixed_grid: bool | None = None,
-                 rti_qp_tolerance: float | None = None):
+                 rti_qp_tolerance: float | None = RTI_QP_TOLERANCE):
         pl = problem.plant
         super().__init__(period, pl.nx, pl.nu, nz=problem.nz, nv=1)
         if period > problem.horizon:

@@ -27,6 +27,11 @@ from pydrake.solvers import SolverOptions
 
 from .sqp import CLARABEL_DEFAULTS, OCPSolution, SQPSolver, _Solve
 
+RTI_QP_TOLERANCE = 1e-6
+"""The MPFC's default tolerance of the feedback QPs: on the robot's closed loop (N = 30,
+benchmarks/robot_rti.py) 15 % fewer interior-point iterations than 1e-9, the inputs
+within 5e-6 of the input range of those at 1e-9."""
+
 
 @dataclass
 class PreparedIteration:

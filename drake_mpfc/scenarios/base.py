@@ -189,7 +189,10 @@ def solver_summary(statuses) -> dict:
     to tolerance); solved (converged with every soft bound held: ``success``);
     unconverged (applied without converging: the iteration limit, as every real-time
     iteration by design); solve_ms_median, solve_ms_p99 and iterations_mean (NaN when
-    there are none).
+    there are none). A record may also have ``preparation_time`` (s, default 0): a
+    real-time iteration's preparation phase, whose ``solve_time`` is then the feedback
+    phase; feedback_ms_median and feedback_ms_p99 (the same as solve_ms_*: what a
+    measurement waits for) and preparation_ms_median and preparation_ms_p99 report both.
     """
     statuses = list(statuses)
     n = len(statuses)
@@ -202,6 +205,7 @@ def solver_summary(statuses) -> dict:
     fallback = column("fallback", bool)
     solve_ms = 1e3 * column("solve_time", float)
     iterations = column("iterations", float)
+    preparation_ms = 1e3 * _optional_column(statuses, "preparation_time")
     return {
         "samples": n,
         "failures": int(fallback.sum()),
@@ -212,4 +216,17 @@ def solver_summary(statuses) -> dict:
         "solve_ms_median": float(np.median(solve_ms)) if n else math.nan,
         "solve_ms_p99": float(np.percentile(solve_ms, 99)) if n else math.nan,
         "iterations_mean": float(iterations.mean()) if n else math.nan,
+        "feedback_ms_median": float(np.median(solve_ms)) if n else math.nan,
+        "feedback_ms_p99": float(np.percentile(solve_ms, 99)) if n else math.nan,
+        "preparation_ms_median": float(np.median(preparation_ms)) if n else math.nan,
+        "preparation_ms_p99": float(np.percentile(preparation_ms, 99)) if n else math.nan,
     }
+
+
+def _optional_column(statuses, name: str) -> np.ndarray:
+    """A float field of the records, 0 where a record has none."""
+    def get(record):
+        value = record.get(name) if isinstance(record, Mapping) else getattr(record, name, None)
+        return 0.0 if value is None else float(value)
+
+    return np.array([get(s) for s in statuses], dtype=float)

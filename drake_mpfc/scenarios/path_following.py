@@ -115,6 +115,7 @@ def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.nda
         "sample_z": np.array([d.x_pred[0, handles.controller.nx:] for d in ds]),
         "sample_x": np.array([d.x_pred[0, :handles.controller.nx] for d in ds]),
         "solve_ms": np.array([1e3 * d.status.solve_time for d in ds]),
+        "preparation_ms": np.array([1e3 * d.status.preparation_time for d in ds]),
         "iterations": np.array([d.status.iterations for d in ds]),
         "kkt": np.array([d.status.kkt_residual for d in ds]),
         "objective": np.array([d.solution.objective if d.solution else np.nan for d in ds]),
@@ -142,10 +143,12 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict,
     input_violation = max(
         float(np.max(pb.plant.input_bounds.violation(u), initial=0.0)),
         float(np.max(np.maximum(pb.v_bounds[0] - v, v - pb.v_bounds[1]), initial=0.0)))
+    preparation = logs.get("preparation_ms", np.zeros(len(logs["solve_ms"])))
     statuses = [{"success": bool(s), "converged": bool(c), "fallback": bool(f),
-                 "solve_time": 1e-3 * ms, "iterations": int(i)} for s, c, f, ms, i in zip(
-                     logs["success"], logs["converged"], logs["fallback"], logs["solve_ms"],
-                     logs["iterations"])]
+                 "solve_time": 1e-3 * ms, "iterations": int(i), "preparation_time": 1e-3 * pm}
+                for s, c, f, ms, i, pm in zip(logs["success"], logs["converged"],
+                                              logs["fallback"], logs["solve_ms"],
+                                              logs["iterations"], preparation)]
     return {
         "scenario": name,
         "sim_time": float(logs["t"][-1]),

@@ -130,6 +130,12 @@ def test_solver_summary():
     assert solver_summary(as_dicts)["solve_ms_median"] == pytest.approx(1.0)
     empty = solver_summary([])
     assert empty["samples"] == 0 and math.isnan(empty["solve_ms_median"])
+    assert summary["feedback_ms_median"] == summary["solve_ms_median"]
+    assert summary["preparation_ms_median"] == 0.0  # no record has a preparation phase
+    prepared = [SolverStatus(False, False, 1, 1e-3, 0.001, preparation_time=p)
+                for p in (0.002, 0.004, 0.003)]
+    assert solver_summary(prepared)["preparation_ms_median"] == pytest.approx(3.0)
+    assert solver_summary(prepared)["feedback_ms_p99"] == pytest.approx(1.0)
     with pytest.raises(TypeError, match="no field 'solve_time'"):
         solver_summary([{"success": True, "converged": True, "fallback": False,
                          "iterations": 1}])

@@ -1,0 +1,133 @@
+"""The real-time iteration in its preparation and feedback phases (`drake_mpfc.ocp.rti`).
+
+On the car of 5.1.4: a feedback on a QP prepared at the measured state is the one-iteration
+SQP itself; a prepared QP the solver has set up again since is set up anew; a
+preparation is fed back once; the MPFC prepares each next sample and its decisions are
+those of the unprepared real-time iteration up to the QP's tolerance.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.ocp.rti import RealTimeIteration
+from drake_mpfc.ocp.shooting import rk4
+from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.scenarios import car_mpfc
+
+RTI = SQPOptions(max_iterations=1)
+
+
+@pytest.fixture(scope="module")
+def car():
+    c = car_mpfc.Config()
+    return car_mpfc.problem(c), np.array(c.x0), np.array([c.theta0]), c.period
+
+
+def warm(problem, period, x, z):
+    """A controller after its converged first sample, and that decision."""
+    ctrl = MPFC(problem, period, RTI)
+    return ctrl, ctrl.solve(x, z, 0.0)
+
+
+def guess_at(ctrl, d, t):
+    steps, offsets = ctrl.grid(t, d.memory["grid_origin"])
+    xg, ug = d.shifted(t, offsets)
+    return xg, ug, steps
+
+
+def test_feedback_at_the_predicted_state_is_the_one_iteration_sqp(car):
+    problem, x, z, period = car
+    ctrl, d = warm(problem, period, x, z)
+    xg, ug, steps = guess_at(ctrl, d, period)
+    x0 = xg[0].copy()
+    ref = ctrl.solver.solve(x0, xg, ug, max_iterations=1, steps=steps)
+    rti = RealTimeIteration(ctrl.solver)
+    ours = rti.feedback(rti.prepare(xg, ug, steps=steps), x0)
+    assert ours.status is ref.status
+    np.testing.assert_allclose(ours.u, ref.u, rtol=0, atol=1e-9 * np.abs(ref.u).max())
+    np.testing.assert_allclose(ours.x, ref.x, rtol=0, atol=1e-9 * np.abs(ref.x).max())
+
+
+def test_feedback_puts_the_measurement_into_the_initial_state(car):
+    problem, x, z, period = car
+    ctrl, d = warm(problem, period, x, z)
+    xg, ug, steps = guess_at(ctrl, d, period)
+    rti = RealTimeIteration(ctrl.solver)
+    prepared = rti.prepare(xg, ug, steps=steps)
+    measured = xg[0] + 1e-3 * ctrl.ocp.state_scale
+    sol = rti.feedback(prepared, measured)
+    np.testing.assert_allclose(sol.x[0], measured, rtol=0, atol=1e-7 * np.abs(measured).max())
+    # The step's first node continues by the linearised dynamics: the prediction is a
+    # plan from the measurement, close to the one linearised there.
+    ref = ctrl.solver.solve(measured, np.r_[[measured], xg[1:]], ug, max_iterations=1,
+                            steps=steps)
+    span = ctrl.ocp.input_bounds.upper - ctrl.ocp.input_bounds.lower
+    span = np.where(np.isfinite(span), span, 1.0)
+    assert np.max(np.abs(sol.u - ref.u) / span) < 1e-3
+
+
+def test_a_stale_preparation_is_set_up_again_and_fed_back_once(car):
+    problem, x, z, period = car
+    ctrl, d = warm(problem, period, x, z)
+    xg, ug, steps = guess_at(ctrl, d, period)
+    rti = RealTimeIteration(ctrl.solver)
+    fresh = rti.feedback(rti.prepare(xg, ug, steps=steps), xg[0])
+    prepared = rti.prepare(xg, ug, steps=steps)
+    ctrl.solver.solve(xg[0] + 0.1, xg + 0.1, ug, max_iterations=1, steps=steps)
+    stale = rti.feedback(prepared, xg[0])
+    np.testing.assert_allclose(stale.u, fresh.u, rtol=0, atol=1e-9 * np.abs(fresh.u).max())
+    with pytest.raises(ValueError, match="once"):
+        rti.feedback(prepared, xg[0])
+
+
+def test_only_a_full_step_real_time_iteration_is_split(car):
+    problem, _, _, period = car
+    ctrl = MPFC(problem, period, SQPOptions(max_iterations=3))
+    assert ctrl._rti is None
+    with pytest.raises(ValueError, match="max_iterations = 1"):
+        RealTimeIteration(ctrl.solver)
+    with pytest.raises(ValueError, match="qp_tolerance"):
+        RealTimeIteration(MPFC(problem, period, RTI).solver, qp_tolerance=0.0)
+
+
+def test_mpfc_prepares_each_next_sample(car):
+    problem, x, z, period = car
+    prepared = MPFC(problem, period, RTI, rti_qp_tolerance=1e-9)
+    unprepared = MPFC(problem, period, RTI)
+    unprepared._rti = None  # one SQP iteration after each measurement
+    model = prepared.ocp.dynamics
+    xa = np.r_[x, z]
+    previous = {id(prepared): None, id(unprepared): None}
+    span = prepared.ocp.input_bounds.upper - prepared.ocp.input_bounds.lower
+    span = np.where(np.isfinite(span), span, 1.0)
+    for k in range(6):
+        ds = {}
+        for ctrl in (prepared, unprepared):
+            ds[id(ctrl)] = d = ctrl.solve(xa[:ctrl.nx], xa[ctrl.nx:], k * period,
+                                          previous[id(ctrl)])
+            previous[id(ctrl)] = d
+            assert not d.status.fallback
+        d, ref = ds[id(prepared)], ds[id(unprepared)]
+        assert (d.status.preparation_time > 0) == (k > 0)
+        assert ref.status.preparation_time == 0
+        assert np.max(np.abs(d.u_pred - ref.u_pred) / span) < 1e-5
+        xa = rk4(model, xa, np.r_[d.u, d.v], period, 5)
+
+
+def test_a_previous_decision_it_did_not_prepare_for_is_solved_in_both_phases(car):
+    problem, x, z, period = car
+    ctrl, d = warm(problem, period, x, z)
+    xa = rk4(ctrl.ocp.dynamics, np.r_[x, z], np.r_[d.u, d.v], period, 5)
+    other = replace(d, x_pred=d.x_pred + 1e-9)  # not the decision it prepared for
+    e = ctrl.solve(xa[:ctrl.nx], xa[ctrl.nx:], period, other)
+    assert not e.status.fallback
+    assert e.status.solve_time >= e.status.preparation_time > 0  # both in the wait
+    ctrl, d = warm(problem, period, x, z)
+    f = ctrl.solve(xa[:ctrl.nx], xa[ctrl.nx:], period, d)  # prepared for
+    assert f.status.solve_time > 0 and f.status.preparation_time > 0
+    span = ctrl.ocp.input_bounds.upper - ctrl.ocp.input_bounds.lower
+    span = np.where(np.isfinite(span), span, 1.0)
+    assert np.max(np.abs(e.u_pred - f.u_pred) / span) < 1e-5

@@ -55,7 +55,8 @@ class DecisionLogger(LeafSystem):
     Connect ``predicted_trajectory`` of a `SampledDataController`. Each sample adds one
     row of fixed size to every column (`columns`, `column`): the time ``t``, the inputs
     ``u`` and ``v``, the (augmented) state ``x0`` at the sample and ``x_end`` at the
-    horizon's end of the prediction, ``solve_time`` [s], ``iterations``, ``kkt``,
+    horizon's end of the prediction, ``solve_time`` and ``preparation_time`` [s],
+    ``iterations``, ``kkt``,
     ``objective`` (NaN for a fallback), ``success``, ``converged`` and ``fallback``; with
     ``predictions`` also the whole predictions ``x_pred`` (N+1, n) and ``u_pred`` (N, m);
     and one column per entry of ``reducers`` ({name: decision -> array of a fixed
@@ -138,14 +139,15 @@ class DecisionLogger(LeafSystem):
             self.record(d)
 
 
-_ROW_FIELDS = ("t", "u", "v", "x0", "x_end", "solve_time", "iterations", "kkt", "objective",
-               "success", "converged", "fallback")
+_ROW_FIELDS = ("t", "u", "v", "x0", "x_end", "solve_time", "preparation_time", "iterations",
+               "kkt", "objective", "success", "converged", "fallback")
 
 
 def _row(d: Decision) -> dict:
     s = d.status
     return {"t": d.t, "u": d.u, "v": d.v, "x0": d.x_pred[0], "x_end": d.x_pred[-1],
-            "solve_time": s.solve_time, "iterations": s.iterations, "kkt": s.kkt_residual,
+            "solve_time": s.solve_time, "preparation_time": s.preparation_time,
+            "iterations": s.iterations, "kkt": s.kkt_residual,
             "objective": d.solution.objective if d.solution is not None else np.nan,
             "success": s.success, "converged": s.converged, "fallback": s.fallback}
 

@@ -296,6 +296,7 @@ def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.nda
         "sample_z": x0[:, nx:],
         "sample_x": x0[:, :nx],
         "solve_ms": 1e3 * log.column("solve_time"),
+        "preparation_ms": 1e3 * log.column("preparation_time"),
         "iterations": log.column("iterations"),
         "kkt": log.column("kkt"),
         "objective": log.column("objective"),
@@ -324,10 +325,12 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
     input_violation = max(
         float(np.max(pb.plant.input_bounds.violation(u), initial=0.0)),
         float(np.max(np.maximum(pb.v_bounds[0] - v, v - pb.v_bounds[1]), initial=0.0)))
+    preparation = logs.get("preparation_ms", np.zeros(len(logs["solve_ms"])))
     statuses = [{"success": bool(s), "converged": bool(c), "fallback": bool(f),
-                 "solve_time": 1e-3 * ms, "iterations": int(i)} for s, c, f, ms, i in zip(
-                     logs["success"], logs["converged"], logs["fallback"], logs["solve_ms"],
-                     logs["iterations"])]
+                 "solve_time": 1e-3 * ms, "iterations": int(i), "preparation_time": 1e-3 * pm}
+                for s, c, f, ms, i, pm in zip(logs["success"], logs["converged"],
+                                              logs["fallback"], logs["solve_ms"],
+                                              logs["iterations"], preparation)]
     metrics = {
         "scenario": name,
         "sim_time": float(logs["t"][-1]),

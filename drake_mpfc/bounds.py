@@ -175,6 +175,81 @@ def check_psd(W, name: str, n: int) -> np.ndarray:
     return check_symmetric(W, name, n, semidefinite=True, diagonal=True)
 
 
+WEIGHT_MAX = 1e12
+"""The largest magnitude a weight's entry may have: beyond it the QP's data (weights
+times squared residuals, next to O(1) constraint rows) lose every digit of the rest."""
+CONDITION_MAX = 1e14
+"""The largest condition number of a weight's block that must be positive definite:
+beyond it the smallest weight is below the rounding of the largest (1e-16 relative)."""
+
+
+def check_weight_scalar(value, name: str, positive: bool = False) -> float:
+    """A scalar weight (an end penalty's η, a penalty factor): finite, >= 0 (> 0 with
+    ``positive``) and at most `WEIGHT_MAX`, or a ValueError naming it."""
+    value = check_scalar(value, name)
+    if value < 0 or (positive and value == 0):
+        raise ValueError(f"{name} must be {'positive' if positive else '>= 0'}, got {value}")
+    if value > WEIGHT_MAX:
+        raise ValueError(f"{name} = {value:.3g} exceeds {WEIGHT_MAX:.0e}: the QP is meaningless "
+                         "in double precision; scale the cost down")
+    return value
+
+
+def check_weight(W, name: str, n: int) -> np.ndarray:
+    """A quadratic weight (`check_psd`: n x n symmetric positive semidefinite, a vector of
+    n its diagonal) whose QP is meaningful in double precision.
+
+    Refused with a ValueError naming the weight and the entry: an entry of magnitude
+    above `WEIGHT_MAX`, and a nonzero diagonal entry below 1/`CONDITION_MAX` of the
+    largest eigenvalue (lost to rounding next to it: write 0 or rescale). The blocks a
+    problem needs positive definite go to `check_conditioning` too.
+    """
+    W = check_psd(W, name, n)
+    if not W.size:
+        return W
+    big = np.abs(W)
+    if big.max() > WEIGHT_MAX:
+        i, j = np.unravel_index(int(np.argmax(big)), W.shape)
+        raise ValueError(f"{name}[{i}, {j}] = {W[i, j]:.3g} exceeds {WEIGHT_MAX:.0e} in "
+                         "magnitude: the QP is meaningless in double precision; scale the "
+                         "cost down")
+    top = float(np.linalg.eigvalsh(W).max())
+    d = np.diag(W)
+    tiny = (d > 0) & (d < top / CONDITION_MAX)
+    if np.any(tiny):
+        i = int(np.flatnonzero(tiny)[0])
+        raise ValueError(f"{name}[{i}, {i}] = {d[i]:.3g} is below 1/{CONDITION_MAX:.0e} of "
+                         f"the largest weight {top:.3g}: lost to rounding (write 0 or "
+                         "rescale)")
+    return W
+
+
+def check_conditioning(W, name: str) -> None:
+    """A positive definite block W of a weight (``name`` says which) with a condition
+    number of at most `CONDITION_MAX`, or a ValueError naming it."""
+    lam = np.linalg.eigvalsh(np.asarray(W, dtype=float))
+    if lam.size and lam.min() <= 0:
+        raise ValueError(f"{name} must be positive definite, smallest eigenvalue "
+                         f"{lam.min():.3g}")
+    if lam.size and lam.max() > CONDITION_MAX * lam.min():
+        raise ValueError(f"{name} has condition number {lam.max() / lam.min():.3g} > "
+                         f"{CONDITION_MAX:.0e}: its smallest weight is lost to rounding")
+
+
+def check_inside(w, box: Box, name: str, names: Iterable[str] | None = None,
+                 what: str = "the input box") -> np.ndarray:
+    """w (a vector of box.size entries) inside ``box`` (``what`` names it), or a
+    ValueError naming the first entry outside it."""
+    w = np.asarray(w, dtype=float).reshape(-1)
+    out = (w < box.lower) | (w > box.upper)
+    if np.any(out):
+        i = int(np.flatnonzero(out)[0])
+        label = list(names)[i] if names is not None else str(i)
+        raise ValueError(f"{name}[{label}] = {w[i]:.6g} lies outside {what} "
+                         f"[{box.lower[i]:.6g}, {box.upper[i]:.6g}]")
+    return w
+
+
 def check_spd(M, name: str, n: int | None = None) -> np.ndarray:
     """A symmetric positive definite n x n matrix (or a stack of them)."""
     return check_symmetric(M, name, n, definite=True)

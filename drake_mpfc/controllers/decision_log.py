@@ -56,7 +56,8 @@ class DecisionLogger(LeafSystem):
     row of fixed size to every column (`columns`, `column`): the time ``t``, the inputs
     ``u`` and ``v``, the (augmented) state ``x0`` at the sample and ``x_end`` at the
     horizon's end of the prediction, ``solve_time`` [s], ``iterations``, ``kkt``,
-    ``objective`` (NaN for a fallback), ``success``, ``converged`` and ``fallback``; with
+    ``objective`` (NaN for a fallback), ``soft_violation`` (`SolverStatus`), ``success``,
+    ``converged`` and ``fallback``; with
     ``predictions`` also the whole predictions ``x_pred`` (N+1, n) and ``u_pred`` (N, m);
     and one column per entry of ``reducers`` ({name: decision -> array of a fixed
     shape}). Only the latest decision is kept whole (``last``, with its OCP solution),
@@ -139,7 +140,7 @@ class DecisionLogger(LeafSystem):
 
 
 _ROW_FIELDS = ("t", "u", "v", "x0", "x_end", "solve_time", "iterations", "kkt", "objective",
-               "success", "converged", "fallback")
+               "soft_violation", "success", "converged", "fallback")
 
 
 def _row(d: Decision) -> dict:
@@ -147,6 +148,7 @@ def _row(d: Decision) -> dict:
     return {"t": d.t, "u": d.u, "v": d.v, "x0": d.x_pred[0], "x_end": d.x_pred[-1],
             "solve_time": s.solve_time, "iterations": s.iterations, "kkt": s.kkt_residual,
             "objective": d.solution.objective if d.solution is not None else np.nan,
+            "soft_violation": s.soft_violation,
             "success": s.success, "converged": s.converged, "fallback": s.fallback}
 
 

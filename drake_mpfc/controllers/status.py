@@ -36,6 +36,10 @@ class SolverStatus:
     """The KKT conditions held to tolerance (possibly with a soft bound missed)."""
     outcome: SQPStatus | None = None
     """How the SQP ended (None where no solve ran)."""
+    soft_violation: float = 0.0
+    """The largest violation of a soft state bound by the applied prediction, in the
+    state's units (a KKT point of the penalised OCP may miss an unreachable soft bound:
+    converged, not success; ``message`` names the state)."""
 
     @classmethod
     def of(cls, sol: OCPSolution, fallback: bool = False, message: str | None = None):
@@ -44,4 +48,4 @@ class SolverStatus:
                    iterations=sol.iterations, kkt_residual=sol.kkt_residual,
                    solve_time=sol.solve_time,
                    message=sol.message if message is None else message,
-                   converged=sol.converged, outcome=sol.status)
+                   converged=sol.converged, outcome=sol.status, soft_violation=sol.soft_miss)

@@ -147,6 +147,9 @@ class StackedDynamics:
         self.nu = self.a.nu + self.b.nu
         self.parts = ((self.a, self.a.nx, self.a.nu), (self.b, self.b.nx, self.b.nu))
         """Decoupled subsystems: shooting integrates them one by one."""
+        names = tuple(getattr(self.a, "state_names", ())) + tuple(
+            getattr(self.b, "state_names", ()))
+        self.state_names = names if len(names) == self.nx else ()
 
     def _split(self, x, u):
         return (x[..., : self.a.nx], x[..., self.a.nx:], u[..., : self.a.nu], u[..., self.a.nu:])

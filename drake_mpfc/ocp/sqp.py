@@ -153,7 +153,10 @@ class OCPSolution:
     constraint_violation: float
     """Largest violation of the hard constraints (scaled), terminal sets included."""
     soft_violation: float
-    """Largest violation of the soft state bounds (scaled) at the returned point."""
+    """Largest violation of the soft state bounds (scaled, relative to the state's scale)
+    at the returned point. Not part of ``constraint_violation`` or ``kkt_residual``: a
+    soft bound is a penalty, and a KKT point of the penalised OCP may miss it (an
+    unreachable bound); ``success`` asks for it to hold, ``message`` says where not."""
     step_norm: float
     solve_time: float
     qp_time: float
@@ -165,6 +168,9 @@ class OCPSolution:
     """Per iteration: objective, stationarity, violation, step and step length."""
     tolerance: float = 1e-7
     """The constraint tolerance the soft bounds are held to for ``success``."""
+    soft_miss: float = 0.0
+    """The same largest violation in the state's own units (0 where every soft bound
+    holds)."""
 
     @property
     def converged(self) -> bool:
@@ -485,14 +491,18 @@ class SQPSolver:
                 self.qp.dynamics_binding)
             multipliers["dynamics"] = lam.reshape(self.N, self.nx)
         q = self.ocp.input_bounds.clip(st.q)  # the QP's steps keep the box up to 1e-15
+        soft, miss, where = self._soft_miss(st.s)
+        message = st.message or st.status.value
+        if soft > opts.constraint_tolerance:
+            message = f"{message}; soft bound missed: {where}"
         return OCPSolution(
             x=st.s, u=q, status=st.status, iterations=st.iterations,
             objective=float(objective), kkt_residual=float(max(st.stat, st.comp, viol)),
             stationarity=float(st.stat), constraint_violation=float(viol),
-            soft_violation=self._soft_violation(st.s), step_norm=float(st.step),
+            soft_violation=soft, step_norm=float(st.step),
             solve_time=elapsed, qp_time=st.qp_time, qp_iterations=st.qp_iterations,
-            message=st.message or st.status.value, multipliers=multipliers,
-            history=st.history, tolerance=opts.constraint_tolerance)
+            message=message, multipliers=multipliers,
+            history=st.history, tolerance=opts.constraint_tolerance, soft_miss=miss)
 
     # ------------------------------------------------------------------ evaluation
     def _stage(self, st: _Solve, x, u, derivatives: bool):
@@ -526,8 +536,21 @@ class SQPSolver:
         lo, up, xs = o.state_bounds.lower[b], o.state_bounds.upper[b], s[1:, b]
         return (np.maximum(lo - xs, 0) + np.maximum(xs - up, 0)) / self.Dx[b]
 
-    def _soft_violation(self, s) -> float:
-        return float(np.max(self._box_violation(s, self.qp.soft_states), initial=0.0))
+    def _soft_miss(self, s) -> tuple[float, float, str]:
+        """(largest scaled soft violation, the same in the state's units, where: the
+        state, its node and the bound), at nodes 1..N."""
+        b = self.qp.soft_states
+        scaled = self._box_violation(s, b)
+        if not scaled.size or scaled.max() <= 0:
+            return 0.0, 0.0, ""
+        k, j = np.unravel_index(int(np.argmax(scaled)), scaled.shape)
+        i = int(b[j])
+        miss = float(scaled[k, j] * self.Dx[i])
+        names = getattr(self.ocp.dynamics, "state_names", ())
+        name = names[i] if len(names) == self.nx else f"x[{i}]"
+        lo, up = self.ocp.state_bounds.lower[i], self.ocp.state_bounds.upper[i]
+        side = f">= {lo:.6g}" if s[k + 1, i] < lo else f"<= {up:.6g}"
+        return float(scaled[k, j]), miss, f"{name} {side} by {miss:.3g} at node {k + 1}"
 
     def _violations(self, st: _Solve, s, q, Phi, terminal=None):
         """(soft violation in scaled units, hard violation, max hard violation);

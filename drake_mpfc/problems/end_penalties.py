@@ -12,7 +12,7 @@ from numbers import Integral
 
 import numpy as np
 
-from drake_mpfc.bounds import check_symmetric
+from drake_mpfc.bounds import WEIGHT_MAX, check_symmetric, check_weight_scalar
 from drake_mpfc.ocp.problem import TerminalCost
 
 
@@ -72,9 +72,10 @@ class PowerEndPenalty(EndPenalty):
     def __init__(self, eta: float, k: int):
         if isinstance(k, bool) or not isinstance(k, Integral) or k < 1:
             raise ValueError(f"k must be an integer >= 1 (5.12b), got {k!r}")
-        eta = float(eta)
-        if not (np.isfinite(eta) and eta > 0):
-            raise ValueError(f"eta must be positive and finite (5.12a), got {eta!r}")
+        try:
+            eta = check_weight_scalar(eta, "eta (5.12a)", positive=True)
+        except TypeError:
+            raise ValueError(f"eta must be positive and finite (5.12a), got {eta!r}") from None
         self.eta, self.k = eta, int(k)
         self._sign = -1.0 if self.k % 2 else 1.0
 
@@ -111,6 +112,10 @@ class SumOfEndPenalties(EndPenalty):
                 or not np.any(w > 0):
             raise ValueError(f"weights must be {len(self.penalties)} finite numbers >= 0, "
                              f"not all 0, got {weights!r}")
+        if np.any(w > WEIGHT_MAX):
+            i = int(np.argmax(w))
+            raise ValueError(f"weights[{i}] = {w[i]:.3g} exceeds {WEIGHT_MAX:.0e}: the QP is "
+                             "meaningless in double precision")
         self.weights = w
 
     @property
@@ -144,9 +149,10 @@ def quadratic_tracking_end_penalty(P, eta: float, x_ref=None) -> TerminalCost:
     W = P + np.eye(n)
     if np.linalg.eigvalsh(W)[0] <= 0:
         raise ValueError("P + I must be positive definite (3.25)")
-    eta = float(eta)
-    if not (np.isfinite(eta) and eta >= 0):
-        raise ValueError(f"eta must be >= 0 and finite (3.50), got {eta!r}")
+    eta = check_weight_scalar(eta, "eta (3.50)")
+    if eta * np.abs(W).max() > WEIGHT_MAX:
+        raise ValueError(f"eta (P + I) reaches {eta * np.abs(W).max():.3g} > {WEIGHT_MAX:.0e}: "
+                         "the end penalty (3.50) is meaningless in double precision")
     x_ref = np.zeros(n) if x_ref is None else np.asarray(x_ref, dtype=float).reshape(-1)
     if x_ref.shape != (n,) or not np.all(np.isfinite(x_ref)):
         raise ValueError(f"x_ref must be {n} finite numbers")

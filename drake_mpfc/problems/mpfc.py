@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drake_mpfc.bounds import Box, check_psd
+from drake_mpfc.bounds import Box, check_conditioning, check_inside, check_weight
 from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 from drake_mpfc.ocp.shooting import linearize
@@ -110,16 +110,19 @@ class MPFCProblem(PlantProblem):
         if self.error_derivative and not isinstance(self.timing, IntegratorChainTimingLaw):
             raise ValueError("e' in the cost needs θ' as a state: an integrator-chain timing law")
         ne = pl.ny * (2 if self.error_derivative else 1)
-        self.Q = check_psd(self.Q, "Q", ne + 1)
-        self.R = check_psd(self.R, "R", pl.nu + 1)
+        self.Q = check_weight(self.Q, "Q", ne + 1)
+        self.R = check_weight(self.R, "R", pl.nu + 1)
         if np.linalg.eigvalsh(self.Q[:ne, :ne]).min() <= 0:
             raise ValueError("Q must be positive definite on the path error")
-        if (not self.input_weight_semidefinite
-                and np.linalg.eigvalsh(self.R[: pl.nu, : pl.nu]).min() <= 0):
-            raise ValueError("R must be positive definite on the input (or set "
-                             "input_weight_semidefinite)")
+        check_conditioning(self.Q[:ne, :ne], "Q on the path error")
+        if not self.input_weight_semidefinite:
+            if np.linalg.eigvalsh(self.R[: pl.nu, : pl.nu]).min() <= 0:
+                raise ValueError("R must be positive definite on the input (or set "
+                                 "input_weight_semidefinite)")
+            check_conditioning(self.R[: pl.nu, : pl.nu], "R on the input")
         self.u_offset = (np.zeros(pl.nu) if self.u_offset is None
-                         else pl.check_input(self.u_offset, "u_offset"))
+                         else check_inside(pl.check_input(self.u_offset, "u_offset"),
+                                           pl.input_bounds, "u_offset", pl.input_names))
         lo, hi = map(float, self.v_bounds)
         if not lo <= hi:
             raise ValueError(f"v_bounds inverted: {self.v_bounds}")
@@ -183,6 +186,7 @@ class MPFCProblem(PlantProblem):
         self.timing.check_forward_motion(theta0, self.v_bounds[0], theta1)  # Assumption 5.2
         if np.linalg.eigvalsh(self.Q).min() <= 0:
             raise ValueError("Assumption 5.3: Q^ must be positive definite on (x - p(θ), θ)")
+        check_conditioning(self.Q, "Q^ on (x - p(θ), θ)")
         C = self.output_constant_jacobian
         if C is not None and C.shape == (self.plant.nx, self.plant.nx) and np.allclose(
                 C, np.eye(self.plant.nx)):

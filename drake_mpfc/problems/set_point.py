@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_mpfc.bounds import check_psd
+from drake_mpfc.bounds import check_conditioning, check_weight
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.plants.base import PlantModel
@@ -70,12 +70,13 @@ class SetPointProblem(PlantProblem):
         defect = np.abs(m.f(self.x_s, self.u_s)).max()
         if defect > 1e-6 * (1 + np.abs(self.x_s).max()):
             raise ValueError(f"(x_s, u_s) is not a steady state: |f(x_s, u_s)| = {defect:.3g}")
-        self.Q = check_psd(self.Q, "Q", m.nx)
-        self.R = check_psd(self.R, "R", m.nu)
+        self.Q = check_weight(self.Q, "Q", m.nx)
+        self.R = check_weight(self.R, "R", m.nu)
         if np.linalg.eigvalsh(self.R).min() <= 0:
             raise ValueError("R must be positive definite")
+        check_conditioning(self.R, "R")
         if self.P is not None:
-            self.P = check_psd(self.P, "P", m.nx)
+            self.P = check_weight(self.P, "P", m.nx)
         if not (self.terminal is None
                 or isinstance(self.terminal, (ZeroTerminalConstraint, EllipsoidTerminalRegion))):
             raise TypeError("terminal must be None, a ZeroTerminalConstraint or an "

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drake_mpfc.bounds import check_psd
+from drake_mpfc.bounds import check_conditioning, check_weight, check_weight_scalar
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality
 from drake_mpfc.plants.base import PlantModel
@@ -91,20 +91,20 @@ class TrackingProblem(PlantProblem):
         for name in ("state", "input"):
             if not callable(getattr(self.reference, name, None)):
                 raise TypeError(f"reference must have a vectorised {name}(t) method")
-        self.Q = check_psd(self.Q, "Q", self.ne)
-        self.R = check_psd(self.R, "R", m.nu)
+        self.Q = check_weight(self.Q, "Q", self.ne)
+        self.R = check_weight(self.R, "R", m.nu)
         if np.linalg.eigvalsh(self.Q).min() <= 0 or np.linalg.eigvalsh(self.R).min() <= 0:
             raise ValueError("Q_F and R_F must be positive definite (Assumption 3.3)")
+        check_conditioning(self.Q, "Q (Q_F)")
+        check_conditioning(self.R, "R (R_F)")
         t = np.array([0.0, float(self.horizon)])
         for name, value, n in (("target", self.target(t), self.ne),
                                ("input", np.asarray(self.reference.input(t), float), m.nu)):
             if value.shape != (2, n) or not np.all(np.isfinite(value)):
                 raise ValueError(f"reference {name}(t) must be finite of shape (*t.shape, {n}) "
                                  f"for an array t, got shape {value.shape}")
-        eta = float(self.end_penalty_weight)
-        if not (np.isfinite(eta) and eta >= 0):
-            raise ValueError(f"end_penalty_weight η must be >= 0 and finite (3.50), got {eta}")
-        self.end_penalty_weight = eta
+        self.end_penalty_weight = eta = check_weight_scalar(
+            self.end_penalty_weight, "end_penalty_weight η (3.50)")
         if self.region is not None or eta > 0:
             if self.tracking is not Tracking.STATE:
                 raise ValueError("the level-set terminal region and the end penalty (3.50) "

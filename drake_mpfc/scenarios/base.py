@@ -270,6 +270,10 @@ def _status_field(record, name: str, index: int):
         raise TypeError(f"solver status #{index} has no field {name!r}") from None
 
 
+def _has_field(record, name: str) -> bool:
+    return name in record if isinstance(record, Mapping) else hasattr(record, name)
+
+
 def solver_summary(statuses) -> dict:
     """Aggregate solver status records (e.g. `SolverStatus`) of a run.
 
@@ -279,7 +283,10 @@ def solver_summary(statuses) -> dict:
     to tolerance); solved (converged with every soft bound held: ``success``);
     unconverged (applied without converging: the iteration limit, as every real-time
     iteration by design); solve_ms_median, solve_ms_p99 and iterations_mean (NaN when
-    there are none).
+    there are none). Records with a ``soft_violation`` (the applied prediction's largest
+    soft-bound miss, in the state's units) add soft_bound_misses (converged samples,
+    applied, that missed a soft bound: converged but not solved) and
+    max_soft_violation.
     """
     statuses = list(statuses)
     n = len(statuses)
@@ -292,6 +299,11 @@ def solver_summary(statuses) -> dict:
     fallback = column("fallback", bool)
     solve_ms = 1e3 * column("solve_time", float)
     iterations = column("iterations", float)
+    soft = {}
+    if n and all(_has_field(s, "soft_violation") for s in statuses):
+        miss = column("soft_violation", float)
+        soft = {"soft_bound_misses": int(np.sum(converged & ~success & ~fallback)),
+                "max_soft_violation": float(np.max(np.where(fallback, 0.0, miss)))}
     return {
         "samples": n,
         "failures": int(fallback.sum()),
@@ -302,4 +314,5 @@ def solver_summary(statuses) -> dict:
         "solve_ms_median": float(np.median(solve_ms)) if n else math.nan,
         "solve_ms_p99": float(np.percentile(solve_ms, 99)) if n else math.nan,
         "iterations_mean": float(iterations.mean()) if n else math.nan,
+        **soft,
     }

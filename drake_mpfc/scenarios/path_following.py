@@ -299,6 +299,7 @@ def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.nda
         "iterations": log.column("iterations"),
         "kkt": log.column("kkt"),
         "objective": log.column("objective"),
+        "soft_violation": log.column("soft_violation"),
         "success": log.column("success"),
         "converged": log.column("converged"),
         "fallback": log.column("fallback"),
@@ -325,9 +326,10 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
         float(np.max(pb.plant.input_bounds.violation(u), initial=0.0)),
         float(np.max(np.maximum(pb.v_bounds[0] - v, v - pb.v_bounds[1]), initial=0.0)))
     statuses = [{"success": bool(s), "converged": bool(c), "fallback": bool(f),
-                 "solve_time": 1e-3 * ms, "iterations": int(i)} for s, c, f, ms, i in zip(
-                     logs["success"], logs["converged"], logs["fallback"], logs["solve_ms"],
-                     logs["iterations"])]
+                 "solve_time": 1e-3 * ms, "iterations": int(i), "soft_violation": float(w)}
+                for s, c, f, ms, i, w in zip(
+                    logs["success"], logs["converged"], logs["fallback"], logs["solve_ms"],
+                    logs["iterations"], logs["soft_violation"])]
     metrics = {
         "scenario": name,
         "sim_time": float(logs["t"][-1]),

@@ -7,6 +7,7 @@ import numpy as np
 from drake_mpfc.ocp.shooting import simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 from drake_mpfc.problems.mpfc import MPFCProblem, mpfc_ocp
+from drake_mpfc.problems.terminal import ZeroTerminalConstraint
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Decision, SampledDataController
@@ -45,6 +46,28 @@ class MPFC(SampledDataController):
     (its inputs are constant between the same instants). Shifting a uniform grid by δ
     instead asks each piece of v to do what two pieces did: at the end of the path a
     plan that stops exactly at θ = 0 has no successor with θ' >= 0, θ <= 0.
+
+    At the path's end. Once the measured θ is at θ1 (up to 1e-6 of the path's length)
+    a sample's OCP has no zero terminal constraint and a hard θ <= θ1, started from
+    θ = θ1: `mpfc_ocp` with ``at_end``, solved by a second solver (``end_solver``, built
+    at the first such sample). θ stays at θ1 from there, so the path-following task is
+    done and what is left is the set point (p(θ1), ũ) with the same stage cost; the end
+    penalty is a constant. The terminal equality x(T_p) = p(θ1) (or y(T_p) = p(θ1), e'(T_p) = 0)
+    is then a point-to-point constraint from the measured state, and a measurement
+    off p(θ1) by noise (or a plant pushed off it by an input bias) is in general not in
+    its reach: the car cannot drive backwards (u1 >= 0) nor, at rest, sideways, so
+    the QP linearised at rest is infeasible and every such sample was a relaxed
+    (elastic) solve or a line-search failure, reported as a fallback. No feedback can
+    hold the state at p(θ1) under such faults; the set-point OCP with E = R^n is
+    feasible from every state (hard input box, soft state bounds), so each sample is
+    solved, and the path error stays at what the inputs can correct. Relaxing the
+    terminal set soundly inside the OCP instead (an elastic solve accepted when its
+    violation is within the noise) would need the noise level, which the controller
+    does not know; imposing it while θ(T_p) < θ1 only would drop it along the last
+    horizon of the path, where it still serves convergence to the path (Corollary 5.1).
+    An `EllipsoidTerminalRegion` (5.25) is kept, with its OCP: it has an interior and
+    the terminal law renders it invariant. (With an integrator-chain timing law the end
+    OCP needs θ' = 0 once θ = θ1, as Z does.)
     """
 
     def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
@@ -56,6 +79,7 @@ class MPFC(SampledDataController):
         self.problem = problem
         self.ocp, self.residual = mpfc_ocp(problem)
         self.solver = SQPSolver(self.ocp, options)
+        self._end_solver = None
         self.prediction_grid = (self.ocp.intervals, self.ocp.step)
         self.set_input_interval(self.ocp.step)
         self.first_iterations = int(first_iterations)
@@ -100,6 +124,23 @@ class MPFC(SampledDataController):
                 offset[i] = 2 * np.pi * np.round((target[i] - x[i]) / (2 * np.pi))
         return offset
 
+    def at_end(self, z) -> bool:
+        """θ = z[0] is at the path's end θ1 (up to 1e-6 of the path's length)."""
+        lo, hi = self.problem.path.domain
+        return bool(z[0] >= hi - 1e-6 * (hi - lo))
+
+    @property
+    def end_solver(self) -> SQPSolver:
+        """The solver of the OCP at the path's end (`mpfc_ocp` with ``at_end``): the
+        main solver where that OCP is the same (no zero terminal constraint)."""
+        if self._end_solver is None:
+            if isinstance(self.problem.terminal, ZeroTerminalConstraint):
+                ocp, _ = mpfc_ocp(self.problem, at_end=True)
+                self._end_solver = SQPSolver(ocp, self.solver.options)
+            else:
+                self._end_solver = self.solver
+        return self._end_solver
+
     def _check_measurement(self, x, z):
         """θ must lie in the path's domain, up to 1e-6 of its length (the OCP extends the
         path beyond it only for iterates, not for measurements)."""
@@ -135,7 +176,12 @@ class MPFC(SampledDataController):
         else:
             xg, ug = self._cold_start(xa0, steps)
             iterations = max(self.first_iterations, self.solver.options.max_iterations)
-        sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
+        solver = self.solver
+        if self.at_end(z):
+            solver = self.end_solver
+            xa0[self.nx] = min(xa0[self.nx], self.problem.path.domain[1])
+            xg[0] = xa0
+        sol = solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
         # Locally infeasible (e.g. far from the path, the terminal set out of reach in
         # T_p): apply the least-violation (elastic) solution, flagged as a fallback.
         relaxed = sol.status is SQPStatus.INFEASIBLE

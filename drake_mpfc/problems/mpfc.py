@@ -386,8 +386,18 @@ def _scale_bounds(pb: MPFCProblem, xb: Box, input_bounds: Box) -> tuple[Box, Box
     return Box(lower, upper), Box(u_lo, u_hi)
 
 
-def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
-    """The discretised OCP (5.6)/(5.19) of an MPFC problem."""
+def mpfc_ocp(pb: MPFCProblem, at_end: bool = False) -> tuple[OCP, PathErrorResidual]:
+    """The discretised OCP (5.6)/(5.19) of an MPFC problem.
+
+    ``at_end``: the OCP of a sample whose θ is at the path's end θ1 (`MPFC`, which starts
+    it from θ = min(θ, θ1)): the zero terminal constraint (`ZeroTerminalConstraint`) is
+    left out and θ's bounds [θ0, θ1] are hard at every node; every other set and cost is
+    kept. θ then stays at θ1, so the problem is the set-point problem (2.3) of (p(θ1), ũ)
+    with the MPFC's stage cost and the terminal set E = R^n, feasible from every plant
+    state (see `MPFC`). A soft θ <= θ1 would not do there: a measurement ahead of p(θ1)
+    lowers the path error of p(θ) extended beyond θ1 by more than the bound's penalty
+    costs, and the plan takes θ past the end.
+    """
     residual = PathErrorResidual(pb)
     W = np.zeros((residual.size, residual.size))
     nq = pb.Q.shape[0]
@@ -398,7 +408,8 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     sets = []
     m = residual.ny * (2 if pb.error_derivative else 1)
     if isinstance(pb.terminal, ZeroTerminalConstraint):
-        sets.append(TerminalEquality(residual.terminal_error, m))
+        if not at_end:
+            sets.append(TerminalEquality(residual.terminal_error, m))
     elif isinstance(pb.terminal, EllipsoidTerminalRegion):
         sets.append(TerminalEllipsoid(residual.terminal_error, pb.terminal.P,
                                       pb.terminal.radius, residual.terminal_error_value))
@@ -412,7 +423,7 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     pl = pb.plant
     xb = pb.state_bounds or pl.state_bounds
     z_lower, z_upper = pb.z_bounds.lower.copy(), pb.z_bounds.upper.copy()
-    if pb.hard_path_state_bounds and nz > 1 and z_lower[1] >= 0.0:
+    if pb.hard_path_state_bounds and nz > 1 and z_lower[1] >= 0.0 and not at_end:
         # With θ' >= 0 hard at the nodes (and, v held, between them) θ never decreases
         # along a prediction: θ >= θ(t_k) >= θ0 holds by itself and θ <= θ1 is needed at
         # the last node only. Fewer rows in every QP, the same OCP.
@@ -429,6 +440,7 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
                   tuple(pl.input_names) + ("v",)),
               stage_cost=cost, input_bounds=input_bounds, state_bounds=state_bounds,
               soft_state_bounds=tuple([not pb.hard_state_bounds] * nx
-                                      + [not pb.hard_path_state_bounds] * nz),
+                                      + [not (pb.hard_path_state_bounds or at_end)]
+                                      + [not pb.hard_path_state_bounds] * (nz - 1)),
               terminal_cost=terminal_cost, terminal_sets=sets)
     return ocp, residual

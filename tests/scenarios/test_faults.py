@@ -305,17 +305,73 @@ def test_measurement_noise_is_seeded_and_drawn_per_sample():
                               w[7])
 
 
-def test_car_under_noise_and_steering_bias_keeps_theta_inside_the_path():
-    """1 cm and 0.002 rad of noise on the measured state, 0.02 rad of steering bias: θ
-    stays in the path's domain (a plan taking θ past the end is not applied). Measured
-    over 20 s: 80 fallbacks, all after the path's end (199 before the end-of-path rule)."""
-    config = car_mpfc.Config(measurement_noise=(0.01, 0.01, 0.002), input_bias=(0.0, 0.02))
+CAR_NOISE, CAR_BIAS = (0.01, 0.01, 0.002), (0.0, 0.02)
+
+
+def test_car_under_noise_and_steering_bias_never_fails_a_solve_across_the_path_end():
+    """1 cm and 0.002 rad of noise on the measured state, 0.02 rad of steering bias, from
+    θ = -0.5 on the path: θ reaches the end (2.2 s) and stays inside the domain, and no
+    solve fails, before or after the end. At the end the OCP is the set point p(θ1)
+    without the terminal equality, θ <= θ1 hard (`MPFC`); with the terminal equality
+    the full run (20 s) had 78 fallbacks after the end, from t = 9 s on."""
+    x0 = tuple(car_mpfc.car_path()(-0.5).tolist())
+    config = car_mpfc.Config(x0=x0, theta0=-0.5, measurement_noise=CAR_NOISE,
+                             input_bias=CAR_BIAS, duration=2.6)
     result = car_mpfc.run(config, progress=False)
     m, logs = result.metrics, result.logs
-    assert m["sim_time"] == pytest.approx(20.0) and "error" not in m
+    assert m["sim_time"] == pytest.approx(2.6) and "error" not in m
     assert np.max(logs["z"][:, 0]) <= 1e-6 * 30
     assert m["path_end_time"] is not None
-    assert m["faults"] == {"measurement_noise": [0.01, 0.01, 0.002], "input_bias": [0.0, 0.02],
+    at_end = logs["sample_z"][:, 0] >= -1e-6 * 30
+    assert at_end.sum() >= 5  # samples solved at the end, not only its approach
+    assert m["solver"]["failures"] == 0 and not np.any(logs["fallback"])
+    # solved at the end: with the terminal equality every one of them ran into the
+    # iteration limit (50 iterations, 1.2 s median); a KKT point reached slowly at rest
+    # (linear convergence, u1 = 0 on its bound) may still take the limit
+    assert np.mean(logs["converged"][at_end]) >= 0.75
+    assert np.median(logs["iterations"][at_end]) <= 10
+    assert m["faults"] == {"measurement_noise": list(CAR_NOISE), "input_bias": list(CAR_BIAS),
                            "delay": False, "seed": 0}
-    before_end = logs["sample_t"] < m["path_end_time"]
-    assert not np.any(logs["fallback"][before_end])
+
+
+def test_the_end_ocp_drops_the_terminal_equality_and_holds_theta_hard():
+    """A measurement ahead of p(θ1) (the car cannot drive backwards): with the terminal
+    equality the OCP is infeasible; at the end the sample is solved, θ stays at θ1."""
+    from drake_mpfc.ocp.sets import TerminalEquality
+
+    ctrl = car_mpfc.controller(car_mpfc.Config())
+    assert any(isinstance(s, TerminalEquality) for s in ctrl.ocp.terminal_sets)
+    end = ctrl.end_solver.ocp
+    assert not any(isinstance(s, TerminalEquality) for s in end.terminal_sets)
+    assert not np.asarray(end.soft_state_bounds)[ctrl.nx]  # θ hard
+    x = ctrl.problem.path(0.0) + np.array([0.02, -0.01, 0.002])
+    z = np.array([2e-12])  # at the end, up to rounding
+    assert ctrl.at_end(z)
+    d = ctrl.solve(x, z)
+    assert d.status.success and not d.status.fallback
+    assert np.max(d.x_pred[:, ctrl.nx]) <= 1e-9
+    assert d.u[0] == pytest.approx(0.0, abs=1e-6)  # ahead of p(θ1): the car stays
+    assert not ctrl.at_end(np.array([-0.01]))
+
+
+ROBOT_NOISE, ROBOT_BIAS = (0.002, 0.002, 0.02, 0.02), (20.0, 20.0)
+
+
+def test_robot_under_noise_and_torque_bias_never_fails_a_solve():
+    """0.002 rad and 0.02 rad/s of noise, 20 N m of torque bias (the car's sizes relative
+    to the path and the inputs' working range), from θ = -0.3 on the path at rest: θ
+    reaches the end region and stays in its domain, every solve converges (the
+    terminal region (5.25) has an interior: it stays in the OCP at the end)."""
+    from drake_mpfc.scenarios import robot_mpfc
+    from drake_mpfc.thesis.robot import robot_path
+
+    x0 = tuple(np.r_[robot_path()(-0.3), 0.0, 0.0].tolist())
+    config = robot_mpfc.Config(x0=x0, theta0=-0.3, measurement_noise=ROBOT_NOISE,
+                               input_bias=ROBOT_BIAS, duration=1.2, meshcat=False)
+    result = robot_mpfc.run(config, progress=False)
+    m, logs = result.metrics, result.logs
+    assert "error" not in m and m["path_end_time"] is not None
+    theta = logs["z"][:, 0]
+    assert np.all(theta >= -5.3) and np.max(theta) <= 1e-6 * 5.3
+    assert m["solver"]["failures"] == 0 and np.all(logs["converged"])
+    assert m["final_path_error"] < 5e-3

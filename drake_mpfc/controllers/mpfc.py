@@ -65,9 +65,13 @@ class MPFC(SampledDataController):
     violation is within the noise) would need the noise level, which the controller
     does not know; imposing it while θ(T_p) < θ1 only would drop it along the last
     horizon of the path, where it still serves convergence to the path (Corollary 5.1).
-    An `EllipsoidTerminalRegion` (5.25) is kept, with its OCP: it has an interior and
-    the terminal law renders it invariant. (With an integrator-chain timing law the end
-    OCP needs θ' = 0 once θ = θ1, as Z does.)
+    This is done for a first-order timing law θ' = l(θ, v) (the state-space MPFC
+    (5.6), the car), where θ <= θ1 hard is feasible from θ = θ1 (v at its lower bound).
+    With an integrator chain the OCP stays as it is: θ at θ1 does not stop θ', the end
+    OCP would need θ' = 0 there, and the zero-path-error terminal set (e, e') = 0 of
+    output MPFC (relative degree >= 2, a fully actuated arm) is in reach from states
+    near it. An `EllipsoidTerminalRegion` (5.25) is kept too: it has an interior and
+    the terminal law renders it invariant.
     """
 
     def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
@@ -130,11 +134,18 @@ class MPFC(SampledDataController):
         return bool(z[0] >= hi - 1e-6 * (hi - lo))
 
     @property
+    def end_ocp_differs(self) -> bool:
+        """The OCP at the path's end is its own: a zero terminal constraint with a
+        first-order timing law (see the class notes)."""
+        return (isinstance(self.problem.terminal, ZeroTerminalConstraint)
+                and self.problem.nz == 1)
+
+    @property
     def end_solver(self) -> SQPSolver:
         """The solver of the OCP at the path's end (`mpfc_ocp` with ``at_end``): the
-        main solver where that OCP is the same (no zero terminal constraint)."""
+        main solver where that OCP is not its own (`end_ocp_differs`)."""
         if self._end_solver is None:
-            if isinstance(self.problem.terminal, ZeroTerminalConstraint):
+            if self.end_ocp_differs:
                 ocp, _ = mpfc_ocp(self.problem, at_end=True)
                 self._end_solver = SQPSolver(ocp, self.solver.options)
             else:
@@ -177,7 +188,7 @@ class MPFC(SampledDataController):
             xg, ug = self._cold_start(xa0, steps)
             iterations = max(self.first_iterations, self.solver.options.max_iterations)
         solver = self.solver
-        if self.at_end(z):
+        if self.end_ocp_differs and self.at_end(z):
             solver = self.end_solver
             xa0[self.nx] = min(xa0[self.nx], self.problem.path.domain[1])
             xg[0] = xa0

@@ -252,7 +252,8 @@ def convergence(logs: dict, config: Config, spf: ShipPathFollowing | None = None
 
     The path error on the logging grid (continuous time) and at the sampling instants
     t_k: the times after which it stays below 1 m and 0.1 m, its largest value over the
-    closing ``window``. Over that window: the largest |u - u_P| and |v - v_P| along the
+    closing ``window`` (the whole run where it is shorter; reported as ``window``). Over
+    that window: the largest |u - u_P| and |v - v_P| along the
     loop's own (θ, x3), (4.47), pointwise and against u_P, v_P averaged over each input
     piece (the inputs are constant on T_p / N, u_P is not), the largest heading
     distance to the forward limit cycle of (4.45a), and the largest distance of (θ, x3) to
@@ -264,8 +265,12 @@ def convergence(logs: dict, config: Config, spf: ShipPathFollowing | None = None
     t, x, z = logs["t"], logs["x"], logs["z"]
     e = path_error(x, z, config)
     ts, es = logs["sample_t"], path_error(logs["sample_x"], logs["sample_z"], config)
-    last, last_s = t >= t[-1] - config.window, ts >= t[-1] - config.window
+    # A run shorter than the window (``run``'s ``duration`` overrides the Config's):
+    # the window is the whole run, and says so.
+    window = min(config.window, float(t[-1] - t[0]))
+    last, last_s = t >= t[-1] - window, ts >= t[-1] - window
     out = {
+        "window": window,
         "delta0": float(spf.delta(x[0, 2], z[0, 0])),
         "t_below_1m": _settling_time(t, e, 1.0),
         "t_below_0.1m": _settling_time(t, e, 0.1),

@@ -352,6 +352,11 @@ def test_the_end_ocp_drops_the_terminal_equality_and_holds_theta_hard():
     assert np.max(d.x_pred[:, ctrl.nx]) <= 1e-9
     assert d.u[0] == pytest.approx(0.0, abs=1e-6)  # ahead of p(θ1): the car stays
     assert not ctrl.at_end(np.array([-0.01]))
+    # the terminal region (5.25) of the robot, an integrator chain: one OCP throughout
+    from drake_mpfc.scenarios import robot_mpfc
+
+    robot = robot_mpfc.controller(robot_mpfc.Config())
+    assert not robot.end_ocp_differs and robot.end_solver is robot.solver
 
 
 ROBOT_NOISE, ROBOT_BIAS = (0.002, 0.002, 0.02, 0.02), (20.0, 20.0)

@@ -194,3 +194,21 @@ def test_refined_input_grid_from_the_other_initial_conditions(x0):
     assert m["max_error_window"] < 0.01
     assert m["min_theta_dot"] >= THETA_DOT_MIN - 1e-6
     assert m["cycle_heading_deviation_max"] < 1e-3
+
+
+@pytest.mark.parametrize("duration", [60.0, 120.0])
+def test_short_runs_write_their_figures_and_window_metrics(duration, tmp_path):
+    """``--duration`` shorter than the window (600 s) and than one period of the path:
+    the three figures and the diagram are written, the window metrics cover the whole
+    run and say so (one or two samples of δ = 60 s)."""
+    result = ship.run(ship.Config(), out_dir=tmp_path, duration=duration, progress=False)
+    m = result.metrics
+    assert m["sim_time"] == pytest.approx(duration) and "error" not in m
+    assert m["window"] == pytest.approx(duration)
+    assert m["solver"]["samples"] == int(duration // 60.0)
+    for key in ("max_error_window", "max_sample_error_window", "final_sample_error"):
+        assert np.isfinite(m[key]), key
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["diagram.svg", "ship_fig_5_10.png", "ship_fig_5_11.png",
+                     "ship_fig_5_9.png"]
+    assert all((tmp_path / n).stat().st_size > 1000 for n in names)

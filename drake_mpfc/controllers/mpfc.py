@@ -8,6 +8,7 @@ from drake_mpfc.ocp.rti import RTI_QP_TOLERANCE, RealTimeIteration
 from drake_mpfc.ocp.shooting import rk4, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 from drake_mpfc.problems.mpfc import MPFCProblem, mpfc_ocp
+from drake_mpfc.problems.terminal import ZeroTerminalConstraint
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Decision, SampledDataController, usable
@@ -55,6 +56,32 @@ class MPFC(SampledDataController):
     ``status.preparation_time``: the preparation's). ``rti_qp_tolerance`` is the
     Clarabel tolerance of those QPs (`RTI_QP_TOLERANCE`; None: ``options.qp_tolerance``);
     the converged first sample keeps ``options.qp_tolerance``.
+
+    At the path's end. Once the measured θ is at θ1 (up to 1e-6 of the path's length)
+    a sample's OCP has no zero terminal constraint and a hard θ <= θ1, started from
+    θ = θ1: `mpfc_ocp` with ``at_end``, solved by a second solver (``end_solver``, built
+    at the first such sample). θ stays at θ1 from there, so the path-following task is
+    done and what is left is the set point (p(θ1), ũ) with the same stage cost; the end
+    penalty is a constant. The terminal equality x(T_p) = p(θ1) (or y(T_p) = p(θ1), e'(T_p) = 0)
+    is then a point-to-point constraint from the measured state, and a measurement
+    off p(θ1) by noise (or a plant pushed off it by an input bias) is in general not in
+    its reach: the car cannot drive backwards (u1 >= 0) nor, at rest, sideways, so
+    the QP linearised at rest is infeasible and every such sample was a relaxed
+    (elastic) solve or a line-search failure, reported as a fallback. No feedback can
+    hold the state at p(θ1) under such faults; the set-point OCP with E = R^n is
+    feasible from every state (hard input box, soft state bounds), so each sample is
+    solved, and the path error stays at what the inputs can correct. Relaxing the
+    terminal set soundly inside the OCP instead (an elastic solve accepted when its
+    violation is within the noise) would need the noise level, which the controller
+    does not know; imposing it while θ(T_p) < θ1 only would drop it along the last
+    horizon of the path, where it still serves convergence to the path (Corollary 5.1).
+    This is done for a first-order timing law θ' = l(θ, v) (the state-space MPFC
+    (5.6), the car), where θ <= θ1 hard is feasible from θ = θ1 (v at its lower bound).
+    With an integrator chain the OCP stays as it is: θ at θ1 does not stop θ', the end
+    OCP would need θ' = 0 there, and the zero-path-error terminal set (e, e') = 0 of
+    output MPFC (relative degree >= 2, a fully actuated arm) is in reach from states
+    near it. An `EllipsoidTerminalRegion` (5.25) is kept too: it has an interior and
+    the terminal law renders it invariant.
     """
 
     def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
@@ -67,6 +94,7 @@ class MPFC(SampledDataController):
         self.problem = problem
         self.ocp, self.residual = mpfc_ocp(problem)
         self.solver = SQPSolver(self.ocp, options)
+        self._end_solver = None
         self.prediction_grid = (self.ocp.intervals, self.ocp.step)
         self.set_input_interval(self.ocp.step)
         self.first_iterations = int(first_iterations)
@@ -115,6 +143,30 @@ class MPFC(SampledDataController):
                 offset[i] = 2 * np.pi * np.round((target[i] - x[i]) / (2 * np.pi))
         return offset
 
+    def at_end(self, z) -> bool:
+        """θ = z[0] is at the path's end θ1 (up to 1e-6 of the path's length)."""
+        lo, hi = self.problem.path.domain
+        return bool(z[0] >= hi - 1e-6 * (hi - lo))
+
+    @property
+    def end_ocp_differs(self) -> bool:
+        """The OCP at the path's end is its own: a zero terminal constraint with a
+        first-order timing law (see the class notes)."""
+        return (isinstance(self.problem.terminal, ZeroTerminalConstraint)
+                and self.problem.nz == 1)
+
+    @property
+    def end_solver(self) -> SQPSolver:
+        """The solver of the OCP at the path's end (`mpfc_ocp` with ``at_end``): the
+        main solver where that OCP is not its own (`end_ocp_differs`)."""
+        if self._end_solver is None:
+            if self.end_ocp_differs:
+                ocp, _ = mpfc_ocp(self.problem, at_end=True)
+                self._end_solver = SQPSolver(ocp, self.solver.options)
+            else:
+                self._end_solver = self.solver
+        return self._end_solver
+
     def _check_measurement(self, x, z):
         """θ must lie in the path's domain, up to 1e-6 of its length (the OCP extends the
         path beyond it only for iterates, not for measurements)."""
@@ -143,24 +195,35 @@ class MPFC(SampledDataController):
         xa0 = np.r_[x + memory["offset"], z]
         nu = self.nu
         steps, offsets = self.grid(t, memory["grid_origin"])
-        prepared, preparation = self._take_preparation(t, previous), 0.0
+        at_end = self.end_ocp_differs and self.at_end(z)
+        prepared, preparation = None, 0.0
+        if at_end:
+            self._prepared = None  # the end's OCP is another program
+        else:
+            prepared = self._take_preparation(t, previous)
         if prepared is not None:
             sol = self._rti.feedback(prepared, xa0)
             preparation = prepared.preparation_time
-        elif previous is not None:
-            xg, ug = previous.shifted(t, offsets)
-            xg[0] = xa0
-            if self._rti is not None:  # both phases now: the measurement waits for both
+        else:
+            if previous is not None:
+                xg, ug = previous.shifted(t, offsets)
+                xg[0] = xa0
+                iterations = None
+            else:
+                xg, ug = self._cold_start(xa0, steps)
+                iterations = max(self.first_iterations, self.solver.options.max_iterations)
+            if at_end:
+                xa0[self.nx] = min(xa0[self.nx], self.problem.path.domain[1])
+                xg[0] = xa0
+                sol = self.end_solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
+            elif previous is not None and self._rti is not None:
+                # both phases now: the measurement waits for both
                 prepared = self._rti.prepare(xg, ug, steps=steps)
                 sol = self._rti.feedback(prepared, xa0)
                 preparation = prepared.preparation_time
                 sol.solve_time += preparation
             else:
-                sol = self.solver.solve(xa0, xg, ug, steps=steps)
-        else:
-            xg, ug = self._cold_start(xa0, steps)
-            iterations = max(self.first_iterations, self.solver.options.max_iterations)
-            sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
+                sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
         # Locally infeasible (e.g. far from the path, the terminal set out of reach in
         # T_p): apply the least-violation (elastic) solution, flagged as a fallback.
         relaxed = sol.status is SQPStatus.INFEASIBLE
@@ -181,7 +244,7 @@ class MPFC(SampledDataController):
         decision = Decision(t=t, u=sol.u[0, :nu].copy(), v=sol.u[0, nu:].copy(), x_pred=sol.x,
                             u_pred=sol.u, step=self.ocp.step, status=status, solution=sol,
                             memory=memory, offsets=offsets)
-        if self._rti is not None and not relaxed and usable(sol):
+        if self._rti is not None and not (relaxed or at_end) and usable(sol):
             try:
                 self._prepare_next(decision, xa0)
             except Exception:  # e.g. non-finite QP data: the next sample runs both phases

@@ -40,6 +40,10 @@ class SolverStatus:
     preparation_time: float = 0.0
     """Wall-clock time of a real-time iteration's preparation phase (linearisation and
     QP set-up before the measurement), in seconds; 0 for other solves."""
+    soft_violation: float = 0.0
+    """The largest violation of a soft state bound by the applied prediction, in the
+    state's units (a KKT point of the penalised OCP may miss an unreachable soft bound:
+    converged, not success; ``message`` names the state)."""
 
     @classmethod
     def of(cls, sol: OCPSolution, fallback: bool = False, message: str | None = None,
@@ -50,4 +54,4 @@ class SolverStatus:
                    solve_time=sol.solve_time,
                    message=sol.message if message is None else message,
                    converged=sol.converged, outcome=sol.status,
-                   preparation_time=float(preparation_time))
+                   preparation_time=float(preparation_time), soft_violation=sol.soft_miss)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drake_mpfc.bounds import Box, check_psd
+from drake_mpfc.bounds import Box, check_conditioning, check_inside, check_weight
 from drake_mpfc.ocp.problem import OCP, ResidualCost, StackedDynamics
 from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 from drake_mpfc.ocp.shooting import linearize
@@ -129,16 +129,19 @@ class MPFCProblem(PlantProblem):
         if self.error_derivative and not isinstance(self.timing, IntegratorChainTimingLaw):
             raise ValueError("e' in the cost needs θ' as a state: an integrator-chain timing law")
         ne = pl.ny * (2 if self.error_derivative else 1)
-        self.Q = check_psd(self.Q, "Q", ne + 1)
-        self.R = check_psd(self.R, "R", pl.nu + 1)
+        self.Q = check_weight(self.Q, "Q", ne + 1)
+        self.R = check_weight(self.R, "R", pl.nu + 1)
         if np.linalg.eigvalsh(self.Q[:ne, :ne]).min() <= 0:
             raise ValueError("Q must be positive definite on the path error")
-        if (not self.input_weight_semidefinite
-                and np.linalg.eigvalsh(self.R[: pl.nu, : pl.nu]).min() <= 0):
-            raise ValueError("R must be positive definite on the input (or set "
-                             "input_weight_semidefinite)")
+        check_conditioning(self.Q[:ne, :ne], "Q on the path error")
+        if not self.input_weight_semidefinite:
+            if np.linalg.eigvalsh(self.R[: pl.nu, : pl.nu]).min() <= 0:
+                raise ValueError("R must be positive definite on the input (or set "
+                                 "input_weight_semidefinite)")
+            check_conditioning(self.R[: pl.nu, : pl.nu], "R on the input")
         self.u_offset = (np.zeros(pl.nu) if self.u_offset is None
-                         else pl.check_input(self.u_offset, "u_offset"))
+                         else check_inside(pl.check_input(self.u_offset, "u_offset"),
+                                           pl.input_bounds, "u_offset", pl.input_names))
         lo, hi = map(float, self.v_bounds)
         if not lo <= hi:
             raise ValueError(f"v_bounds inverted: {self.v_bounds}")
@@ -183,7 +186,7 @@ class MPFCProblem(PlantProblem):
                 raise ValueError(f"posture must be 1..{pl.nx} finite numbers, got {k}")
             W = np.asarray(self.posture_weight, dtype=float)
             W = W * np.eye(k) if W.ndim == 0 else (np.diag(W) if W.ndim == 1 else W)
-            self.posture_weight = check_psd(W, "posture_weight", k)
+            self.posture_weight = check_weight(W, "posture_weight", k)
 
     def _check_nonlinear_output_options(self):
         """The terminal options of a nonlinear output y = h(x): none, or the zero-path-error
@@ -215,6 +218,7 @@ class MPFCProblem(PlantProblem):
         self.timing.check_forward_motion(theta0, self.v_bounds[0], theta1)  # Assumption 5.2
         if np.linalg.eigvalsh(self.Q).min() <= 0:
             raise ValueError("Assumption 5.3: Q^ must be positive definite on (x - p(θ), θ)")
+        check_conditioning(self.Q, "Q^ on (x - p(θ), θ)")
         C = self.output_constant_jacobian
         if C is not None and C.shape == (self.plant.nx, self.plant.nx) and np.allclose(
                 C, np.eye(self.plant.nx)):
@@ -438,8 +442,18 @@ def _scale_bounds(pb: MPFCProblem, xb: Box, input_bounds: Box) -> tuple[Box, Box
     return Box(lower, upper), Box(u_lo, u_hi)
 
 
-def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
-    """The discretised OCP (5.6)/(5.19) of an MPFC problem."""
+def mpfc_ocp(pb: MPFCProblem, at_end: bool = False) -> tuple[OCP, PathErrorResidual]:
+    """The discretised OCP (5.6)/(5.19) of an MPFC problem.
+
+    ``at_end``: the OCP of a sample whose θ is at the path's end θ1 (`MPFC`, which starts
+    it from θ = min(θ, θ1)): the zero terminal constraint (`ZeroTerminalConstraint`) is
+    left out and θ's bounds [θ0, θ1] are hard at every node; every other set and cost is
+    kept. θ then stays at θ1, so the problem is the set-point problem (2.3) of (p(θ1), ũ)
+    with the MPFC's stage cost and the terminal set E = R^n, feasible from every plant
+    state (see `MPFC`). A soft θ <= θ1 would not do there: a measurement ahead of p(θ1)
+    lowers the path error of p(θ) extended beyond θ1 by more than the bound's penalty
+    costs, and the plan takes θ past the end.
+    """
     residual = PathErrorResidual(pb)
     W = np.zeros((residual.size, residual.size))
     nq, nr = pb.Q.shape[0], pb.Q.shape[0] + pb.R.shape[0]
@@ -452,7 +466,8 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     sets = []
     m = residual.ny * (2 if pb.error_derivative else 1)
     if isinstance(pb.terminal, ZeroTerminalConstraint):
-        sets.append(TerminalEquality(residual.terminal_error, m))
+        if not at_end:
+            sets.append(TerminalEquality(residual.terminal_error, m))
     elif isinstance(pb.terminal, EllipsoidTerminalRegion):
         sets.append(TerminalEllipsoid(residual.terminal_error, pb.terminal.P,
                                       pb.terminal.radius, residual.terminal_error_value))
@@ -466,7 +481,7 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
     pl = pb.plant
     xb = pb.state_bounds or pl.state_bounds
     z_lower, z_upper = pb.z_bounds.lower.copy(), pb.z_bounds.upper.copy()
-    if pb.hard_path_state_bounds and nz > 1 and z_lower[1] >= 0.0:
+    if pb.hard_path_state_bounds and nz > 1 and z_lower[1] >= 0.0 and not at_end:
         # With θ' >= 0 hard at the nodes (and, v held, between them) θ never decreases
         # along a prediction: θ >= θ(t_k) >= θ0 holds by itself and θ <= θ1 is needed at
         # the last node only. Fewer rows in every QP, the same OCP.
@@ -483,6 +498,7 @@ def mpfc_ocp(pb: MPFCProblem) -> tuple[OCP, PathErrorResidual]:
                   tuple(pl.input_names) + ("v",)),
               stage_cost=cost, input_bounds=input_bounds, state_bounds=state_bounds,
               soft_state_bounds=tuple([not pb.hard_state_bounds] * nx
-                                      + [not pb.hard_path_state_bounds] * nz),
+                                      + [not (pb.hard_path_state_bounds or at_end)]
+                                      + [not pb.hard_path_state_bounds] * (nz - 1)),
               terminal_cost=terminal_cost, terminal_sets=sets)
     return ocp, residual

@@ -270,6 +270,10 @@ def _status_field(record, name: str, index: int):
         raise TypeError(f"solver status #{index} has no field {name!r}") from None
 
 
+def _has_field(record, name: str) -> bool:
+    return name in record if isinstance(record, Mapping) else hasattr(record, name)
+
+
 def solver_summary(statuses) -> dict:
     """Aggregate solver status records (e.g. `SolverStatus`) of a run.
 
@@ -283,6 +287,10 @@ def solver_summary(statuses) -> dict:
     real-time iteration's preparation phase, whose ``solve_time`` is then the feedback
     phase; feedback_ms_median and feedback_ms_p99 (the same as solve_ms_*: what a
     measurement waits for) and preparation_ms_median and preparation_ms_p99 report both.
+    Records with a ``soft_violation`` (the applied prediction's largest
+    soft-bound miss, in the state's units) add soft_bound_misses (converged samples,
+    applied, that missed a soft bound: converged but not solved) and
+    max_soft_violation.
     """
     statuses = list(statuses)
     n = len(statuses)
@@ -296,6 +304,11 @@ def solver_summary(statuses) -> dict:
     solve_ms = 1e3 * column("solve_time", float)
     iterations = column("iterations", float)
     preparation_ms = 1e3 * _optional_column(statuses, "preparation_time")
+    soft = {}
+    if n and all(_has_field(s, "soft_violation") for s in statuses):
+        miss = column("soft_violation", float)
+        soft = {"soft_bound_misses": int(np.sum(converged & ~success & ~fallback)),
+                "max_soft_violation": float(np.max(np.where(fallback, 0.0, miss)))}
     return {
         "samples": n,
         "failures": int(fallback.sum()),
@@ -310,6 +323,7 @@ def solver_summary(statuses) -> dict:
         "feedback_ms_p99": float(np.percentile(solve_ms, 99)) if n else math.nan,
         "preparation_ms_median": float(np.median(preparation_ms)) if n else math.nan,
         "preparation_ms_p99": float(np.percentile(preparation_ms, 99)) if n else math.nan,
+        **soft,
     }
 
 

@@ -44,7 +44,7 @@ from .base import Result, config_errors, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
     Mode,
-    PathFollowingLoopHandles,
+    RobotLoopHandles,
     collect_logs,
     mpfc_controller,
     path_following_metrics,
@@ -235,17 +235,8 @@ def controller(config: Config) -> MPFC:
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
 
 
-@dataclass
-class Handles:
-    diagram: object
-    plant: object
-    loop: PathFollowingLoopHandles
-    visualizer: object | None
-    meshcat: object | None
-
-
 @config_errors
-def build(config: Config, meshcat=None) -> Handles:
+def build(config: Config, meshcat=None) -> RobotLoopHandles:
     """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
     builder = DiagramBuilder()
     arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat)
@@ -257,7 +248,7 @@ def build(config: Config, meshcat=None) -> Handles:
                                         lambda d: np.abs(d.x_pred[1:, 2:4]).max()})
     diagram = builder.Build()
     diagram.set_name("arm_cartesian")
-    return Handles(diagram, arm.plant, loop, arm.visualizer, meshcat)
+    return RobotLoopHandles(diagram, arm.plant, loop, arm.visualizer, meshcat)
 
 
 def tool_error(problem: MPFCProblem, logs: dict) -> np.ndarray:

@@ -220,6 +220,18 @@ class PathFollowingLoopHandles:
     faults: Faults = Faults()
 
 
+@dataclass
+class RobotLoopHandles:
+    """A robot's closed loop: its diagram, the `MultibodyPlant`, the loop and MeshCat's
+    visualizer (for the recording) and instance, each None where not added."""
+
+    diagram: object
+    plant: object
+    loop: PathFollowingLoopHandles
+    visualizer: object | None
+    meshcat: object | None
+
+
 def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, controller: MPFC,
                          z0, log_period: float | None = None, faults: Faults | None = None,
                          predictions: bool = False,

@@ -32,7 +32,7 @@ from .path_following import (
     AddPathFollowingLoop,
     Faults,
     Mode,
-    PathFollowingLoopHandles,
+    RobotLoopHandles,
     check_faults,
     check_prediction_model,
     check_sampling,
@@ -144,17 +144,8 @@ def controller(config: Config) -> MPFC:
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
 
 
-@dataclass
-class Handles:
-    diagram: object
-    plant: object
-    loop: PathFollowingLoopHandles
-    visualizer: object | None
-    meshcat: object | None
-
-
 @config_errors
-def build(config: Config, meshcat=None) -> Handles:
+def build(config: Config, meshcat=None) -> RobotLoopHandles:
     """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
     builder = DiagramBuilder()
     arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat)
@@ -163,7 +154,7 @@ def build(config: Config, meshcat=None) -> Handles:
                                 [config.theta0, 0.0], faults=Faults.of(config))
     diagram = builder.Build()
     diagram.set_name("robot_mpfc")
-    return Handles(diagram, arm.plant, loop, arm.visualizer, meshcat)
+    return RobotLoopHandles(diagram, arm.plant, loop, arm.visualizer, meshcat)
 
 
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True,

@@ -38,7 +38,7 @@ from .base import Result, config_errors, simulate_to_failure
 from .path_following import (
     AddPathFollowingLoop,
     Mode,
-    PathFollowingLoopHandles,
+    RobotLoopHandles,
     collect_logs,
     mpfc_controller,
     path_following_metrics,
@@ -176,17 +176,8 @@ def controller(config: Config) -> MPFC:
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
 
 
-@dataclass
-class Handles:
-    diagram: object
-    plant: object
-    loop: PathFollowingLoopHandles
-    visualizer: object | None
-    meshcat: object | None
-
-
 @config_errors
-def build(config: Config, meshcat=None) -> Handles:
+def build(config: Config, meshcat=None) -> RobotLoopHandles:
     """The UR5's MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
@@ -207,7 +198,7 @@ def build(config: Config, meshcat=None) -> Handles:
                                         lambda d: np.abs(d.x_pred[1:, :NQ]).max(0)})
     diagram = builder.Build()
     diagram.set_name("ur5_path")
-    return Handles(diagram, plant, loop, visualizer, meshcat)
+    return RobotLoopHandles(diagram, plant, loop, visualizer, meshcat)
 
 
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True,

@@ -40,14 +40,14 @@ from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint, tool_speed_
 from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_symbolic_model
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, config_errors, simulate_to_failure
+from .base import Result, config_errors
 from .path_following import (
     AddPathFollowingLoop,
     Mode,
     RobotLoopHandles,
-    collect_logs,
     mpfc_controller,
     path_following_metrics,
+    simulate_robot_loop,
 )
 
 THESIS_SECTION = "5.2.2"
@@ -291,23 +291,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
         meshcat=None) -> Result:
     """One closed loop from ``config.x0``; with ``out_dir`` the figures, the block diagram
     and, if recorded, OUT/meshcat.html."""
-    from pydrake.systems.analysis import Simulator
-
-    if meshcat is None and config.meshcat and out_dir is not None:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
-    h = build(config, meshcat)
-    sim = Simulator(h.diagram)
-    ctx = sim.get_context()
-    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
-                                      np.array(config.x0))
-    sim.get_mutable_integrator().set_target_accuracy(1e-8)
-    if h.visualizer is not None:
-        h.visualizer.StartRecording()
-    _, error = simulate_to_failure(h.diagram, sim, config.duration if duration is None
-                                   else duration, progress, label="arm_cartesian")
-    logs = collect_logs(h.loop, ctx)
+    h, logs, error = simulate_robot_loop(build, config, config.x0, out_dir, duration, progress,
+                                         meshcat, "arm_cartesian")
     pb = h.loop.controller.problem
     metrics = path_following_metrics("arm_cartesian", h.loop.controller, logs, error)
     logs["tool_error"] = tool_error(pb, logs)

@@ -25,7 +25,7 @@ from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.problems import MPFCProblem
 from drake_mpfc.timing import TimingLawSystem
 
-from .base import solver_summary
+from .base import simulate_to_failure, solver_summary
 
 
 class Mode(enum.Enum):
@@ -230,6 +230,31 @@ class RobotLoopHandles:
     loop: PathFollowingLoopHandles
     visualizer: object | None
     meshcat: object | None
+
+
+def simulate_robot_loop(build, config, x0, out_dir, duration, progress, meshcat, label):
+    """Build a robot scenario's loop (``build(config, meshcat)`` -> `RobotLoopHandles`),
+    start its plant at x0 = (q, v) and simulate it (to ``duration``, else
+    ``config.duration``), recorded where MeshCat is on: given, or made for ``out_dir``
+    when ``config.meshcat``. Returns (handles, `collect_logs` of the run, the one-line
+    error that stopped it or None)."""
+    from pydrake.systems.analysis import Simulator
+
+    if meshcat is None and config.meshcat and out_dir is not None:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    h = build(config, meshcat)
+    sim = Simulator(h.diagram)
+    ctx = sim.get_context()
+    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
+                                      np.asarray(x0, dtype=float))
+    sim.get_mutable_integrator().set_target_accuracy(1e-8)
+    if h.visualizer is not None:
+        h.visualizer.StartRecording()
+    _, error = simulate_to_failure(h.diagram, sim, config.duration if duration is None
+                                   else duration, progress, label=label)
+    return h, collect_logs(h.loop, ctx), error
 
 
 def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, controller: MPFC,

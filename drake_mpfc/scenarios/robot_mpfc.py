@@ -27,7 +27,7 @@ from drake_mpfc.thesis.robot import (
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, config_errors, simulate_to_failure
+from .base import Result, config_errors
 from .path_following import (
     AddPathFollowingLoop,
     Faults,
@@ -36,10 +36,10 @@ from .path_following import (
     check_faults,
     check_prediction_model,
     check_sampling,
-    collect_logs,
     fault_metrics,
     mpfc_controller,
     path_following_metrics,
+    simulate_robot_loop,
 )
 
 THESIS_SECTION = "5.2.2"
@@ -165,23 +165,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     run is recorded and the recording published when the simulation ends. With
     ``out_dir``: the block diagram, Fig. 5.7 and, if recorded, OUT/meshcat.html.
     """
-    from pydrake.systems.analysis import Simulator
-
-    if meshcat is None and config.meshcat and out_dir is not None:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
-    h = build(config, meshcat)
-    sim = Simulator(h.diagram)
-    ctx = sim.get_context()
-    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
-                                      np.array(config.x0))
-    sim.get_mutable_integrator().set_target_accuracy(1e-8)
-    if h.visualizer is not None:
-        h.visualizer.StartRecording()
-    _, error = simulate_to_failure(h.diagram, sim, config.duration if duration is None
-                                   else duration, progress, label="robot_mpfc")
-    logs = collect_logs(h.loop, ctx)
+    h, logs, error = simulate_robot_loop(build, config, config.x0, out_dir, duration, progress,
+                                         meshcat, "robot_mpfc")
     metrics = path_following_metrics("robot_mpfc", h.loop.controller, logs, error)
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
     metrics["faults"] = fault_metrics(h.loop.faults)

@@ -34,14 +34,14 @@ from drake_mpfc.problems import MPFCProblem, tool_speed_reference
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .arm_cartesian import convergence_time, speed_metrics, tool_error, tool_speed
-from .base import Result, config_errors, simulate_to_failure
+from .base import Result, config_errors
 from .path_following import (
     AddPathFollowingLoop,
     Mode,
     RobotLoopHandles,
-    collect_logs,
     mpfc_controller,
     path_following_metrics,
+    simulate_robot_loop,
 )
 
 THESIS_SECTION = None
@@ -205,23 +205,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
         meshcat=None) -> Result:
     """One closed loop from ``config.q0`` at rest; with ``out_dir`` the figures, the block
     diagram and, if recorded, OUT/meshcat.html."""
-    from pydrake.systems.analysis import Simulator
-
-    if meshcat is None and config.meshcat and out_dir is not None:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
-    h = build(config, meshcat)
-    sim = Simulator(h.diagram)
-    ctx = sim.get_context()
-    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
-                                      np.r_[config.q0, np.zeros(NQ)])
-    sim.get_mutable_integrator().set_target_accuracy(1e-8)
-    if h.visualizer is not None:
-        h.visualizer.StartRecording()
-    _, error = simulate_to_failure(h.diagram, sim, config.duration if duration is None
-                                   else duration, progress, label="ur5_path")
-    logs = collect_logs(h.loop, ctx)
+    h, logs, error = simulate_robot_loop(build, config, np.r_[config.q0, np.zeros(NQ)],
+                                         out_dir, duration, progress, meshcat, "ur5_path")
     pb = h.loop.controller.problem
     metrics = path_following_metrics("ur5_path", h.loop.controller, logs, error)
     logs["tool_error"] = tool_error(pb, logs)

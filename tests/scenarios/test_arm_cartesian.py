@@ -95,18 +95,12 @@ def test_the_zero_path_error_terminal_constraint_holds_in_every_prediction():
     """terminal=True: e = h(q) - p(θ) = 0 and e' = J(q) q' - p'(θ) θ' = 0 at t_k + T_p, in
     the whole closed loop (a QP Clarabel fails on numerically is solved once more with a
     stronger regularisation: no failed solve remains)."""
-    from pydrake.systems.analysis import Simulator
-
-    from drake_mpfc.scenarios.path_following import collect_logs, path_following_metrics
+    from drake_mpfc.scenarios.path_following import path_following_metrics, simulate_robot_loop
 
     config = arm.Config(terminal=True, meshcat=False)
-    h = arm.build(config)
-    sim = Simulator(h.diagram)
-    ctx = sim.get_context()
-    h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
-                                      np.array(config.x0))
-    sim.get_mutable_integrator().set_target_accuracy(1e-8)
-    sim.AdvanceTo(config.duration)
+    h, logs, error = simulate_robot_loop(arm.build, config, config.x0, None, None, False,
+                                         None, "arm_cartesian")
+    assert error is None
     pb = h.loop.controller.problem
     log = h.loop.decisions
     assert np.all(log.column("success"))
@@ -116,7 +110,6 @@ def test_the_zero_path_error_terminal_constraint_holds_in_every_prediction():
         e_dot = pb.plant.output_rate(x, pb.u_offset)[0] - pb.path.derivatives(
             np.array([z[0]]), 1)[1, 0] * z[1]
         assert np.abs(e).max() < 1e-6 and np.abs(e_dot).max() < 1e-6
-    logs = collect_logs(h.loop, ctx)
     metrics = path_following_metrics("arm_cartesian", h.loop.controller, logs)
     assert metrics["final_path_error"] < 1e-6 and np.isfinite(metrics["path_end_time"])
     assert metrics["solver"]["failures"] == 0 and metrics["solver"]["fallbacks"] == 0

@@ -1,6 +1,9 @@
 # drake_mpfc — set-up, tests, demo, benchmarks.
 #
-#   make test              set up .venv and the system packages, run pytest
+#   make test              set up .venv and the system packages, run pytest (the long
+#                          studies marked slow are left to test-full; each has a reduced
+#                          form that runs here)
+#   make test-full         the same with the long studies (about 5 more minutes)
 #   make demo DEMO=NAME    run one scenario, write metrics and figures to out/NAME
 #   make bench             run every benchmarks/*.py script
 #   make lint              ruff check
@@ -21,7 +24,7 @@ PYTEST_ARGS ?=
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_GET := DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get
 
-.PHONY: venv system-deps test demo figures bench lint
+.PHONY: venv system-deps test test-full demo figures bench lint
 
 venv: $(STAMP)
 
@@ -78,6 +81,9 @@ system-deps:
 	fi
 
 test: venv system-deps
+	$(PYTHON) -m pytest -q -m 'not slow' $(PYTEST_ARGS)
+
+test-full: venv system-deps
 	$(PYTHON) -m pytest -q $(PYTEST_ARGS)
 
 demo: venv system-deps

@@ -349,3 +349,41 @@ class MultibodyPlantModel(PlantModel):
 
     def output_rate_curvature(self, x, u, mu) -> np.ndarray:
         return self.output_model.output_rate_curvature(x, u, mu)
+
+    # ---------------------------------------------------------------- reach
+
+    def inverse_kinematics(self, y, q_start, iterations: int = 50) -> np.ndarray:
+        """q near ``q_start`` with h(q) = y: damped Gauss–Newton on the tool position, the
+        least-norm step in the joints (a redundant arm's self-motion stays near q_start).
+        A ValueError where y is out of reach from there (h(q) misses it by > 1e-9 m)."""
+        y = np.asarray(y, dtype=float).reshape(-1)
+        q = np.array(q_start, dtype=float).reshape(-1)
+        if y.shape != (self.ny,) or q.shape != (self.nv,):
+            raise ValueError(f"need y of {self.ny} and q_start of {self.nv} numbers, got "
+                             f"{y.size} and {q.size}")
+        zero = np.zeros(self.nv)
+        for _ in range(iterations):
+            x = np.r_[q, zero][None, :]
+            r = self.h(x)[0] - y
+            if np.linalg.norm(r) < 1e-12:
+                break
+            J = self.output_jacobian(x)[0, :, :self.nv]
+            q -= J.T @ np.linalg.solve(J @ J.T + 1e-9 * np.eye(self.ny), r)
+        miss = np.linalg.norm(self.h(np.r_[q, zero][None, :])[0] - y)
+        if not miss <= 1e-9:
+            raise ValueError(f"{self.name}: the tool cannot reach {y.tolist()} (missed by "
+                             f"{miss:.3g} m from q = {np.round(q_start, 3).tolist()})")
+        return q
+
+    def check_reach(self, points, q_start) -> np.ndarray:
+        """The joint positions reaching each row of ``points`` (samples of a path, in
+        order), each found from the previous one; a ValueError naming the first sample
+        out of reach."""
+        q, qs = np.asarray(q_start, dtype=float), []
+        for i, y in enumerate(np.atleast_2d(np.asarray(points, dtype=float))):
+            try:
+                q = self.inverse_kinematics(y, q)
+            except ValueError as err:
+                raise ValueError(f"sample {i} of the path is out of reach: {err}") from None
+            qs.append(q)
+        return np.array(qs)

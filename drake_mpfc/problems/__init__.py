@@ -16,7 +16,12 @@ from .end_penalties import (
 from .mpfc import MPFCProblem, PathErrorResidual, mpfc_ocp
 from .plant_problem import PlantProblem
 from .set_point import SetPointProblem, quadratic_stage_residual, set_point_ocp
-from .speed_reference import SpeedReference, tool_speed_reference
+from .speed_reference import (
+    BrakingSpeedReference,
+    SpeedReference,
+    braking_speed_reference,
+    tool_speed_reference,
+)
 from .terminal import (
     EllipsoidTerminalRegion,
     TimeVaryingTerminalRegion,
@@ -31,5 +36,6 @@ __all__ = [
     "PlantProblem", "SetPointProblem", "TimeVaryingTerminalRegion", "Tracking",
     "TrackingProblem", "ZeroTerminalConstraint", "check_region", "mpfc_ocp",
     "quadratic_stage_residual", "set_point_ocp", "tracking_ocp", "tracking_residual",
-    "SpeedReference", "tool_speed_reference",
+    "SpeedReference", "tool_speed_reference", "BrakingSpeedReference",
+    "braking_speed_reference",
 ]

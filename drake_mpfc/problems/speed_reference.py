@@ -21,8 +21,8 @@ import numpy as np
 from drake_mpfc.jets import Jet
 from drake_mpfc.paths import Path
 
-__all__ = ["SpeedReference", "ToolSpeedReference", "as_speed_reference",
-           "tool_speed_reference"]
+__all__ = ["BrakingSpeedReference", "SpeedReference", "ToolSpeedReference",
+           "as_speed_reference", "braking_speed_reference", "tool_speed_reference"]
 
 
 class SpeedReference:
@@ -97,6 +97,51 @@ def tool_speed_reference(path: Path, speed: float) -> ToolSpeedReference:
     """θ'_ref(θ) = speed / |p'(θ)| [path units per second]: the output's speed along
     ``path`` is ``speed`` (e.g. a tool speed in m/s)."""
     return ToolSpeedReference(path, speed)
+
+
+class BrakingSpeedReference(SpeedReference):
+    """θ'_ref(θ) φ(θ), φ = tanh((θ_end - θ)/ℓ): a reference that comes to rest at the end
+    θ_end of an open path.
+
+    A reference that asks for speed up to the end contradicts θ <= θ_end and the end's
+    terminal ingredients (θ' -> 0 there): the OCP then trades the speed term against
+    infeasibility and θ overshoots. With the braking length ℓ = θ'_top²/a, a the largest
+    deceleration θ'' of the timing law, the speed falls smoothly to zero and the stop never
+    needs more than half of a; φ > 0.96 farther than 2ℓ from the end."""
+
+    def __init__(self, reference: SpeedReference, end: float, length: float):
+        end, length = float(end), float(length)
+        if not (np.isfinite(end) and np.isfinite(length) and length > 0):
+            raise ValueError(f"need a finite path end and a braking length > 0, got {end}, "
+                             f"{length}")
+        super().__init__(0.0)
+        self.reference, self.end, self.length, self.constant = reference, end, length, None
+
+    def derivatives(self, theta: np.ndarray, order: int) -> np.ndarray:
+        r = self.reference.derivatives(theta, order)
+        phi = np.tanh((self.end - np.atleast_1d(np.asarray(theta, dtype=float)))
+                      / self.length)
+        dphi = -(1 - phi ** 2) / self.length
+        out = r * phi
+        if order >= 1:
+            out[1] += r[0] * dphi
+        if order >= 2:
+            out[2] += 2 * r[1] * dphi - 2 * r[0] * phi * (1 - phi ** 2) / self.length ** 2
+        return out
+
+
+def braking_speed_reference(reference, path: Path, deceleration: float, samples: int = 200
+                            ) -> BrakingSpeedReference:
+    """``reference`` (a `SpeedReference` or a number) brought to rest at the end of
+    ``path`` with the braking length ℓ = θ'_top²/``deceleration``, θ'_top its largest value
+    on the path (`BrakingSpeedReference`)."""
+    reference = as_speed_reference(reference)
+    deceleration = float(deceleration)
+    if not (np.isfinite(deceleration) and deceleration > 0):
+        raise ValueError(f"the deceleration must be positive and finite, got {deceleration}")
+    top = float(np.max(reference(np.linspace(*path.domain, samples))))
+    return BrakingSpeedReference(reference, path.domain[1], max(top ** 2 / deceleration,
+                                                               1e-9))
 
 
 def as_speed_reference(value) -> SpeedReference | None:

@@ -45,6 +45,7 @@ from .path_following import (
     AddPathFollowingLoop,
     Mode,
     RobotLoopHandles,
+    check_speed_reference,
     mpfc_controller,
     path_following_metrics,
     simulate_robot_loop,
@@ -196,8 +197,7 @@ class Config:
                              f"{PLANT_PARAMS.joint_speed_limit:.4f} rad/s (1.5π)")
         if not (self.theta_dot_max > 0 and self.v_bound > 0 and self.elbow != 0):
             raise ValueError("need theta_dot_max > 0, v_bound > 0 and elbow = +1 or -1")
-        if self.speed_reference is not None and not 0 < self.speed_reference:
-            raise ValueError(f"speed_reference must be > 0 [m/s], got {self.speed_reference}")
+        check_speed_reference(self.speed_reference, "m/s")
         if not (self.duration > 0 and 0 < self.period <= self.horizon):
             raise ValueError("need duration > 0 and 0 < period <= horizon")
         check_workspace(tool_path(self.figure, self.center, self.size), PLANT_PARAMS.a1,

@@ -116,6 +116,16 @@ def check_sampling(period, horizon, intervals) -> None:
         raise ValueError(f"intervals must be a positive integer, got {intervals}")
 
 
+def check_speed_reference(speed, unit: str) -> None:
+    """None or a positive finite speed along the path (a ValueError naming the field)."""
+    if speed is None:
+        return
+    if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not (
+            np.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed_reference must be a positive speed [{unit}] or null, got "
+                         f"{speed!r}")
+
+
 def check_faults(config, nx: int, nu: int) -> None:
     """Validate a Config's fault fields (call it in ``__post_init__``)."""
     Faults.of(config).check(nx, nu)

@@ -16,7 +16,7 @@ from pydrake.systems.framework import DiagramBuilder
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel
-from drake_mpfc.problems import MPFCProblem
+from drake_mpfc.problems import MPFCProblem, braking_speed_reference, tool_speed_reference
 from drake_mpfc.thesis.robot import (
     PLANT_PARAMS,
     ROBOT_TERMINAL_RADIUS,
@@ -36,6 +36,7 @@ from .path_following import (
     check_faults,
     check_prediction_model,
     check_sampling,
+    check_speed_reference,
     fault_metrics,
     mpfc_controller,
     path_following_metrics,
@@ -97,9 +98,21 @@ class Config:
     """The input computed at t_k is applied at t_{k+1}."""
     seed: int = 0
     """Seed of the measurement noise."""
+    speed_reference: float | None = None
+    """Velocity assignment: the speed |d/dt p(θ)| [rad/s] at which the joints should move
+    along the path (`tool_speed_reference`); the cost weights θ' - θ'_ref(θ) by
+    ``speed_weight`` instead of θ by Q's last entry. None: the thesis's cost (5.24)."""
+    speed_weight: float = 1e3
+    """The weight of (θ' - θ'_ref)² with a speed reference: 1e3 holds the speed to 0.1 %
+    once on the path; the thesis's θ weight (5) would let the path-error terms (1e5) trade
+    about 10 % of it."""
 
     def __post_init__(self):
         check_prediction_model(self.model)
+        check_speed_reference(self.speed_reference, "rad/s")
+        if not (np.isfinite(self.speed_weight) and self.speed_weight > 0):
+            raise ValueError(f"speed_weight must be positive and finite, got "
+                             f"{self.speed_weight}")
         check_faults(self, 4, 2)
         check_sampling(self.period, self.horizon, self.intervals)
         if self.terminal_radius is not None and not (np.isfinite(self.terminal_radius)
@@ -117,6 +130,15 @@ class Config:
             raise ValueError("need duration > 0 and 0 < period <= horizon")
 
 
+def speed_reference(config: Config, path):
+    """The joints' speed along the path (velocity assignment), brought to rest at its end
+    θ = 0 within the virtual input's bound (`braking_speed_reference`); None without."""
+    if config.speed_reference is None:
+        return None
+    return braking_speed_reference(tool_speed_reference(path, config.speed_reference), path,
+                                   config.v_bound)
+
+
 def problem(config: Config) -> MPFCProblem:
     model, path = TwoLinkArmModel(PLANT_PARAMS), robot_path()
     region = robot_terminal_region(model, path, virtual_input_bounds=(-config.v_bound,
@@ -124,13 +146,15 @@ def problem(config: Config) -> MPFCProblem:
     if config.terminal_radius is not None:
         region = region.with_radius(config.terminal_radius)
     plant = model if config.model == "hand_written" else two_link_arm_symbolic_model(model)
+    q = config.q if config.speed_reference is None else (*config.q[:-1], config.speed_weight)
     return MPFCProblem(
-        plant=plant, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
+        plant=plant, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(q),
         R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
         u_offset=model.gravity(path(0.0)), error_derivative=True,
         v_bounds=(-config.v_bound, config.v_bound),
         terminal=region if config.terminal_region else None,
         periodic_states=(0, 1), state_scale=SCALE[0], input_scale=SCALE[1],
+        speed_reference=speed_reference(config, path),
         terminal_law=region.terminal_control,  # (F.3)/(F.6), the fallback of last resort
         state_bounds=Box(model.state_bounds.lower + config.speed_margin * _speeds,
                          model.state_bounds.upper - config.speed_margin * _speeds),

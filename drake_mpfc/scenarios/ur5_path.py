@@ -19,6 +19,7 @@ posture puts the flange 0.21 m off the path's start, at rest.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +31,7 @@ from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.paths import FunctionPath
 from drake_mpfc.plants.multibody import MultibodyPlantModel
 from drake_mpfc.plants.robots import AddUR5, ur5_plant
-from drake_mpfc.problems import MPFCProblem, tool_speed_reference
+from drake_mpfc.problems import MPFCProblem, braking_speed_reference, tool_speed_reference
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .arm_cartesian import convergence_time, speed_metrics, tool_error, tool_speed
@@ -70,26 +71,11 @@ def circle(center, radius: float, tilt: float) -> FunctionPath:
     return FunctionPath(fn, (-2 * np.pi * rho, 0.0), dim=3, name="UR5 tilted circle")
 
 
+@functools.cache
 def tool_model() -> MultibodyPlantModel:
-    """The prediction model: the URDF's dynamics, y = the flange's origin in the world."""
+    """The prediction model: the URDF's dynamics, y = the flange's origin in the world
+    (built once per process: generating its derivatives takes seconds)."""
     return MultibodyPlantModel(ur5_plant(), "tool0", name="UR5 flange")
-
-
-def inverse_kinematics(model: MultibodyPlantModel, y, q_start, iterations: int = 50
-                       ) -> np.ndarray:
-    """q near ``q_start`` with h(q) = y: damped Gauss–Newton on the position, the
-    least-norm step in the joints (the self-motion stays near q_start)."""
-    q = np.array(q_start, dtype=float)
-    for _ in range(iterations):
-        x = np.r_[q, np.zeros(NQ)][None, :]
-        r = model.h(x)[0] - y
-        if np.linalg.norm(r) < 1e-12:
-            break
-        J = model.output_jacobian(x)[0, :, :NQ]
-        q -= J.T @ np.linalg.solve(J @ J.T + 1e-9 * np.eye(3), r)
-    if np.linalg.norm(model.h(np.r_[q, np.zeros(NQ)][None, :])[0] - y) > 1e-9:
-        raise ValueError(f"the UR5's flange cannot reach {np.asarray(y).tolist()}")
-    return q
 
 
 def gravity(model: MultibodyPlantModel, q) -> np.ndarray:
@@ -153,8 +139,9 @@ def problem(config: Config) -> MPFCProblem:
     model = tool_model()
     path = circle(config.center, config.radius, config.tilt)
     theta0 = path.domain[0]
-    q_start = inverse_kinematics(model, path(theta0), config.q0)
-    q_rest = inverse_kinematics(model, np.asarray(config.center, dtype=float), q_start)
+    q_start = model.inverse_kinematics(path(theta0), config.q0)
+    model.check_reach(path(np.linspace(theta0, path.domain[1], 25)), q_start)
+    q_rest = model.inverse_kinematics(np.asarray(config.center, dtype=float), q_start)
     margin = np.r_[np.zeros(NQ), np.full(NQ, config.speed_margin)]
     xb = model.state_bounds
     w = xb.upper[NQ:]
@@ -164,7 +151,9 @@ def problem(config: Config) -> MPFCProblem:
         u_offset=gravity(model, q_start), error_derivative=True,
         v_bounds=(-config.v_bound, config.v_bound),
         z_bounds=Box([theta0, 0.0], [0.0, config.theta_dot_max]),
-        speed_reference=tool_speed_reference(path, config.tool_speed),
+        # at the tool speed, brought to rest at the circle's end θ = 0 (the path is open)
+        speed_reference=braking_speed_reference(tool_speed_reference(path, config.tool_speed),
+                                                path, config.v_bound),
         posture=q_rest, posture_weight=config.posture_weight,
         state_scale=np.r_[np.full(NQ, np.pi), w, -theta0, config.theta_dot_max],
         input_scale=np.r_[model.input_bounds.upper, config.v_bound],

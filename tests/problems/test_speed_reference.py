@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from drake_mpfc.paths import FunctionPath
-from drake_mpfc.problems import MPFCProblem, SpeedReference, tool_speed_reference
+from drake_mpfc.problems import (
+    MPFCProblem,
+    SpeedReference,
+    braking_speed_reference,
+    tool_speed_reference,
+)
 from drake_mpfc.problems.mpfc import PathErrorResidual, mpfc_ocp
 from drake_mpfc.scenarios import arm_cartesian as arm
 from drake_mpfc.timing import IntegratorChainTimingLaw
@@ -27,6 +32,7 @@ def fd(f, theta, eps=1e-5):
     tool_speed_reference(ellipse(), 0.25),
     SpeedReference(lambda th: 0.2 + 0.05 * np.sin(2 * th)),
     SpeedReference(0.4),
+    braking_speed_reference(tool_speed_reference(ellipse(), 0.25), ellipse(), 0.5),
 ])
 def test_speed_reference_derivatives_are_exact(ref):
     theta = np.linspace(-6.0, -0.3, 7)
@@ -35,6 +41,22 @@ def test_speed_reference_derivatives_are_exact(ref):
     np.testing.assert_allclose(d[1], fd(ref, theta), rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(d[2], fd(lambda t: ref.derivatives(t, 1)[1], theta),
                                rtol=1e-6, atol=1e-7)
+
+
+def test_the_braking_reference_comes_to_rest_at_the_end_within_the_deceleration():
+    """φ(θ_end) = 0, the reference is kept away from the end, and the stop along it needs
+    at most half the deceleration a (θ'' = θ'_ref dθ'_ref/dθ along the reference)."""
+    path, a = ellipse(), 5.0  # ℓ = (0.25 / 0.15)² / 5 = 0.56
+    ref = tool_speed_reference(path, 0.25)
+    braking = braking_speed_reference(ref, path, a)
+    assert braking(0.0) == 0.0
+    far = np.linspace(-6.0, -3.0, 5)
+    np.testing.assert_allclose(braking(far), ref(far), rtol=1e-3)
+    theta = np.linspace(-2.0, 0.0, 801)
+    d = braking.derivatives(theta, 1)
+    assert np.max(np.abs(d[0] * d[1])) <= 0.5 * a
+    with pytest.raises(ValueError, match="deceleration"):
+        braking_speed_reference(ref, path, 0.0)
 
 
 def test_the_tool_speed_reference_gives_the_speed_along_the_path():

@@ -77,6 +77,31 @@ def test_other_initial_conditions_converge(x0):
     check_closed_loop(result)
 
 
+def test_velocity_assignment_holds_the_speed_and_stops_at_the_end():
+    """`speed_reference` (Faulwasser and Findeisen 2016): from rest on the path near its
+    end the joints move along it at 3 rad/s (within 2 %, 0.5 % on average; the real-time
+    iteration's sawtooth within δ), then brake (the reference comes to
+    rest at θ = 0) and stop at p(0), every check of the thesis's closed loop held."""
+    q = robot_path()(-1.2)
+    result = robot.run(robot.Config(x0=(*q, 0.0, 0.0), theta0=-1.2, speed_reference=3.0,
+                                    mode=robot.Mode.RTI, meshcat=False, duration=2.0),
+                       progress=False)
+    logs = result.logs
+    t, theta, theta_dot = logs["t"], logs["z"][:, 0], logs["z"][:, 1]
+    speed = np.linalg.norm(robot_path().derivatives(np.minimum(theta, 0.0), 1)[1],
+                           axis=-1) * theta_dot
+    window = (t > 0.25) & (t < 0.4)
+    np.testing.assert_allclose(speed[window], 3.0, rtol=2e-2)
+    assert abs(speed[window].mean() - 3.0) < 3e-2
+    check_closed_loop(result)
+
+
+def test_a_bad_speed_reference_is_refused():
+    for value in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="speed_reference"):
+            robot.Config(speed_reference=value)
+
+
 def test_branch_choice_does_not_depend_on_the_measured_branch():
     ctrl = robot.controller(robot.Config())
     literal = ctrl.solve([-5.86, 2.43, 0, 0], [-5.3, 0.0])

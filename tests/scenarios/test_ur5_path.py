@@ -79,3 +79,21 @@ def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(
     assert all(meshcat.HasPath(p) for p in ("/path/desired", "/path/traced", "/reference"))
     # the robot's visual meshes are in the scene
     assert (tmp_path / "meshcat.html").stat().st_size > 1_000_000
+
+
+@pytest.mark.parametrize("center, radius", [((1.5, 0.0, 0.4), 0.15), ((0.5, -0.35, 0.4), 0.4)])
+def test_a_path_leaving_the_reach_is_refused_at_construction(center, radius):
+    """Far away (the first sample already out of reach) and partly out of reach (the
+    circle's start reachable, a later sample not): a clear error before anything runs."""
+    with pytest.raises(ValueError, match="out of reach|cannot reach"):
+        ur.problem(ur.Config(center=center, radius=radius))
+
+
+def test_the_samples_of_the_default_path_are_reached_by_the_tool():
+    model = ur.tool_model()
+    config = ur.Config()
+    path = ur.circle(config.center, config.radius, config.tilt)
+    points = path(np.linspace(*path.domain, 9))
+    q = model.check_reach(points, config.q0)
+    x = np.hstack([q, np.zeros_like(q)])
+    np.testing.assert_allclose(model.h(x), points, atol=1e-9)

@@ -4,6 +4,7 @@
 #   make demo DEMO=NAME    run one scenario, write metrics and figures to out/NAME
 #   make bench             run every benchmarks/*.py script
 #   make lint              ruff check
+#   make docs              the HTML API reference from the docstrings, in docs/api/
 #
 # PYTEST_ARGS is passed to pytest, e.g. make test PYTEST_ARGS='-k timing -x'.
 
@@ -21,7 +22,7 @@ PYTEST_ARGS ?=
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_GET := DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get
 
-.PHONY: venv system-deps test demo figures bench lint
+.PHONY: venv system-deps test demo figures bench lint docs
 
 venv: $(STAMP)
 
@@ -53,7 +54,7 @@ $(STAMP): pyproject.toml
 	       "Python >= 3.12 (remove $(VENV) and run make venv again)" >&2; \
 	  exit 1; \
 	fi
-	$(PYTHON) -m pip install -q -e '.[test,plot,dev,robots]'
+	$(PYTHON) -m pip install -q -e '.[test,plot,dev,robots,docs]'
 	@touch $@
 
 # Debian packages the tests use: graphviz's `dot` (diagram rendering, required)
@@ -99,6 +100,10 @@ bench: venv
 	  $(PYTHON) "$$script"; \
 	done; \
 	[ $$found = 1 ] || echo "no benchmarks/*.py scripts"
+
+# pdoc, one page per layer; fails on a pdoc warning or a broken cross-reference.
+docs: venv
+	$(PYTHON) docs/build_api.py --out docs/api
 
 lint: venv
 	$(PYTHON) -m ruff check .

@@ -13,8 +13,6 @@ the solution of x' = f(x, u). Each check raises an AssertionError saying what is
     check_vectorised(model, x.reshape(10, 10, -1), u.reshape(10, 10, -1))
 """
 
-from __future__ import annotations
-
 from collections.abc import Callable
 from typing import NamedTuple
 

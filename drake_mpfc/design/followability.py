@@ -5,7 +5,7 @@
   it is singular, and the transverse coordinates Φ_ξ (4.20a) of the normal form;
   `singular_points` lists that singular set in a region.
 - `ExactPathFollowingInputs` solves (4.29): the inputs that keep e ≡ 0 on the zero-path-error
-  manifold of the augmented system (4.14) (`drake_mpfc.design.symbolic_systems`).
+  manifold of the augmented system (4.14) (`drake_mpfc.design.SymbolicSystem`).
 
 Every derived expression is compiled once into a vectorised numpy function
 (`drake_mpfc.symbolic.NumpyFunction`).

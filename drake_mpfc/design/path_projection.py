@@ -7,8 +7,6 @@ leaves the parametrisation's domain raises `PathValidityError`; `PathConsistency
 the error of a path that is not steady-state consistent (Definition 4.4).
 """
 
-from __future__ import annotations
-
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -41,7 +39,7 @@ class PathValidityError(ValueError):
 class PathConsistencyError(ValueError):
     """The path is not steady-state consistent (Definition 4.4); ``report`` says where."""
 
-    def __init__(self, message: str, report: SteadyStateConsistency):
+    def __init__(self, message: str, report: "SteadyStateConsistency"):
         super().__init__(message)
         self.report = report
 

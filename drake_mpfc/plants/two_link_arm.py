@@ -29,8 +29,6 @@ joints are continuous (q and q + 2 pi are the same configuration), see
 Bounds (5.22): |u|_inf <= 4000 N m, |q'|_inf <= 1.5 pi rad/s; q is unbounded.
 """
 
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 from pathlib import Path

@@ -43,6 +43,15 @@ from .terminal import EllipsoidTerminalRegion, ZeroTerminalConstraint
 class MPFCProblem(PlantProblem):
     """Description of an MPFC problem (the thesis's data, no solver state).
 
+    The OCP (5.6), with the output path error $e = h(x) - p(\\theta)$ of (5.19):
+
+    $$\\min_{u, v} \\int_0^{T_p} F(e, \\dot e, \\theta, u - \\tilde u, v)\\,dt +
+      E(\\theta(T_p)) \\quad \\text{s.t.}\\quad \\dot x = f(x, u),\\;
+      \\dot z = l(z, v),\\; x \\in X,\\; u \\in U,\\; z \\in Z,\\; v \\in V,\\;
+      (x, z)(T_p) \\in \\mathcal{E}$$
+
+    with $F$ quadratic (5.11): $\\|(e, \\dot e, \\theta)\\|_Q^2 + \\|(u - \\tilde u, v)\\|_R^2$.
+
     Attributes:
         plant: the plant model (f, Jacobians, h, bounds); any smooth output y = h(x),
             e.g. a tool position (a `SymbolicPlantModel` generates its derivatives).

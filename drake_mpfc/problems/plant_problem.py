@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np  # noqa: F401  (the inherited fields' annotations name np)
+
 from drake_mpfc.ocp.discretisation import Discretisation
 from drake_mpfc.plants.checks import check_jacobians
 

@@ -9,7 +9,7 @@ from drake_mpfc.viz.plots import save, subplots
 
 def phase_portrait(portrait, out_dir):
     """Fig. 4.3: the zero dynamics (4.45a) in the (θ, x3) plane with δ = 0 and both
-    oscillations; ``portrait`` a `drake_mpfc.design.followability.PhasePortrait`."""
+    oscillations; ``portrait`` a `drake_mpfc.thesis.ship.PhasePortrait`."""
     pp = portrait
     fig, ax = subplots(figsize=(8, 4.5))
     TH, X3 = np.meshgrid(pp.theta, pp.x3)
@@ -35,7 +35,7 @@ def phase_portrait(portrait, out_dir):
 
 def nominal_solution(nominal, out_dir):
     """Fig. 4.4: θ, x3, u_P and v_P over time along the nominal solution ``nominal`` (a
-    `drake_mpfc.design.followability.NominalSolution`)."""
+    `drake_mpfc.thesis.ship.NominalSolution`)."""
     fig, ax = subplots(3, 1, figsize=(8, 6), sharex=True)
     ax[0].plot(nominal.t, nominal.eta[:, 0] / 1e3, label="θ [km]")
     ax[0].plot(nominal.t, nominal.eta[:, 1], label="x3 [rad]")

@@ -14,3 +14,20 @@ def ship():
     analysis = ShipPathFollowing()
     aug = augmented_system(ship_system(ShipModel()), analysis.path)
     return analysis, aug, relative_degree(aug), ExactPathFollowingInputs(aug)
+
+
+@pytest.fixture
+def documented_metrics(tmp_path):
+    """Check a scenario run's metrics.json against the scenario's `METRICS` registry:
+    every key written is documented, every documented key (but the optional ones) is
+    written."""
+    from drake_mpfc.scenarios.base import read_metrics, undocumented_metrics, write_metrics
+
+    def check(module, metrics):
+        written = read_metrics(write_metrics(metrics, tmp_path / "metrics").parent)
+        extra, missing = undocumented_metrics(written, module.METRICS,
+                                              getattr(module, "OPTIONAL_METRICS", ()))
+        assert extra == [], f"{module.__name__}: keys written but not in METRICS"
+        assert missing == [], f"{module.__name__}: keys in METRICS not written"
+
+    return check

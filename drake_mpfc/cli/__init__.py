@@ -1,11 +1,14 @@
 """Command line: list the thesis's scenarios, run them, draw their figures.
 
     python -m drake_mpfc list
+    python -m drake_mpfc show NAME
     python -m drake_mpfc run NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
                                   [--no-progress]
     python -m drake_mpfc figures NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
 
-``run`` simulates the scenario's Config (the thesis's settings, changed by ``--set``)
+``show`` prints every field of the scenario's Config (type, default, unit, meaning:
+from the field docstrings, `drake_mpfc.scenarios.fields`) and the keys of the
+metrics.json it writes (the scenario's ``METRICS``). ``run`` simulates the scenario's Config (the thesis's settings, changed by ``--set``)
 and writes ``metrics.json``, ``config.json``, ``logs.npz``, the block diagram (for the
 scenarios that draw one) and the figures of that one run into DIR (default
 ``out/NAME``). ``figures`` runs the closed loops (or simulations) a thesis figure
@@ -56,6 +59,14 @@ def _parser() -> argparse.ArgumentParser:
 
     listing = commands.add_parser("list", help="list the scenarios")
     listing.set_defaults(handler=_cmd_list)
+
+    show = commands.add_parser(
+        "show", help="the Config fields and metrics keys of a scenario",
+        description="Print every field of the scenario's Config (type, default, unit and "
+                    "meaning; --set takes these names) and the keys of the metrics.json "
+                    "a run writes.")
+    show.add_argument("name", help="scenario name (see `list`)")
+    show.set_defaults(handler=_cmd_show)
 
     run = commands.add_parser(
         "run", help="run a scenario and store its results",
@@ -122,6 +133,40 @@ def _cmd_list(args) -> int:
         section_text = f"§{section}" if section else "-"
         print(f"{name:<{width}}  {section_text:<8}  {summary}")
     return 0
+
+
+def _cmd_show(args) -> int:
+    from drake_mpfc.scenarios import describe
+    from drake_mpfc.scenarios.fields import config_fields
+
+    module = _scenario(args.name)
+    summary, _ = describe(module)
+    print(f"{args.name}: {summary}")
+    fields = config_fields(module.Config)
+    columns = [("field", [f.name for f in fields]), ("type", [f.type for f in fields]),
+               ("default", [_shorten(f.default, 32) for f in fields]),
+               ("unit", [f.unit or "-" for f in fields])]
+    widths = [max(len(title), *(len(v) for v in values)) for title, values in columns]
+    print("\nConfig (--set FIELD=JSON):")
+    print("  " + "  ".join(f"{t:<{w}}" for (t, _), w in zip(columns, widths)) + "  meaning")
+    for i, f in enumerate(fields):
+        cells = [values[i] for _, values in columns]
+        print("  " + "  ".join(f"{c:<{w}}" for c, w in zip(cells, widths))
+              + f"  {f.meaning or '(undocumented)'}")
+    metrics = getattr(module, "METRICS", {})
+    optional = getattr(module, "OPTIONAL_METRICS", ())
+    print("\nmetrics.json keys (nested records as outer.inner):")
+    width = max((len(k) for k in metrics), default=0)
+    for key, meaning in metrics.items():
+        note = " (only in some runs)" if key in optional else ""
+        print(f"  {key:<{width}}  {meaning}{note}")
+    if not metrics:
+        print("  (not documented)")
+    return 0
+
+
+def _shorten(text: str, width: int) -> str:
+    return text if len(text) <= width else text[:width - 3] + "..."
 
 
 def _flatten(metrics: dict, prefix: str = ""):

@@ -42,6 +42,7 @@ from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, config_errors
 from .path_following import (
+    PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
     Mode,
     RobotLoopHandles,
@@ -51,6 +52,24 @@ from .path_following import (
 )
 
 THESIS_SECTION = "5.2.2"
+
+METRICS: dict[str, str] = {
+    **PATH_FOLLOWING_METRICS,
+    "tool_error_final": "distance of the tool from p(θ) at the end [m]",
+    "tool_convergence_time": "first time after which the tool error stays below 1 mm [s] "
+                             "(null: never)",
+    "max_joint_speed": "largest |q1'|, |q2'| of the plant [rad/s]",
+    "max_node_joint_speed": "largest joint speed at the applied predictions' nodes [rad/s]",
+    "speed_window": "length of the window where the tool speed is compared with its "
+                    "reference [s]",
+    "speed_error_max": "largest relative deviation of the tool speed from its reference "
+                       "in that window",
+    "speed_error_mean": "mean relative deviation in that window",
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
+
+OPTIONAL_METRICS = frozenset({"speed_window", "speed_error_max", "speed_error_mean"})
+"""Written only with a ``speed_reference``."""
 
 SINGULARITY_MARGIN = 0.1
 """The figure keeps this distance [m] from the annulus' rims |a1 - a2| and a1 + a2."""
@@ -146,8 +165,9 @@ class Config:
     """The arm of 5.2.2 with a Cartesian tool path (not in the thesis: its output is q)."""
 
     x0: tuple[float, float, float, float] = (-0.8952, 1.2860, 0.0, 0.0)
-    """Initial (q1, q2, q1', q2'): the tool 0.25 m off the path's start (1.4, -0.6)."""
+    """Initial (q1, q2, q1', q2') [rad, rad/s]: the tool 0.25 m off the path's start (1.4, -0.6)."""
     figure: Figure = Figure.CIRCLE
+    """The closed figure the tool draws: circle or lemniscate (`Figure`)."""
     center: tuple[float, float] = (1.0, -0.6)
     """The figure's centre in the (x, z) plane [m] (shoulder at the origin, z up)."""
     size: float = 0.4
@@ -155,16 +175,21 @@ class Config:
     elbow: float = 1.0
     """The arm's branch at the end of the path (sign of q2), for the input offset ũ."""
     model: PredictionModel = PredictionModel.SYMBOLIC
+    """The OCP's prediction model (`PredictionModel`); the simulated plant is the URDF's."""
     theta_dot_max: float = 0.5
     """Bound on θ' [m/s along the circle]."""
     horizon: float = 0.5
+    """T_p [s]."""
     period: float = 0.01
+    """δ [s]."""
     intervals: int = 25
+    """OCP intervals (RK4, inputs piecewise constant per interval)."""
     q: tuple[float, ...] = (1e5, 1e5, 10.0, 10.0, 5.0)
     """Q on (e, e', θ)."""
     r: tuple[float, float, float] = (1e-6, 1e-6, 1e-4)
     """R on (u - ũ, v); ũ = g(q) at the path's end."""
     v_bound: float = 50.0
+    """|v| <= v_bound on the virtual input v = θ'' [m/s²]."""
     speed_reference: float | None = None
     """Velocity assignment: the tool's speed along the figure [m/s] (θ'_ref = s / |p'(θ)|),
     penalised by ``speed_weight`` on θ' - θ'_ref (the θ entry of Q); None: the progress
@@ -177,8 +202,11 @@ class Config:
     terminal: bool = False
     """The zero-path-error manifold e = e' = 0 at the end of the horizon; else none."""
     mode: Mode = Mode.SQP
+    """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 50
+    """SQP iterations per sample at most (a real-time iteration takes one)."""
     duration: float = 7.0
+    """Simulated time [s]."""
     meshcat: bool = True
     """Record the run in MeshCat and export OUT/meshcat.html."""
 

@@ -263,6 +263,60 @@ def read_logs(out_dir) -> dict[str, np.ndarray]:
 
 # --------------------------------------------------------------------------- solvers
 
+SOLVER_METRICS: dict[str, str] = {
+    "samples": "controller samples (solves) in the run",
+    "failures": "samples whose solve failed: the controller applied its fallback",
+    "fallbacks": "the same count as failures",
+    "converged": "samples whose SQP met its KKT tolerance",
+    "solved": "converged samples whose prediction also kept every soft bound",
+    "unconverged": "samples applied without converging (the iteration limit); every "
+                   "real-time iteration, one SQP step per sample by design",
+    "solve_ms_median": "median solve time per sample [ms] (an RTI: its feedback phase)",
+    "solve_ms_p99": "99th percentile of the solve time [ms]",
+    "iterations_mean": "mean SQP iterations per sample",
+    "feedback_ms_median": "median time a measurement waits for its input [ms]",
+    "feedback_ms_p99": "99th percentile of that wait [ms]",
+    "preparation_ms_median": "median RTI preparation phase, between samples [ms] (0: SQP)",
+    "preparation_ms_p99": "99th percentile of the preparation phase [ms]",
+}
+"""The keys of `solver_summary` (metrics.json's ``solver`` record) and their meaning."""
+
+SOFT_BOUND_METRICS: dict[str, str] = {
+    "soft_bound_misses": "converged samples whose applied prediction missed a soft bound",
+    "max_soft_violation": "largest soft-bound miss of an applied prediction (the state's unit)",
+}
+"""The keys `solver_summary` adds for records with a ``soft_violation``."""
+
+
+def prefixed(prefix: str, metrics: Mapping[str, str]) -> dict[str, str]:
+    """``metrics`` with every key as ``prefix.key`` (a nested record of metrics.json)."""
+    return {f"{prefix}.{key}": meaning for key, meaning in metrics.items()}
+
+
+def metric_keys(metrics: Mapping, prefix: str = "") -> list[str]:
+    """The dotted keys of ``metrics``' leaves: a nested dict's keys as ``outer.inner``,
+    a list or a number as one leaf (what `METRICS` registries document)."""
+    keys = []
+    for key, value in metrics.items():
+        label = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            keys += metric_keys(value, label + ".")
+        else:
+            keys.append(label)
+    return keys
+
+
+def undocumented_metrics(metrics: Mapping, documented: Mapping[str, str],
+                         optional=()) -> tuple[list[str], list[str]]:
+    """(keys written but not documented, documented keys not written) of a run's
+    ``metrics``; ``optional`` keys (and ``error``, written only by a run stopped early)
+    may be missing."""
+    written = set(metric_keys(metrics))
+    may_miss = set(optional) | {"error"}
+    return (sorted(written - set(documented)),
+            sorted(set(documented) - written - may_miss))
+
+
 def _status_field(record, name: str, index: int):
     try:
         return record[name] if isinstance(record, Mapping) else getattr(record, name)

@@ -37,6 +37,8 @@ from drake_mpfc.timing import FirstOrderTimingLaw
 
 from .base import Result, config_errors, simulate_to_failure
 from .path_following import (
+    FAULT_METRICS,
+    PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
     Faults,
     Mode,
@@ -51,6 +53,13 @@ from .path_following import (
 )
 
 THESIS_SECTION = "5.1.4"
+
+METRICS: dict[str, str] = {
+    **PATH_FOLLOWING_METRICS,
+    "theta0": "θ(0) the run started from [m] (the minimum-distance point (5.7) if not set)",
+    **FAULT_METRICS,
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
 
 
 class CarEndPenalty(enum.Enum):
@@ -75,15 +84,17 @@ class Config:
     x0: tuple[float, float, float] = (-30.0, 1.0, 0.0)
     """Initial car state (x1, x2, x3) [m, m, rad]."""
     theta0: float | None = -30.0
-    """θ(0); None: the minimum-distance initialisation (5.7)."""
+    """θ(0) [m]; None: the minimum-distance initialisation (5.7)."""
     terminal: Terminal = Terminal.ZERO_PATH
+    """The terminal constraint: zero path (Corollary 5.1) or none (`Terminal`)."""
     end_penalty: CarEndPenalty = CarEndPenalty.E1
+    """The end penalty E1, E2 or E1 + E2 of (5.12b) (`CarEndPenalty`)."""
     eta1: float = CAR_E1.eta
     """E1(θ) = -η1 θ."""
     eta2: float = CAR_E2.eta / 2
     """E2(θ) = η2 θ² (η/2 of (5.12b) with k = 2)."""
     lam: float = CAR_LAMBDA
-    """λ of the timing law θ' = -λθ + v."""
+    """λ of the timing law θ' = -λθ + v [1/s]."""
     horizon: float = 1.0
     """T_p [s]."""
     period: float = 0.05
@@ -97,8 +108,11 @@ class Config:
     u_offset: tuple[float, float] = tuple(car_input_offset().tolist())
     """ũ = (0, u2E(0)) ≈ (0, -0.0288)."""
     v_max: float = 6.0
+    """V = [0, v_max] on the virtual input v of θ' = -λθ + v [m/s]."""
     mode: Mode = Mode.SQP
+    """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 50
+    """SQP iterations per sample at most (a real-time iteration takes one)."""
     duration: float = 20.0
     """Simulated time [s]."""
     model: str = "hand_written"

@@ -38,9 +38,45 @@ from drake_mpfc.thesis.cstr import (
     cstr_reference,
 )
 
-from .base import Result, simulate, solver_summary
+from .base import SOLVER_METRICS, Result, prefixed, simulate, solver_summary
 
 THESIS_SECTION = "3.5.5"
+
+METRICS: dict[str, str] = {
+    "scenario": "the scenario's name",
+    "sim_time": "simulated time of every loop [min]",
+    "final_tracking_error": "largest |x - x_r| at the end over the NMPC loops",
+    "max_input_violation": "largest violation of U by the NMPC's inputs [K]",
+    "max_state_violation": "largest violation of X by the NMPC loops' states",
+    "max_terminal_violation": "largest violation of the terminal constraint by an accepted "
+                              "prediction",
+    **prefixed("solver", SOLVER_METRICS),
+    "comparison": "per initial state: x0 and, for the NMPC and the 2-DoF controller, the "
+                  "tracking cost, band time, violations, largest temperature and errors",
+    "design.times_s.reference_s": "time to compute the reference by inversion [s]",
+    "design.times_s.riccati_s": "time of the Riccati design (3.29) [s]",
+    "design.times_s.level_sets_s": "time of the level sets π, π~ [s]",
+    "design.times_s.lp_clarabel_s": "time of the LP (3.39) in Clarabel [s]",
+    "design.times_s.constant_level_s": "time of the constant level for comparison [s]",
+    "design.grid_points": "points of the design grid",
+    "design.pi_range": "[min, max] of π(t) of the LP (3.39)",
+    "design.pi_tilde_range": "[min, max] of π~(t) after the shrinking (3.44)",
+    "design.pi_tilde_le_pi": "π~ <= π everywhere",
+    "design.constant_level": "the largest constant level of the same region",
+    "design.volume_ratio_mean": "mean volume ratio of the time-varying to the constant region",
+    "design.volume_ratio_min": "smallest volume ratio",
+    "design.volume_ratio_max": "largest volume ratio",
+    "design.lp.status": "the LP's solution result",
+    "design.lp.iterations": "the LP's interior-point iterations",
+    "design.lp.solve_time": "the LP's solve time [s]",
+    "design.lp.rows": "the LP's constraint rows",
+    "design.shrinking.sweeps": "sweeps of the shrinking (3.44)",
+    "design.shrinking.evaluations": "evaluations of (3.44) in the shrinking",
+    "design.shrinking.residual": "residual of (3.44) at the end of the shrinking",
+    "design.shrinking.halvings": "halvings of π(T) to meet (3.44b)",
+    "design.shrinking.phi_T_max": "largest φ(T) of (3.44b) at the terminal level (<= 0)",
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
 
 INITIAL_STATES = ((0.5, 360.0), (0.8, 330.0), (0.4, 320.0), (0.7, 350.0), (0.3, 350.0))
 """(c_A [mol/l], T [K]) at t = 0, off x_r(0) = (0.6, 344.4). From (0.5, 360) the clipped
@@ -66,7 +102,7 @@ class Config:
     """The thesis's settings of 3.5.5 (docs/thesis_examples.md, "CSTR"); time in minutes."""
 
     initial_states: tuple[tuple[float, float], ...] = INITIAL_STATES
-    """The spread of initial states (c_A, T) at t = 0."""
+    """The spread of initial states (c_A, T) at t = 0 [mol/l, K]."""
     concentration_start: float = CSTR_C_A_START
     """c_A of the reference before the transition [mol/l] (steady, T = 344.4 K)."""
     concentration_end: float = CSTR_C_A_END
@@ -78,9 +114,13 @@ class Config:
     r_f: float = float(CSTR_R_F[0, 0])
     """R_F (= R of (3.21))."""
     state_lower: tuple[float, float] = (0.1, 300.0)
+    """Lower bounds of X on (c_A, T) [mol/l, K]."""
     state_upper: tuple[float, float] = (0.9, 400.0)
+    """Upper bounds of X on (c_A, T) [mol/l, K]."""
     input_lower: float = 270.0
+    """Lower bound of U on the coolant temperature [K]."""
     input_upper: float = 350.0
+    """Upper bound of U on the coolant temperature [K]."""
     design_dt: float = 1e-3
     """Grid of the RDE, LP (3.39) and shrinking (3.44) [min]."""
     horizon: float = 1.0
@@ -90,11 +130,13 @@ class Config:
     intervals: int = 20
     """OCP intervals (inputs piecewise constant on T_p / intervals)."""
     terminal: Terminal = Terminal.LEVEL_SET
+    """The terminal constraint: the time-varying level set (3.44), e = 0 or none (`Terminal`)."""
     end_penalty_weight: float = 0.0
     """η of (3.50); 0 drops the end penalty (Lemma 3.5)."""
     max_iterations: int = 50
+    """SQP iterations per sample at most."""
     two_dof_period: float | None = None
-    """None: the 2-DoF feedback is continuous in time; else sampled at this period."""
+    """Sampling period of the 2-DoF feedback [min]; None: continuous in time."""
     band: float = 0.01
     """Relative band |x_i - x_r,i| <= band |x_r,i| for the settling time."""
     duration: float = 25.0

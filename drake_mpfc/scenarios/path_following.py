@@ -25,7 +25,7 @@ from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.problems import MPFCProblem
 from drake_mpfc.timing import TimingLawSystem
 
-from .base import simulate_to_failure, solver_summary
+from .base import SOFT_BOUND_METRICS, SOLVER_METRICS, prefixed, simulate_to_failure, solver_summary
 
 
 class Mode(enum.Enum):
@@ -385,6 +385,30 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
     if error is not None:
         metrics["error"] = str(error)
     return metrics
+
+
+PATH_FOLLOWING_METRICS: dict[str, str] = {
+    "scenario": "the scenario's name",
+    "sim_time": "simulated time at the end of the run [s]",
+    "final_path_error": "|h(x) - p(θ)| at the end of the run (the output's unit)",
+    "theta_final": "θ at the end of the run",
+    "path_end_time": "first time θ reached the path's end θ1 [s] (null: never)",
+    "min_theta_dot": "smallest θ' of the run (>= 0: never backwards)",
+    "max_input_violation": "largest violation of the input bounds U and V by an applied input",
+    "max_state_violation": "largest violation of the state bounds X by the plant's state",
+    **prefixed("solver", SOLVER_METRICS),
+    **prefixed("solver", SOFT_BOUND_METRICS),
+    "error": "why the run stopped early (only then)",
+}
+"""The keys of `path_following_metrics`, shared by the path-following scenarios."""
+
+FAULT_METRICS: dict[str, str] = {
+    "faults.measurement_noise": "standard deviation of the noise on each measured state",
+    "faults.input_bias": "constant added to each applied input",
+    "faults.delay": "the input computed at t_k was applied at t_{k+1}",
+    "faults.seed": "seed of the measurement noise",
+}
+"""The keys of `fault_metrics`."""
 
 
 def fault_metrics(faults: Faults) -> dict:

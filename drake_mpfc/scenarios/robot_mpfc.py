@@ -29,6 +29,8 @@ from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, config_errors
 from .path_following import (
+    FAULT_METRICS,
+    PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
     Faults,
     Mode,
@@ -43,6 +45,13 @@ from .path_following import (
 )
 
 THESIS_SECTION = "5.2.2"
+
+METRICS: dict[str, str] = {
+    **PATH_FOLLOWING_METRICS,
+    "max_joint_speed": "largest |q1'|, |q2'| of the plant [rad/s] (bound (5.22b): 3 rad/s)",
+    **FAULT_METRICS,
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
 
 # PLANT_PARAMS: the URDF's g2 = 25 kg * 9.81 m/s^2 * 1 m = 245.25 N m (Table 5.1 rounds to
 # 245.3; docs/thesis_examples.md, D3); the prediction model uses the plant's value.
@@ -60,6 +69,7 @@ class Config:
     x0: tuple[float, float, float, float] = (-5.86, 2.43, 0.0, 0.0)
     """Initial (q1, q2, q1', q2') [rad, rad/s]; any 2π-branch (the controller picks one)."""
     theta0: float = -5.3
+    """θ(0), in the path's domain [-5.3, 0]."""
     horizon: float = 0.75
     """T_p [s]."""
     period: float = 0.005
@@ -71,6 +81,7 @@ class Config:
     r: tuple[float, float, float] = (1e-6, 1e-6, 1e-4)
     """R on (u - ũ, v); ũ = g(p(0))."""
     v_bound: float = ROBOT_V_BOUND
+    """|v| <= v_bound on the virtual input v = θ'' (5.22c) [1/s²]."""
     speed_margin: float = 0.01
     """Back-off of the joint-speed bound in the OCP [rad/s]: the bound is imposed at the
     nodes (every 25 ms), the plant may exceed a node value in between."""
@@ -79,7 +90,9 @@ class Config:
     terminal_radius: float | None = ROBOT_TERMINAL_RADIUS
     """c of (5.25); None: the radius (F.9) computed from the bounds (2.65 here)."""
     mode: Mode = Mode.SQP
+    """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 50
+    """SQP iterations per sample at most (a real-time iteration takes one)."""
     duration: float = 4.0
     """Simulated time [s]."""
     meshcat: bool = True

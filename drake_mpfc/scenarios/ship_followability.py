@@ -25,6 +25,17 @@ from .base import Result
 
 THESIS_SECTION = "4.3.2"
 
+METRICS: dict[str, str] = {
+    "scenario": "the scenario's name",
+    "sim_time": "length of the nominal solution [s]",
+    "max_path_error": "largest distance of the simulated ship from the path with u_P [m]",
+    "max_abs_u_P": "largest |u_P| of the exact path-following input (4.47) [rad]",
+    "max_abs_v_P": "largest |v_P| of the exact path-following virtual input [m/s²]",
+    "min_delta": "smallest δ(x3, θ) of (4.40) along the nominal solution (> 0: regular)",
+    "theta_final": "θ at the end of the nominal solution [m]",
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
+
 
 @dataclass(frozen=True)
 class Config:

@@ -48,6 +48,8 @@ from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Result, config_errors, simulate_to_failure
 from .path_following import (
+    FAULT_METRICS,
+    PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
     Faults,
     PathFollowingLoopHandles,
@@ -59,6 +61,24 @@ from .path_following import (
 )
 
 THESIS_SECTION = "5.2.3"
+
+METRICS: dict[str, str] = {
+    **PATH_FOLLOWING_METRICS,
+    "theta0": "θ(0) the run started from [m]",
+    "theta_dot0": "θ'(0) the run started from [m/s]",
+    "max_applied_abs_u": "largest applied |u| [rad]",
+    "max_applied_abs_v": "largest applied |v| [m/s²]",
+    **FAULT_METRICS,
+    "window": "length of the closing window [s]",
+    "delta0": "δ(x3, θ) of (4.40) at the start (the zero dynamics are singular where δ = 0)",
+    "t_below_1m": "first time after which the path error stays below 1 m [s]",
+    "t_below_0.1m": "first time after which the path error stays below 0.1 m [s]",
+    "sample_t_below_0.1m": "the same at the sampling instants only [s]",
+    "max_error_window": "largest path error in the closing window [m]",
+    "max_sample_error_window": "largest path error at the samples in the closing window [m]",
+    "final_sample_error": "path error at the last sample [m]",
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
 
 C1, C2 = SHIP_C1, SHIP_C2
 """The path (4.48)."""
@@ -84,9 +104,9 @@ class Config:
     x0: tuple[float, float, float, float] = INITIAL_CONDITIONS[0]
     """Initial ship state (x1, x2, x3, x4) [m, m, rad, rad/s]."""
     theta0: float | None = None
-    """θ(0); None: the closest point (5.7)."""
+    """θ(0) [m]; None: the closest point (5.7)."""
     theta_dot0: float | None = None
-    """θ'(0); None: p(θ) starts at the ship's speed, |p'(θ(0))| θ'(0) = |y'(0)| (at least
+    """θ'(0) [m/s]; None: p(θ) starts at the ship's speed, |p'(θ(0))| θ'(0) = |y'(0)| (at least
     ``theta_dot_min``)."""
     horizon: float = 500.0
     """T_p [s]."""
@@ -99,9 +119,9 @@ class Config:
     q: tuple[float, float, float, float] = (1.0, 1.0, 0.25, 0.25)
     """Q on (e, e'); the weights on θ and on (u, v) are zero."""
     v_bound: float = 0.2
-    """V = [-0.2, 0.2]."""
+    """V = [-v_bound, v_bound] on the virtual input v = θ'' [m/s²]."""
     theta_dot_min: float = 1.5
-    """θ' >= 1.5 (forward motion)."""
+    """θ' >= theta_dot_min (forward motion) [m/s]."""
     path_end: float = 3e4
     """θ1 of the path's domain [0, θ1] [m]; θ must stay inside over the run and a horizon."""
     state_scale: tuple[float, ...] = (100.0, 100.0, 1.0, 0.01, 100.0, 1.0)
@@ -112,6 +132,7 @@ class Config:
     """Exact penalty on violations of θ' >= 1.5 (and of the domain) per scaled unit; above
     the constraint's multiplier while the ship is far from the path (cost ~ 1e9)."""
     max_iterations: int = 50
+    """SQP iterations per sample at most (after the first sample)."""
     first_iterations: int = 200
     """SQP iterations at the first (cold-started) sample."""
     duration: float = 1800.0

@@ -36,6 +36,7 @@ from drake_mpfc.timing import IntegratorChainTimingLaw
 from .arm_cartesian import convergence_time, speed_metrics, tool_error, tool_speed
 from .base import Result, config_errors
 from .path_following import (
+    PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
     Mode,
     RobotLoopHandles,
@@ -45,6 +46,24 @@ from .path_following import (
 )
 
 THESIS_SECTION = None
+
+METRICS: dict[str, str] = {
+    **PATH_FOLLOWING_METRICS,
+    "tool_error_final": "distance of the tool from p(θ) at the end [m]",
+    "tool_convergence_time": "first time after which the tool error stays below 1 mm [s] "
+                             "(null: never)",
+    "tool_error_max_converged": "largest tool error after the convergence time [m]",
+    "speed_window": "length of the window where the tool speed is compared with its "
+                    "reference [s]",
+    "speed_error_max": "largest relative deviation of the tool speed from its reference "
+                       "in that window",
+    "speed_error_mean": "mean relative deviation in that window",
+    "max_node_joint_speed": "per joint, largest |q'| at the predictions' nodes [rad/s]",
+    "max_node_joint_position": "per joint, largest |q| at the predictions' nodes [rad]",
+    "max_joint_speed": "per joint, largest |q'| of the plant [rad/s]",
+    "max_torque": "per joint, largest applied |u| [N m]",
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
 
 HOME = (0.0, -1.3, 1.7, -1.97, -1.57, 0.0)
 """Home posture [rad]: elbow up, the flange in front of the base, pointing down."""
@@ -107,6 +126,7 @@ class Config:
     center: tuple[float, float, float] = (0.5, 0.11, 0.4)
     """The circle's centre in the world [m] (the base at the origin, z up)."""
     radius: float = 0.15
+    """The circle's radius [m]."""
     tilt: float = np.radians(30.0)
     """Tilt of the circle's plane about the world y axis [rad]."""
     tool_speed: float = 0.2
@@ -114,8 +134,11 @@ class Config:
     theta_dot_max: float = 0.4
     """Bound on θ' [m/s]."""
     horizon: float = 0.4
+    """T_p [s]."""
     period: float = 0.025
+    """δ [s]."""
     intervals: int = 16
+    """OCP intervals (RK4, inputs piecewise constant per interval)."""
     q: tuple[float, ...] = (1e4, 1e4, 1e4, 10.0, 10.0, 10.0, 1e3)
     """Q on (e, e', θ' - θ'_ref)."""
     r: float = 1e-3
@@ -123,12 +146,17 @@ class Config:
     posture_weight: float = 1e-2
     """W = w I of the posture term on the joints (q_rest: q at the circle's centre)."""
     v_bound: float = 10.0
+    """|v| <= v_bound on the virtual input v = θ'' [m/s²]."""
     speed_margin: float = 0.01
     """Back-off of the joint-speed limits at the nodes [rad/s]."""
     mode: Mode = Mode.RTI
+    """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 30
+    """SQP iterations per sample at most (a real-time iteration takes one)."""
     duration: float = 5.0
+    """Simulated time [s]."""
     meshcat: bool = True
+    """Record the run in MeshCat and export OUT/meshcat.html."""
 
     def __post_init__(self):
         try:

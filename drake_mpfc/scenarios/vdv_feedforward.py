@@ -34,6 +34,38 @@ from .base import Result
 
 THESIS_SECTION = "4.4.2"
 PATHS = ("P1", "P2")
+
+METRICS: dict[str, str] = {
+    **{f"transition_times.{p}": f"minimum transition time along {p} [h]" for p in PATHS},
+    "transition_times.total": "sum of the transition times [h]",
+    **{f"path_error.{p}": f"largest path error of the simulated feedforward along {p}"
+       for p in PATHS},
+    **{f"solver.{p}.{key}": f"{meaning} ({p})" for p in PATHS for key, meaning in (
+        ("status", "the minimum-time solve's outcome"), ("iterations", "its iterations"),
+        ("kkt_residual", "its KKT residual"), ("solve_time_s", "its solve time [s]"),
+        ("initial_duration", "the initial guess of the duration [h]"),
+        ("max_backoff", "largest back-off of the bounds"),
+        ("v_max", "the bound on |v| it used"))},
+    **{f"fine_grid.{p}.{key}": f"{meaning}, {p} on the fine grid" for p in PATHS
+       for key, meaning in (
+        ("max_input_violation", "largest violation of U"),
+        ("max_state_violation", "largest violation of X"),
+        ("min_domain_margin", "smallest margin to the flat parametrisation's domain"),
+        ("min_path_speed", "smallest θ' (>= 0 up to round-off)"),
+        ("max_virtual_input_violation", "largest violation of V"),
+        ("end_state_error", "distance of the end state from the path's end"),
+        ("theta_range", "[min, max] of θ"))},
+    **{f"steady_state_consistency.{p}": f"the steady-state consistency of {p} (4.4.2)"
+       for p in PATHS},
+    **{f"thesis_transition_times.{k}": "the thesis's value, for comparison [h]"
+       for k in (*PATHS, "total", "heuristic")},
+    "max_path_error": "largest path error of both transitions",
+    "max_input_violation": "largest violation of U of both transitions",
+    "max_state_violation": "largest violation of X of both transitions",
+    "junction_gap_y2": "|y2| gap between the end of P1 and the start of P2",
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
+
 THESIS_TIMES = {"P1": "< 0.2", "P2": 0.06, "total": 0.26, "heuristic": 1.0}
 """Transition times [h] the thesis reports (Section 4.4.2) and the earlier heuristic's."""
 

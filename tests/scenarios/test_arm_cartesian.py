@@ -53,8 +53,9 @@ def default_run():
     return config, arm.run(config, progress=False)
 
 
-def test_the_default_start_converges_to_the_circle(default_run):
+def test_the_default_start_converges_to_the_circle(default_run, documented_metrics):
     config, result = default_run
+    documented_metrics(arm, result.metrics)
     check_closed_loop(result, config)
     assert result.metrics["solver"]["unconverged"] == 0
     # the start is 0.25 m off the path: the torques saturate while the tool gets there

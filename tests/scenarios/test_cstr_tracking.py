@@ -68,9 +68,10 @@ def test_spread_nmpc_constraints_terminal_region_feasibility(spread, design):
         assert entry["nmpc"]["state_violation_count"] == 0
 
 
-def test_spread_comparison_nmpc_against_two_dof(spread):
+def test_spread_comparison_nmpc_against_two_dof(spread, documented_metrics):
     """Fig. 3.6: the NMPC converges fast from all initial states, the 2-DoF loop is slow
     for some and violates the state constraints from one."""
+    documented_metrics(ct, spread.metrics)
     for entry in spread.metrics["comparison"]:
         nmpc, two_dof = entry["nmpc"], entry["two_dof"]
         assert nmpc["tracking_cost"] < two_dof["tracking_cost"]

@@ -308,7 +308,8 @@ def test_measurement_noise_is_seeded_and_drawn_per_sample():
 CAR_NOISE, CAR_BIAS = (0.01, 0.01, 0.002), (0.0, 0.02)
 
 
-def test_car_under_noise_and_steering_bias_never_fails_a_solve_across_the_path_end():
+def test_car_under_noise_and_steering_bias_never_fails_a_solve_across_the_path_end(
+        documented_metrics):
     """1 cm and 0.002 rad of noise on the measured state, 0.02 rad of steering bias, from
     θ = -0.5 on the path: θ reaches the end (2.2 s) and stays inside the domain, and no
     solve fails, before or after the end. At the end the OCP is the set point p(θ1)
@@ -319,6 +320,7 @@ def test_car_under_noise_and_steering_bias_never_fails_a_solve_across_the_path_e
                              input_bias=CAR_BIAS, duration=2.6)
     result = car_mpfc.run(config, progress=False)
     m, logs = result.metrics, result.logs
+    documented_metrics(car_mpfc, m)
     assert m["sim_time"] == pytest.approx(2.6) and "error" not in m
     assert np.max(logs["z"][:, 0]) <= 1e-6 * 30
     assert m["path_end_time"] is not None
@@ -362,7 +364,7 @@ def test_the_end_ocp_drops_the_terminal_equality_and_holds_theta_hard():
 ROBOT_NOISE, ROBOT_BIAS = (0.002, 0.002, 0.02, 0.02), (20.0, 20.0)
 
 
-def test_robot_under_noise_and_torque_bias_never_fails_a_solve():
+def test_robot_under_noise_and_torque_bias_never_fails_a_solve(documented_metrics):
     """0.002 rad and 0.02 rad/s of noise, 20 N m of torque bias (the car's sizes relative
     to the path and the inputs' working range), from θ = -0.3 on the path at rest: θ
     reaches the end region and stays in its domain, every solve converges (the
@@ -375,6 +377,7 @@ def test_robot_under_noise_and_torque_bias_never_fails_a_solve():
                                input_bias=ROBOT_BIAS, duration=1.2, meshcat=False)
     result = robot_mpfc.run(config, progress=False)
     m, logs = result.metrics, result.logs
+    documented_metrics(robot_mpfc, m)
     assert "error" not in m and m["path_end_time"] is not None
     theta = logs["z"][:, 0]
     assert np.all(theta >= -5.3) and np.max(theta) <= 1e-6 * 5.3

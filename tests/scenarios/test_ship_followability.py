@@ -5,9 +5,10 @@ import numpy as np
 from drake_mpfc.scenarios import ship_followability as sf
 
 
-def test_feedforward_keeps_the_ship_on_the_path(tmp_path):
+def test_feedforward_keeps_the_ship_on_the_path(tmp_path, documented_metrics):
     result = sf.run(sf.Config(duration=600.0, samples=1201), out_dir=tmp_path)
     m = result.metrics
+    documented_metrics(sf, m)
     # u_P is applied open loop as a spline through its samples: the error stays small
     assert m["max_path_error"] < 1e-2  # measured 2.6e-3 over 600 s (open loop)
     assert m["min_delta"] > 0  # forward motion, away from the singular set δ = 0

@@ -113,8 +113,10 @@ def test_path_error_converges(thesis_runs):
         assert m["max_error_window"] < 1.0, k
 
 
-def test_refined_input_grid_brings_the_error_below_a_centimetre(refined_run, thesis_runs):
+def test_refined_input_grid_brings_the_error_below_a_centimetre(refined_run, thesis_runs,
+                                                               documented_metrics):
     m, coarse = refined_run.metrics, thesis_runs[4].metrics
+    documented_metrics(ship, m)
     assert m["solver"]["failures"] == 0 and m["solver"]["fallbacks"] == 0
     assert m["delta0"] < 0
     settled = ship.Config().duration - ship.Config().window

@@ -31,9 +31,11 @@ def short_run():
     return config, ur.run(config, progress=False)
 
 
-def test_the_flange_converges_to_the_circle_at_the_reference_speed(short_run):
+def test_the_flange_converges_to_the_circle_at_the_reference_speed(short_run,
+                                                                  documented_metrics):
     config, result = short_run
     m, logs = result.metrics, result.logs
+    documented_metrics(ur, m)
     assert m["tool_convergence_time"] < 0.5
     assert m["tool_error_max_converged"] < 1e-3
     assert m["speed_window"] > 0.5

@@ -34,8 +34,9 @@ def test_registered_with_its_section():
     assert section == "4.4.2" and "Van de Vusse" in summary
 
 
-def test_transition_times_against_the_thesis(fast_run):
+def test_transition_times_against_the_thesis(fast_run, documented_metrics):
     """P1 in < 0.2 h, P2 in ≈ 0.06 h, total ≈ 0.26 h or less, against the heuristic's 1.0 h."""
+    documented_metrics(get_scenario("vdv_feedforward"), fast_run.metrics)
     times = fast_run.metrics["transition_times"]
     assert set(times) == {"P1", "P2", "total"}
     assert times["P1"] < 0.2 and 0.04 < times["P2"] < 0.07

@@ -8,7 +8,9 @@
 
 ``show`` prints every field of the scenario's Config (type, default, unit, meaning:
 from the field docstrings, `drake_mpfc.scenarios.fields`) and the keys of the
-metrics.json it writes (the scenario's ``METRICS``). ``run`` simulates the scenario's Config (the thesis's settings, changed by ``--set``)
+metrics.json it writes (the scenario's ``METRICS``).
+
+``run`` simulates the scenario's Config (the thesis's settings, changed by ``--set``)
 and writes ``metrics.json``, ``config.json``, ``logs.npz``, the block diagram (for the
 scenarios that draw one) and the figures of that one run into DIR (default
 ``out/NAME``). ``figures`` runs the closed loops (or simulations) a thesis figure

@@ -48,3 +48,33 @@ def test_render_diagram_refuses_bad_arguments(tmp_path):
         render_diagram("not a diagram", tmp_path / "d.svg")
     with pytest.raises(ValueError, match="max_depth"):
         render_diagram(small_diagram(), tmp_path / "d.svg", max_depth=-1)
+
+
+@pytest.fixture(scope="module")
+def robot_diagram():
+    from drake_mpfc.scenarios import robot_mpfc
+
+    return robot_mpfc.build(robot_mpfc.Config(meshcat=False)).diagram
+
+
+def _port_labels(svg: str) -> set[str]:
+    import re
+
+    return set(re.findall(r"<text[^>]*>([^<]+)</text>", svg))
+
+
+@pytest.mark.skipif(shutil.which("dot") is None, reason="graphviz's dot is not installed")
+def test_unconnected_ports_are_hidden_unless_asked_for(robot_diagram, tmp_path):
+    """The MultibodyPlant of robot_mpfc has 34 ports, the loop uses 5 of them: hidden by
+    default, every connected port (an end of an edge) still labelled."""
+    hidden = _port_labels(render_diagram(robot_diagram, tmp_path / "d.svg").read_text())
+    shown = _port_labels(render_diagram(robot_diagram, tmp_path / "all.svg",
+                                        show_unconnected=True).read_text())
+    connected = {"actuation", "state", "geometry_query", "geometry_pose", "estimated_state",
+                 "path_state", "control", "virtual_input", "predicted_trajectory", "v", "z"}
+    assert connected <= hidden and connected <= shown
+    unused = {"applied_spatial_force", "contact_results", "two_link_arm_state",
+              "body_poses", "solver_status"}
+    assert unused <= shown and not unused & hidden
+    assert len(hidden) < len(shown) - 25
+    assert any("unconnected ports hidden" in label for label in hidden)

@@ -71,6 +71,30 @@ def test_drawing_selects_no_backend_and_imports_no_pyplot(tmp_path):
     assert (tmp_path / "car_plane.png").stat().st_size > 10_000
 
 
+def test_importing_the_package_and_every_module_selects_no_backend():
+    """A notebook keeps its backend: ``import drake_mpfc`` and every module of it (the
+    scenarios and the figure modules included) neither set matplotlib's backend nor
+    import pyplot."""
+    pytest.importorskip("matplotlib")
+    code = ("import importlib, pkgutil, sys\nimport matplotlib\n"
+            "backend = dict.__getitem__(matplotlib.rcParams, 'backend')\n"
+            "import drake_mpfc\n"
+            "names = [m.name for m in pkgutil.walk_packages(drake_mpfc.__path__, "
+            "'drake_mpfc.') if m.name != 'drake_mpfc.__main__']\n"
+            "for name in names:\n"
+            "    try:\n"
+            "        importlib.import_module(name)\n"
+            "    except ImportError as exc:  # an optional extra that is not installed\n"
+            "        print('skipped', name, exc, file=sys.stderr)\n"
+            "print(len(names), 'matplotlib.pyplot' in sys.modules, "
+            "dict.__getitem__(matplotlib.rcParams, 'backend') == backend)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=600, check=True)
+    count, pyplot, same_backend = result.stdout.split()
+    assert int(count) > 50  # the walk found the subpackages' modules
+    assert (pyplot, same_backend) == ("False", "True")
+
+
 @pytest.mark.parametrize("name, arguments, files", [
     ("car_mpfc", ["--duration", "0.2"],
      ["car_fig_5_3.png", "car_fig_5_4.png", "car_plane.png", "car_signals.png"]),

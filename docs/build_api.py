@@ -46,6 +46,7 @@ MODULES = (
     "drake_mpfc.scenarios",
     "drake_mpfc.scenarios.base",
     "drake_mpfc.scenarios.path_following",
+    "drake_mpfc.scenarios.fields",
     "drake_mpfc.cli",
     "drake_mpfc.testing",
 )

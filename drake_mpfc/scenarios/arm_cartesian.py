@@ -40,7 +40,7 @@ from drake_mpfc.problems import MPFCProblem, ZeroTerminalConstraint, tool_speed_
 from drake_mpfc.thesis.robot import PLANT_PARAMS, two_link_arm_symbolic_model
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, config_errors
+from .base import Result, config_errors, progress_note, with_progress
 from .path_following import (
     PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
@@ -368,8 +368,11 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     from drake_mpfc.viz.figures import arm_cartesian as draw
 
     config = Config() if config is None else config
-    result = run(config, out_dir, duration, progress=False)
-    runs = [run(replace(config, x0=x0, meshcat=False), None, duration, progress=False).logs
-            for x0 in INITIAL_CONDITIONS]
+    progress_note("arm_cartesian figures: the closed loop of the Config")
+    result = run(config, out_dir, duration)
+    runs = [run(replace(config, x0=x0, meshcat=False), None, duration).logs
+            for x0 in with_progress(INITIAL_CONDITIONS, "arm_cartesian figures: start",
+                                    lambda x0: str(tuple(np.round(x0, 3))))]
+    progress_note("arm_cartesian figures: drawing")
     pb = problem(config)
     return result.figures + draw.initial_conditions(pb.path, pb.plant.h, runs, out_dir)

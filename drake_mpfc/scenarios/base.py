@@ -181,6 +181,25 @@ def simulate(diagram, sim=None, duration: float | None = None, progress: bool = 
     return simulator
 
 
+def progress_note(message: str, stream=None) -> None:
+    """Write ``message`` as one line on ``stream`` (default stderr) if it is a terminal:
+    what a long computation is doing (a loop of a figure, a design step), never in a
+    log file or a captured stream."""
+    stream = sys.stderr if stream is None else stream
+    if bool(getattr(stream, "isatty", lambda: False)()):
+        stream.write(f"{message}\n")
+        stream.flush()
+
+
+def with_progress(items, what: str, describe=str, stream=None):
+    """Iterate ``items``, noting ``what k/n: describe(item)`` (`progress_note`) before
+    each: e.g. the closed loops a figure needs."""
+    items = list(items)
+    for k, item in enumerate(items, start=1):
+        progress_note(f"{what} {k}/{len(items)}: {describe(item)}", stream)
+        yield item
+
+
 def _draw_progress(stream, name, fraction, t, duration, wall, width: int = 30) -> None:
     filled = int(round(fraction * width))
     bar = "#" * filled + "-" * (width - filled)

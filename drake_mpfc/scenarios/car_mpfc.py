@@ -35,7 +35,7 @@ from drake_mpfc.thesis.car import (
 )
 from drake_mpfc.timing import FirstOrderTimingLaw
 
-from .base import Result, config_errors, simulate_to_failure
+from .base import Result, config_errors, progress_note, simulate_to_failure, with_progress
 from .path_following import (
     FAULT_METRICS,
     PATH_FOLLOWING_METRICS,
@@ -242,6 +242,9 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     over ``duration`` (default: ``config.duration``).
     """
     config = Config() if config is None else config
-    runs = {p.value: run(replace(config, end_penalty=p), duration=duration, progress=False).logs
-            for p in (CarEndPenalty.E1, CarEndPenalty.E2)}
+    penalties = with_progress((CarEndPenalty.E1, CarEndPenalty.E2),
+                              "car_mpfc figures: closed loop", lambda p: f"end penalty {p.value}")
+    runs = {p.value: run(replace(config, end_penalty=p), duration=duration).logs
+            for p in penalties}
+    progress_note("car_mpfc figures: drawing")
     return draw_figures(runs, out_dir)

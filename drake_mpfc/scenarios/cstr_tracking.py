@@ -38,7 +38,7 @@ from drake_mpfc.thesis.cstr import (
     cstr_reference,
 )
 
-from .base import SOLVER_METRICS, Result, prefixed, simulate, solver_summary
+from .base import SOLVER_METRICS, Result, prefixed, progress_note, simulate, solver_summary
 
 THESIS_SECTION = "3.5.5"
 
@@ -404,6 +404,9 @@ def design_metrics(d: Design) -> dict:
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
     """The spread: NMPC and 2-DoF loops from every initial state, metrics and logs; with
     ``out_dir``: Figs. 3.4-3.6."""
+    if progress:
+        progress_note("cstr_tracking: designing the reference, P(t) (3.29), the level sets "
+                      "(LP (3.39), shrinking (3.44))")
     d = design(config)
     duration = config.duration if duration is None else float(duration)
     loops = {kind: [simulate_loop(config, x0, kind, duration, progress)
@@ -545,4 +548,4 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     """Figs. 3.4-3.6: runs the spread of ``config`` (default: the thesis's) over
     ``duration`` (default: ``config.duration``) and draws it, as `run` does."""
     config = Config() if config is None else config
-    return run(config, out_dir=out_dir, duration=duration, progress=False).figures
+    return run(config, out_dir=out_dir, duration=duration).figures

@@ -27,7 +27,7 @@ from drake_mpfc.thesis.robot import (
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, config_errors
+from .base import Result, config_errors, progress_note, with_progress
 from .path_following import (
     FAULT_METRICS,
     PATH_FOLLOWING_METRICS,
@@ -221,10 +221,12 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     from drake_mpfc.viz.figures import robot_mpfc as draw
 
     config = Config() if config is None else config
-    first = run(replace(config, meshcat=False), out_dir=out_dir, duration=duration,
-                progress=False)
+    progress_note("robot_mpfc figures: the closed loop of Fig. 5.7")
+    first = run(replace(config, meshcat=False), out_dir=out_dir, duration=duration)
     written = [p for p in first.figures if p.suffix == ".png"]
-    runs = [run(replace(config, x0=x0, meshcat=False, mode=Mode.RTI), duration=duration,
-                progress=False).logs for x0 in INITIAL_CONDITIONS]
+    runs = [run(replace(config, x0=x0, meshcat=False, mode=Mode.RTI), duration=duration).logs
+            for x0 in with_progress(INITIAL_CONDITIONS, "robot_mpfc figures: Fig. 5.8, x0",
+                                    lambda x0: str(tuple(x0)))]
+    progress_note("robot_mpfc figures: drawing")
     return written + draw.initial_conditions(robot_path(), TwoLinkArmModel(PLANT_PARAMS), runs,
                                              out_dir)

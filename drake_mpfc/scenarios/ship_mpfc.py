@@ -46,7 +46,7 @@ from drake_mpfc.thesis.ship import (
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, config_errors, simulate_to_failure
+from .base import Result, config_errors, progress_note, simulate_to_failure, with_progress
 from .path_following import (
     FAULT_METRICS,
     PATH_FOLLOWING_METRICS,
@@ -77,8 +77,26 @@ METRICS: dict[str, str] = {
     "max_error_window": "largest path error in the closing window [m]",
     "max_sample_error_window": "largest path error at the samples in the closing window [m]",
     "final_sample_error": "path error at the last sample [m]",
+    "u_deviation_max": "largest |u - u_P| in the closing window, u_P of (4.47) [rad]",
+    "v_deviation_max": "largest |v - v_P| in the closing window [m/s²]",
+    "u_deviation_piece_mean_max": "largest |mean of u - u_P| over an input piece [rad]",
+    "v_deviation_piece_mean_max": "largest |mean of v - v_P| over an input piece [m/s²]",
+    "u_P_range": "[min, max] of u_P in the closing window [rad]",
+    "v_P_range": "[min, max] of v_P in the closing window [m/s²]",
+    "cycle_heading_deviation_max": "largest heading deviation from the nominal cycle's in the "
+                                   "closing window [rad]",
+    "zero_dynamics_theta_deviation_max": "largest |θ - θ of the zero dynamics (4.45a) from "
+                                         "the window's start| [m]",
+    "zero_dynamics_heading_deviation_max": "the same for the heading x3 [rad]",
 }
 """The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
+
+OPTIONAL_METRICS = frozenset({
+    "u_deviation_max", "v_deviation_max", "u_deviation_piece_mean_max",
+    "v_deviation_piece_mean_max", "u_P_range", "v_P_range", "cycle_heading_deviation_max",
+    "zero_dynamics_theta_deviation_max", "zero_dynamics_heading_deviation_max"})
+"""Written only when the closing window is on the forward branch (δ > 0), where u_P and
+v_P of (4.47) exist; the zero-dynamics keys only when its simulation spans the window."""
 
 C1, C2 = SHIP_C1, SHIP_C2
 """The path (4.48)."""
@@ -440,8 +458,10 @@ def run_all(config: Config = Config(), initial_conditions=INITIAL_CONDITIONS,
     """`run` from each initial condition: {"IC k": Result}."""
     from dataclasses import replace
 
-    return {f"IC {k + 1}": run(replace(config, x0=tuple(x0)), duration=duration, progress=False)
-            for k, x0 in enumerate(initial_conditions)}
+    initial = with_progress(enumerate(initial_conditions), "ship_mpfc: initial condition",
+                            lambda item: str(tuple(item[1])))
+    return {f"IC {k + 1}": run(replace(config, x0=tuple(x0)), duration=duration)
+            for k, x0 in initial}
 
 
 def figures(out_dir, config: Config | None = None, duration=None) -> list:
@@ -452,4 +472,5 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     """
     config = Config() if config is None else config
     runs = {k: r.logs for k, r in run_all(config, duration=duration).items()}
+    progress_note("ship_mpfc figures: drawing")
     return draw_figures(runs, config, out_dir, input_runs={k: runs[k] for k in ("IC 1", "IC 4")})

@@ -279,4 +279,4 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     """The closed loop of ``config``: tool error, tool speed against the reference, the
     joint torques and speeds against their limits, and the MeshCat playback."""
     config = Config() if config is None else config
-    return run(config, out_dir, duration, progress=False).figures
+    return run(config, out_dir, duration).figures

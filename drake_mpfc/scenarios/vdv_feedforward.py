@@ -30,7 +30,7 @@ from drake_mpfc.design.path_projection import PathProjection
 from drake_mpfc.plants.van_de_vusse import VanDeVusse, VanDeVusseModel
 from drake_mpfc.thesis.van_de_vusse import VanDeVusseFlat, vdv_path_p1, vdv_path_p2
 
-from .base import Result
+from .base import Result, progress_note
 
 THESIS_SECTION = "4.4.2"
 PATHS = ("P1", "P2")
@@ -115,10 +115,13 @@ def problems(config: Config, model: VanDeVusseModel | None = None) -> dict:
     return out
 
 
-def solve(config: Config) -> dict:
-    """{name: (FeedforwardSolution, solve time [s])} for P1 and P2."""
+def solve(config: Config, progress: bool = False) -> dict:
+    """{name: (FeedforwardSolution, solve time [s])} for P1 and P2 (with ``progress``, a
+    line per path on a terminal)."""
     out = {}
     for name, pb in problems(config).items():
+        if progress:
+            progress_note(f"vdv_feedforward: minimum-time feedforward (4.57) along {name}")
         t0 = time.perf_counter()
         sol = pb.solve(per_interval=config.samples_per_interval)
         out[name] = (sol, time.perf_counter() - t0)
@@ -171,7 +174,7 @@ def _simulate(h: Handles, config: Config, duration: float):
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
     """Solve (4.57) for P1 and P2, apply the feedforward to the simulated reactor (4.62);
     with ``out_dir``: the block diagram and Figs. 4.6-4.8."""
-    result = simulate_feedforward(config, solve(config), duration)
+    result = simulate_feedforward(config, solve(config, progress), duration)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram
 
@@ -270,4 +273,4 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     and simulates the reactors under the feedforward over ``duration`` [h] (default: the
     longer transition and ``config.hold``), as `run` does."""
     config = Config() if config is None else config
-    return draw_figures(run(config, duration=duration, progress=False).logs, out_dir)
+    return draw_figures(run(config, duration=duration).logs, out_dir)

@@ -178,3 +178,16 @@ def test_describe_reads_docstring_and_section():
     module.THESIS_SECTION = "5.2.2"
     assert describe(module)[1] == "5.2.2"
     assert describe(types.ModuleType("n")) == ("", None)
+
+
+def test_progress_notes_go_to_a_terminal_only():
+    from drake_mpfc.scenarios.base import progress_note, with_progress
+
+    terminal, log = FakeTerminal(), io.StringIO()
+    assert list(with_progress("ab", "loop", str.upper, stream=terminal)) == ["a", "b"]
+    progress_note("drawing", stream=terminal)
+    assert terminal.getvalue() == "loop 1/2: A\nloop 2/2: B\ndrawing\n"
+    assert list(with_progress([1], "loop", stream=log)) == [1]
+    progress_note("drawing", stream=log)
+    assert log.getvalue() == ""
+

@@ -10,6 +10,7 @@ command of every path-following scenario runs its closed loops (shortened with
 from __future__ import annotations
 
 import ast
+import json
 import shutil
 import subprocess
 import sys
@@ -58,17 +59,31 @@ def test_matplotlib_is_not_imported_with_the_package():
 
 
 def test_drawing_selects_no_backend_and_imports_no_pyplot(tmp_path):
+    """`car_mpfc.figures` leaves the backend alone and, on a terminal (stderr here a
+    stand-in whose isatty is true), reports each closed loop with its progress bar and
+    the drawing, a line each."""
     pytest.importorskip("matplotlib")
-    code = ("import sys\nimport matplotlib\n"
+    code = ("import io, json, sys\nimport matplotlib\n"
             "backend = dict.__getitem__(matplotlib.rcParams, 'backend')\n"
+            "class Terminal(io.StringIO):\n"
+            "    def isatty(self):\n"
+            "        return True\n"
+            "sys.stderr = terminal = Terminal()\n"
             "from drake_mpfc.scenarios import car_mpfc\n"
             f"car_mpfc.figures({str(tmp_path)!r}, duration=0.1)\n"
             "print('matplotlib.pyplot' in sys.modules, "
-            "dict.__getitem__(matplotlib.rcParams, 'backend') == backend)")
+            "dict.__getitem__(matplotlib.rcParams, 'backend') == backend)\n"
+            "print(json.dumps(terminal.getvalue()))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             timeout=600, check=True)
-    assert result.stdout.split() == ["False", "True"]
+    flags, progress = result.stdout.splitlines()
+    assert flags.split() == ["False", "True"]
     assert (tmp_path / "car_plane.png").stat().st_size > 10_000
+    lines = [line.split("\r")[-1] for line in json.loads(progress).split("\n")[:-1]]
+    assert lines[0] == "car_mpfc figures: closed loop 1/2: end penalty E1"
+    assert lines[2] == "car_mpfc figures: closed loop 2/2: end penalty E2"
+    assert "car_mpfc [" in lines[1] and "100%" in lines[1] and "100%" in lines[3]
+    assert lines[4:] == ["car_mpfc figures: drawing"]
 
 
 def test_importing_the_package_and_every_module_selects_no_backend():

@@ -12,8 +12,12 @@ A scenario module exposes
   conditions, from ``config`` (default ``Config()``) over ``duration`` (default the
   Config's), draw the figures into ``out_dir`` and return their paths,
 
-a module docstring whose first line says what it is, and ``THESIS_SECTION`` (e.g.
-``"5.1.4"``) naming the thesis section it reproduces.
+a module docstring whose first line says what it is, ``THESIS_SECTION`` (e.g.
+``"5.1.4"``) naming the thesis section it reproduces, and ``METRICS``: {key: meaning}
+of every key its metrics.json has (nested records as ``outer.inner``; the keys some
+runs leave out in ``OPTIONAL_METRICS``). Each Config field has a docstring with its
+unit in square brackets (`drake_mpfc.scenarios.fields`); ``python -m drake_mpfc show
+NAME`` prints both, and the tests compare ``METRICS`` with real runs' keys.
 
 A scenario module computes; the drawing is in `drake_mpfc.viz.figures`, one module per
 scenario that imports nothing from here, called lazily (matplotlib is an optional

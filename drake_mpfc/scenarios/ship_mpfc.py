@@ -46,8 +46,10 @@ from drake_mpfc.thesis.ship import (
 )
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .base import Result, config_errors, simulate_to_failure
+from .base import Result, config_errors, progress_note, simulate_to_failure, with_progress
 from .path_following import (
+    FAULT_METRICS,
+    PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
     Faults,
     PathFollowingLoopHandles,
@@ -59,6 +61,42 @@ from .path_following import (
 )
 
 THESIS_SECTION = "5.2.3"
+
+METRICS: dict[str, str] = {
+    **PATH_FOLLOWING_METRICS,
+    "theta0": "θ(0) the run started from [m]",
+    "theta_dot0": "θ'(0) the run started from [m/s]",
+    "max_applied_abs_u": "largest applied |u| [rad]",
+    "max_applied_abs_v": "largest applied |v| [m/s²]",
+    **FAULT_METRICS,
+    "window": "length of the closing window [s]",
+    "delta0": "δ(x3, θ) of (4.40) at the start (the zero dynamics are singular where δ = 0)",
+    "t_below_1m": "first time after which the path error stays below 1 m [s]",
+    "t_below_0.1m": "first time after which the path error stays below 0.1 m [s]",
+    "sample_t_below_0.1m": "the same at the sampling instants only [s]",
+    "max_error_window": "largest path error in the closing window [m]",
+    "max_sample_error_window": "largest path error at the samples in the closing window [m]",
+    "final_sample_error": "path error at the last sample [m]",
+    "u_deviation_max": "largest |u - u_P| in the closing window, u_P of (4.47) [rad]",
+    "v_deviation_max": "largest |v - v_P| in the closing window [m/s²]",
+    "u_deviation_piece_mean_max": "largest |mean of u - u_P| over an input piece [rad]",
+    "v_deviation_piece_mean_max": "largest |mean of v - v_P| over an input piece [m/s²]",
+    "u_P_range": "[min, max] of u_P in the closing window [rad]",
+    "v_P_range": "[min, max] of v_P in the closing window [m/s²]",
+    "cycle_heading_deviation_max": "largest heading deviation from the nominal cycle's in the "
+                                   "closing window [rad]",
+    "zero_dynamics_theta_deviation_max": "largest |θ - θ of the zero dynamics (4.45a) from "
+                                         "the window's start| [m]",
+    "zero_dynamics_heading_deviation_max": "the same for the heading x3 [rad]",
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
+
+OPTIONAL_METRICS = frozenset({
+    "u_deviation_max", "v_deviation_max", "u_deviation_piece_mean_max",
+    "v_deviation_piece_mean_max", "u_P_range", "v_P_range", "cycle_heading_deviation_max",
+    "zero_dynamics_theta_deviation_max", "zero_dynamics_heading_deviation_max"})
+"""Written only when the closing window is on the forward branch (δ > 0), where u_P and
+v_P of (4.47) exist; the zero-dynamics keys only when its simulation spans the window."""
 
 C1, C2 = SHIP_C1, SHIP_C2
 """The path (4.48)."""
@@ -84,9 +122,9 @@ class Config:
     x0: tuple[float, float, float, float] = INITIAL_CONDITIONS[0]
     """Initial ship state (x1, x2, x3, x4) [m, m, rad, rad/s]."""
     theta0: float | None = None
-    """θ(0); None: the closest point (5.7)."""
+    """θ(0) [m]; None: the closest point (5.7)."""
     theta_dot0: float | None = None
-    """θ'(0); None: p(θ) starts at the ship's speed, |p'(θ(0))| θ'(0) = |y'(0)| (at least
+    """θ'(0) [m/s]; None: p(θ) starts at the ship's speed, |p'(θ(0))| θ'(0) = |y'(0)| (at least
     ``theta_dot_min``)."""
     horizon: float = 500.0
     """T_p [s]."""
@@ -99,9 +137,9 @@ class Config:
     q: tuple[float, float, float, float] = (1.0, 1.0, 0.25, 0.25)
     """Q on (e, e'); the weights on θ and on (u, v) are zero."""
     v_bound: float = 0.2
-    """V = [-0.2, 0.2]."""
+    """V = [-v_bound, v_bound] on the virtual input v = θ'' [m/s²]."""
     theta_dot_min: float = 1.5
-    """θ' >= 1.5 (forward motion)."""
+    """θ' >= theta_dot_min (forward motion) [m/s]."""
     path_end: float = 3e4
     """θ1 of the path's domain [0, θ1] [m]; θ must stay inside over the run and a horizon."""
     state_scale: tuple[float, ...] = (100.0, 100.0, 1.0, 0.01, 100.0, 1.0)
@@ -112,6 +150,7 @@ class Config:
     """Exact penalty on violations of θ' >= 1.5 (and of the domain) per scaled unit; above
     the constraint's multiplier while the ship is far from the path (cost ~ 1e9)."""
     max_iterations: int = 50
+    """SQP iterations per sample at most (after the first sample)."""
     first_iterations: int = 200
     """SQP iterations at the first (cold-started) sample."""
     duration: float = 1800.0
@@ -419,8 +458,10 @@ def run_all(config: Config = Config(), initial_conditions=INITIAL_CONDITIONS,
     """`run` from each initial condition: {"IC k": Result}."""
     from dataclasses import replace
 
-    return {f"IC {k + 1}": run(replace(config, x0=tuple(x0)), duration=duration, progress=False)
-            for k, x0 in enumerate(initial_conditions)}
+    initial = with_progress(enumerate(initial_conditions), "ship_mpfc: initial condition",
+                            lambda item: str(tuple(item[1])))
+    return {f"IC {k + 1}": run(replace(config, x0=tuple(x0)), duration=duration)
+            for k, x0 in initial}
 
 
 def figures(out_dir, config: Config | None = None, duration=None) -> list:
@@ -431,4 +472,5 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     """
     config = Config() if config is None else config
     runs = {k: r.logs for k, r in run_all(config, duration=duration).items()}
+    progress_note("ship_mpfc figures: drawing")
     return draw_figures(runs, config, out_dir, input_runs={k: runs[k] for k in ("IC 1", "IC 4")})

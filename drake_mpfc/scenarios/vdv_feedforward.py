@@ -30,10 +30,42 @@ from drake_mpfc.design.path_projection import PathProjection
 from drake_mpfc.plants.van_de_vusse import VanDeVusse, VanDeVusseModel
 from drake_mpfc.thesis.van_de_vusse import VanDeVusseFlat, vdv_path_p1, vdv_path_p2
 
-from .base import Result
+from .base import Result, progress_note
 
 THESIS_SECTION = "4.4.2"
 PATHS = ("P1", "P2")
+
+METRICS: dict[str, str] = {
+    **{f"transition_times.{p}": f"minimum transition time along {p} [h]" for p in PATHS},
+    "transition_times.total": "sum of the transition times [h]",
+    **{f"path_error.{p}": f"largest path error of the simulated feedforward along {p}"
+       for p in PATHS},
+    **{f"solver.{p}.{key}": f"{meaning} ({p})" for p in PATHS for key, meaning in (
+        ("status", "the minimum-time solve's outcome"), ("iterations", "its iterations"),
+        ("kkt_residual", "its KKT residual"), ("solve_time_s", "its solve time [s]"),
+        ("initial_duration", "the initial guess of the duration [h]"),
+        ("max_backoff", "largest back-off of the bounds"),
+        ("v_max", "the bound on |v| it used"))},
+    **{f"fine_grid.{p}.{key}": f"{meaning}, {p} on the fine grid" for p in PATHS
+       for key, meaning in (
+        ("max_input_violation", "largest violation of U"),
+        ("max_state_violation", "largest violation of X"),
+        ("min_domain_margin", "smallest margin to the flat parametrisation's domain"),
+        ("min_path_speed", "smallest θ' (>= 0 up to round-off)"),
+        ("max_virtual_input_violation", "largest violation of V"),
+        ("end_state_error", "distance of the end state from the path's end"),
+        ("theta_range", "[min, max] of θ"))},
+    **{f"steady_state_consistency.{p}": f"the steady-state consistency of {p} (4.4.2)"
+       for p in PATHS},
+    **{f"thesis_transition_times.{k}": "the thesis's value, for comparison [h]"
+       for k in (*PATHS, "total", "heuristic")},
+    "max_path_error": "largest path error of both transitions",
+    "max_input_violation": "largest violation of U of both transitions",
+    "max_state_violation": "largest violation of X of both transitions",
+    "junction_gap_y2": "|y2| gap between the end of P1 and the start of P2",
+}
+"""The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
+
 THESIS_TIMES = {"P1": "< 0.2", "P2": 0.06, "total": 0.26, "heuristic": 1.0}
 """Transition times [h] the thesis reports (Section 4.4.2) and the earlier heuristic's."""
 
@@ -83,10 +115,13 @@ def problems(config: Config, model: VanDeVusseModel | None = None) -> dict:
     return out
 
 
-def solve(config: Config) -> dict:
-    """{name: (FeedforwardSolution, solve time [s])} for P1 and P2."""
+def solve(config: Config, progress: bool = False) -> dict:
+    """{name: (FeedforwardSolution, solve time [s])} for P1 and P2 (with ``progress``, a
+    line per path on a terminal)."""
     out = {}
     for name, pb in problems(config).items():
+        if progress:
+            progress_note(f"vdv_feedforward: minimum-time feedforward (4.57) along {name}")
         t0 = time.perf_counter()
         sol = pb.solve(per_interval=config.samples_per_interval)
         out[name] = (sol, time.perf_counter() - t0)
@@ -139,7 +174,7 @@ def _simulate(h: Handles, config: Config, duration: float):
 def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
     """Solve (4.57) for P1 and P2, apply the feedforward to the simulated reactor (4.62);
     with ``out_dir``: the block diagram and Figs. 4.6-4.8."""
-    result = simulate_feedforward(config, solve(config), duration)
+    result = simulate_feedforward(config, solve(config, progress), duration)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram
 
@@ -238,4 +273,4 @@ def figures(out_dir, config: Config | None = None, duration=None) -> list:
     and simulates the reactors under the feedforward over ``duration`` [h] (default: the
     longer transition and ``config.hold``), as `run` does."""
     config = Config() if config is None else config
-    return draw_figures(run(config, duration=duration, progress=False).logs, out_dir)
+    return draw_figures(run(config, duration=duration).logs, out_dir)

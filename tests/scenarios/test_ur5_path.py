@@ -99,3 +99,18 @@ def test_the_samples_of_the_default_path_are_reached_by_the_tool():
     q = model.check_reach(points, config.q0)
     x = np.hstack([q, np.zeros_like(q)])
     np.testing.assert_allclose(model.h(x), points, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_a_full_lap_and_the_stop_at_the_end_of_the_circle():
+    """The whole open circle (4.7 s at 0.2 m/s) and its end: the tool within 1 mm once
+    converged and at the reference speed to 2 %, no failed solve, and θ brought to rest at
+    θ = 0 by the braking speed reference without passing it (the reduced form is
+    the 1.5 s run above)."""
+    config = ur.Config(meshcat=False, duration=6.0)
+    result = ur.run(config, progress=False)
+    m, z = result.metrics, result.logs["z"]
+    assert m["solver"]["failures"] == 0 and m["solver"]["fallbacks"] == 0
+    assert m["tool_error_max_converged"] < 1e-3 and m["speed_error_max"] < 0.02
+    assert z[:, 0].max() <= 1e-9 and z[:, 1].min() >= -1e-9
+    assert abs(z[-1, 0]) < 1e-6 and abs(z[-1, 1]) < 1e-6

@@ -114,3 +114,17 @@ def test_a_full_lap_and_the_stop_at_the_end_of_the_circle():
     assert m["tool_error_max_converged"] < 1e-3 and m["speed_error_max"] < 0.02
     assert z[:, 0].max() <= 1e-9 and z[:, 1].min() >= -1e-9
     assert abs(z[-1, 0]) < 1e-6 and abs(z[-1, 1]) < 1e-6
+
+
+@pytest.mark.parametrize("q0", [
+    (-0.3, -1.6, 2.0, -2.2, -1.4, 0.0),
+    pytest.param((0.4, -1.0, 1.4, -1.9, -1.57, 0.3), marks=pytest.mark.slow),
+])
+def test_other_home_postures_converge_to_the_circle(q0):
+    """From other postures at rest off the path: the tool within 1 mm once converged, at
+    the reference speed to 2 %, no failed solve."""
+    result = ur.run(ur.Config(meshcat=False, duration=1.5, q0=q0), progress=False)
+    m = result.metrics
+    assert m["tool_convergence_time"] < 0.5
+    assert m["tool_error_max_converged"] < 1e-3 and m["speed_error_max"] < 0.02
+    assert m["solver"]["failures"] == 0 and m["solver"]["fallbacks"] == 0

@@ -2,7 +2,8 @@
 
 ``import drake_mpfc as dm`` gives the names a diagram script needs, e.g. ``dm.MPFC``,
 ``dm.MPFCProblem``, ``dm.SplinePath``, ``dm.FirstOrderTimingLaw``, ``dm.TimingLawSystem``,
-``dm.Box``, ``dm.SymbolicPlantModel`` (a plant of your own, from expressions); each
+``dm.Box``, ``dm.SymbolicPlantModel`` (a plant of your own, from expressions),
+``dm.LogLoop`` (the loggers of any closed loop); each
 subpackage re-exports its public names (`drake_mpfc.paths`,
 `drake_mpfc.timing`, `drake_mpfc.plants`, `drake_mpfc.ocp`, `drake_mpfc.problems`,
 `drake_mpfc.controllers`, `drake_mpfc.design`, `drake_mpfc.scenarios`, `drake_mpfc.viz`).
@@ -52,6 +53,8 @@ _PUBLIC = {
     "Decision": "drake_mpfc.controllers",
     "SolverStatus": "drake_mpfc.controllers",
     "DecisionLogger": "drake_mpfc.controllers",
+    "LogLoop": "drake_mpfc.controllers",
+    "LoopLog": "drake_mpfc.controllers",
 }
 
 __all__ = sorted(_PUBLIC)

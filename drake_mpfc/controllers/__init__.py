@@ -2,13 +2,14 @@
 
 from .base import Decision, SampledDataController, shift_prediction, usable
 from .decision_log import DecisionLogger
+from .loop_log import LogLoop, LoopLog
 from .mpfc import MPFC
 from .setpoint import SetPointNMPC
 from .status import SolverStatus
 from .tracking import TrackingNMPC, TwoDofController, TwoDofLaw
 
 __all__ = [
-    "MPFC", "Decision", "DecisionLogger", "SampledDataController", "SetPointNMPC",
+    "MPFC", "Decision", "DecisionLogger", "LogLoop", "LoopLog", "SampledDataController", "SetPointNMPC",
     "SolverStatus", "TrackingNMPC", "TwoDofController", "TwoDofLaw", "shift_prediction",
     "usable",
 ]

@@ -1,8 +1,8 @@
 """Wiring and metrics shared by the path-following scenarios (car, robot, ship).
 
 `AddPathFollowingLoop` closes the loop of (5.17) around a plant's ports: the timing
-law beside the plant, the MPFC measuring both; loggers for the plant state, the path
-state, u and v, and the decisions; between plant and controller the `Faults` of a run
+law beside the plant, the MPFC measuring both; the loggers of `LogLoop` (plant state,
+path state, u and v, the decisions); between plant and controller the `Faults` of a run
 (seeded measurement noise, a constant input bias, a one-period delay of the input).
 `collect_logs` reads them after a simulation, `path_following_metrics` computes what
 every path-following run reports; `check_prediction_model`, `check_sampling` and
@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput
 
 from drake_mpfc.bounds import check_vector
 from drake_mpfc.controllers.decision_log import DecisionLogger
+from drake_mpfc.controllers.loop_log import LogLoop, LoopLog
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.problems import MPFCProblem
@@ -208,16 +208,17 @@ class InputDelay(LeafSystem):
 
 @dataclass
 class PathFollowingLoopHandles:
-    """What `AddPathFollowingLoop` added; loggers are read after a simulation."""
+    """What `AddPathFollowingLoop` added; ``log.logs(context)`` reads the loggers after a
+    simulation (`LoopLog`)."""
 
     controller: MPFC
     timing: TimingLawSystem
-    state_log: object
-    path_state_log: object
-    control_log: object
-    virtual_input_log: object
-    decisions: DecisionLogger
+    log: LoopLog
     faults: Faults = Faults()
+
+    @property
+    def decisions(self) -> DecisionLogger:
+        return self.log.decisions
 
 
 @dataclass
@@ -300,49 +301,14 @@ def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, cont
         applied = bias.get_output_port()
     builder.Connect(applied, control_port)
     builder.Connect(controller.get_virtual_input_output_port(), timing.get_v_input_port())
-    decisions = builder.AddNamedSystem("decision_log", DecisionLogger(
-        controller.period, predictions=predictions, reducers=reducers))
-    builder.Connect(controller.get_predicted_trajectory_output_port(),
-                    decisions.get_decision_input_port())
-    log_period = controller.period if log_period is None else log_period
-    logs = [LogVectorOutput(port, builder, log_period) for port in (
-        state_port, timing.get_z_output_port(), controller.get_control_output_port(),
-        controller.get_virtual_input_output_port())]
-    for log, name in zip(logs, ("state_log", "path_state_log", "control_log", "v_log")):
-        log.set_name(name)
-    return PathFollowingLoopHandles(controller, timing, *logs, decisions, faults)
+    log = LogLoop(builder, controller, state_port, timing.get_z_output_port(), log_period,
+                  predictions, reducers)
+    return PathFollowingLoopHandles(controller, timing, log, faults)
 
 
 def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.ndarray]:
-    """Time series of the loop (time along axis 0) and the per-sample decisions."""
-    def read(log):
-        data = log.FindLog(context)
-        return data.sample_times(), data.data().T
-
-    t, x = read(handles.state_log)
-    _, z = read(handles.path_state_log)
-    _, u = read(handles.control_log)
-    _, v = read(handles.virtual_input_log)
-    log, nx = handles.decisions, handles.controller.nx
-    x0 = log.column("x0").reshape(len(log), -1)
-    return {
-        "t": t, "x": x, "z": z, "u": u, "v": v,
-        "sample_t": log.column("t"),
-        "sample_u": log.column("u"),
-        "sample_v": log.column("v"),
-        "sample_z": x0[:, nx:],
-        "sample_x": x0[:, :nx],
-        "solve_ms": 1e3 * log.column("solve_time"),
-        "preparation_ms": 1e3 * log.column("preparation_time"),
-        "iterations": log.column("iterations"),
-        "kkt": log.column("kkt"),
-        "objective": log.column("objective"),
-        "soft_violation": log.column("soft_violation"),
-        "success": log.column("success"),
-        "converged": log.column("converged"),
-        "fallback": log.column("fallback"),
-        "branch_offset": log.first_memory.get("offset", np.zeros(nx)),
-    }
+    """The loop's signals after a simulation (`LoopLog.logs`)."""
+    return handles.log.logs(context)
 
 
 def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
@@ -355,8 +321,7 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
     """
     pb = controller.problem
     th = logs["z"][:, 0]
-    y = pb.plant.h(logs["x"] + logs["branch_offset"])
-    e = np.linalg.norm(y - pb.path(np.clip(th, *pb.path.domain)), axis=1)
+    e = logs["path_error"]
     theta_dot = pb.timing.f(logs["z"], logs["v"])[:, 0]
     reached = np.flatnonzero(th >= pb.path.domain[1] - end_tolerance)
     u, v = logs["sample_u"], logs["sample_v"][:, 0]

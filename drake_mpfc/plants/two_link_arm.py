@@ -49,6 +49,10 @@ PACKAGE_NAME = "drake_mpfc"
 """The ROS package name under which `ConfigureParser` registers the robot descriptions."""
 
 TWO_LINK_ARM_URL = "package://drake_mpfc/two_link_arm.urdf"
+
+TOOL_TIP_OFFSET = (0.0, 0.09, 0.0)
+"""The centre of the URDF's ``tool_tip`` visual in the frame ``tool`` [m]: link 2's visuals
+lie 0.09 m off the arm's plane (world y), where its playback draws the tool's trace."""
 """The URDF of the robot of Section 5.2.2, resolvable after `ConfigureParser`."""
 
 _TWO_PI = 2.0 * math.pi

@@ -47,8 +47,10 @@ from .path_following import (
     RobotLoopHandles,
     mpfc_controller,
     path_following_metrics,
+    publish_robot_run,
     simulate_robot_loop,
 )
+from .robot_mpfc import ARM_VIEW
 
 THESIS_SECTION = "5.2.2"
 
@@ -312,14 +314,9 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
         render_diagram(h.diagram, f"{out_dir}/diagram.svg")
         result.figures = draw.closed_loop(pb.path, pb.plant.h, logs,
                                           PLANT_PARAMS.torque_limit, out_dir)
-        if h.visualizer is not None:
-            from drake_mpfc.viz.meshcat import export_robot_recording
-
-            result.figures.append(export_robot_recording(
-                h, logs, out_dir, tool=pb.plant.h, reference=pb.path,
-                reach=PLANT_PARAMS.a1 + PLANT_PARAMS.a2))
-    elif h.visualizer is not None:
-        h.visualizer.PublishRecording()
+    if h.meshcat is not None:
+        result.figures += publish_robot_run(h, logs, out_dir, "task", output_axes=(0, 2),
+                                            **ARM_VIEW)
     return result
 
 

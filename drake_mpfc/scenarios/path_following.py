@@ -236,8 +236,8 @@ class RobotLoopHandles:
 def simulate_robot_loop(build, config, x0, out_dir, duration, progress, meshcat, label):
     """Build a robot scenario's loop (``build(config, meshcat)`` -> `RobotLoopHandles`),
     start its plant at x0 = (q, v) and simulate it (to ``duration``, else
-    ``config.duration``), recorded where MeshCat is on: given, or made for ``out_dir``
-    when ``config.meshcat``. Returns (handles, `collect_logs` of the run, the one-line
+    ``config.duration``), drawn live where MeshCat is on: given, or made for ``out_dir``
+    when ``config.meshcat`` (`publish_robot_run` replays it afterwards). Returns (handles, `collect_logs` of the run, the one-line
     error that stopped it or None)."""
     from pydrake.systems.analysis import Simulator
 
@@ -251,11 +251,22 @@ def simulate_robot_loop(build, config, x0, out_dir, duration, progress, meshcat,
     h.plant.SetPositionsAndVelocities(h.plant.GetMyMutableContextFromRoot(ctx),
                                       np.asarray(x0, dtype=float))
     sim.get_mutable_integrator().set_target_accuracy(1e-8)
-    if h.visualizer is not None:
-        h.visualizer.StartRecording()
     _, error = simulate_to_failure(h.diagram, sim, config.duration if duration is None
                                    else duration, progress, label=label)
     return h, collect_logs(h.loop, ctx), error
+
+
+def publish_robot_run(h: RobotLoopHandles, logs: dict, out_dir, space, **view) -> list:
+    """The run's playback in ``h.meshcat`` (`drake_mpfc.viz.export_robot_recording`: the
+    path in joint or task ``space``, the tool's trace, the reference p(θ(t)), t and θ)
+    and, with ``out_dir``, OUT/meshcat.html: [the page], else []. ``view``: the tool and
+    camera keywords of `export_robot_recording`."""
+    from drake_mpfc.viz.meshcat import export_robot_recording
+
+    page = export_robot_recording(h.meshcat, h.diagram, logs["t"], logs["x"], logs["z"][:, 0],
+                                  h.loop.controller.problem.path, out_dir, space=space,
+                                  title=h.diagram.get_name(), **view)
+    return [] if page is None else [page]
 
 
 def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, controller: MPFC,

@@ -15,7 +15,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel
+from drake_mpfc.plants.two_link_arm import TOOL_TIP_OFFSET, AddTwoLinkArm, TwoLinkArmModel
 from drake_mpfc.problems import MPFCProblem
 from drake_mpfc.thesis.robot import (
     PLANT_PARAMS,
@@ -39,6 +39,7 @@ from .path_following import (
     fault_metrics,
     mpfc_controller,
     path_following_metrics,
+    publish_robot_run,
     simulate_robot_loop,
 )
 
@@ -51,6 +52,11 @@ _w, _u = PLANT_PARAMS.joint_speed_limit, PLANT_PARAMS.torque_limit
 SCALE = ([1.0, 1.0, _w, _w, 5.3, 1.0], [_u, _u, 50.0])
 """The solver's scaling of (q, q', θ, θ') and (u, v): the magnitudes of the bounds and of
 the path's domain (fewer interior-point iterations than unit scales)."""
+
+ARM_VIEW = dict(tool_offset=TOOL_TIP_OFFSET, marker_radius=0.075, reach=2.0,
+                camera_target=TOOL_TIP_OFFSET)
+"""The arm's playback: the tool tip's sphere (r = 0.06) traced, a translucent halo of
+r = 0.075 at the reference, the camera on the shoulder framing the reach a1 + a2."""
 
 
 @dataclass(frozen=True)
@@ -162,7 +168,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
     """One closed loop from ``config.x0``.
 
     With ``meshcat`` (or ``config.meshcat`` and an ``out_dir``: a new `Meshcat`) the
-    run is recorded and the recording published when the simulation ends. With
+    run is replayed there as a recording when the simulation ends. With
     ``out_dir``: the block diagram, Fig. 5.7 and, if recorded, OUT/meshcat.html.
     """
     h, logs, error = simulate_robot_loop(build, config, config.x0, out_dir, duration, progress,
@@ -177,12 +183,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
 
         render_diagram(h.diagram, f"{out_dir}/diagram.svg")
         result.figures = draw.closed_loop(h.loop.controller.problem.path, logs, out_dir)
-        if h.visualizer is not None:
-            from drake_mpfc.viz.meshcat import export_robot_recording
-
-            result.figures.append(export_robot_recording(h, logs, out_dir))  # publishes
-    elif h.visualizer is not None:
-        h.visualizer.PublishRecording()
+    if h.meshcat is not None:
+        result.figures += publish_robot_run(h, logs, out_dir, "joint", **ARM_VIEW)
     return result
 
 

@@ -41,6 +41,7 @@ from .path_following import (
     RobotLoopHandles,
     mpfc_controller,
     path_following_metrics,
+    publish_robot_run,
     simulate_robot_loop,
 )
 
@@ -235,15 +236,10 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
         result.figures = draw.closed_loop(logs, config.tool_speed,
                                           bounds.input_bounds.upper,
                                           bounds.state_bounds.upper[NQ:], out_dir)
-        if h.visualizer is not None:
-            from drake_mpfc.viz.meshcat import export_robot_recording
-
-            result.figures.append(export_robot_recording(
-                h, logs, out_dir, tool=pb.plant.h, reference=pb.path, reach=0.9,
-                marker_radius=0.02, camera_target=np.asarray(config.center) / 2,
-                camera_direction=(1.0, 0.8, 0.5)))
-    elif h.visualizer is not None:
-        h.visualizer.PublishRecording()
+    if h.meshcat is not None:
+        result.figures += publish_robot_run(
+            h, logs, out_dir, "task", tool_frame="tool0", reach=0.9, marker_radius=0.02,
+            camera_target=np.asarray(config.center) / 2, camera_direction=(1.0, 0.8, 0.5))
     return result
 
 

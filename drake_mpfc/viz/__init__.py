@@ -5,8 +5,10 @@ are in `drake_mpfc.viz.figures`, one module per scenario.
 """
 
 from .diagram import render_diagram
-from .meshcat import export_robot_recording, publish_car_run
+from .loop_plots import plot_loop
+from .meshcat import PathSpace, export_robot_recording, publish_car_run, write_static_html
 from .plots import new_figure, save, signal_panels, subplots
 
-__all__ = ["export_robot_recording", "new_figure", "publish_car_run", "render_diagram",
-           "save", "signal_panels", "subplots"]
+__all__ = ["PathSpace", "export_robot_recording", "new_figure", "plot_loop",
+           "publish_car_run", "render_diagram", "save", "signal_panels", "subplots",
+           "write_static_html"]

@@ -167,7 +167,8 @@ def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(
     names = sorted(p.name for p in result.figures)
     assert names == ["arm_cartesian_closed_loop.png", "meshcat.html"]
     # the Cartesian path, the traced tool path and the reference marker are in the scene
-    assert all(meshcat.HasPath(p) for p in ("/path/desired", "/path/traced", "/reference"))
+    assert all(meshcat.HasPath(p) for p in ("/path_following/path", "/path_following/trace/0",
+                                          "/path_following/reference"))
     assert (tmp_path / "meshcat.html").stat().st_size > 100_000
     assert (tmp_path / "diagram.svg").stat().st_size > 1000
 

@@ -76,6 +76,7 @@ def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(
                     meshcat=meshcat)
     names = sorted(p.name for p in result.figures)
     assert names == ["meshcat.html", "ur5_path_closed_loop.png"]
-    assert all(meshcat.HasPath(p) for p in ("/path/desired", "/path/traced", "/reference"))
+    assert all(meshcat.HasPath(p) for p in ("/path_following/path", "/path_following/trace/0",
+                                          "/path_following/reference"))
     # the robot's visual meshes are in the scene
     assert (tmp_path / "meshcat.html").stat().st_size > 1_000_000

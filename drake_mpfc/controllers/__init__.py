@@ -9,7 +9,7 @@ from .status import SolverStatus
 from .tracking import TrackingNMPC, TwoDofController, TwoDofLaw
 
 __all__ = [
-    "MPFC", "Decision", "DecisionLogger", "LogLoop", "LoopLog", "SampledDataController", "SetPointNMPC",
-    "SolverStatus", "TrackingNMPC", "TwoDofController", "TwoDofLaw", "shift_prediction",
-    "usable",
+    "MPFC", "Decision", "DecisionLogger", "LogLoop", "LoopLog", "SampledDataController",
+    "SetPointNMPC", "SolverStatus", "TrackingNMPC", "TwoDofController", "TwoDofLaw",
+    "shift_prediction", "usable",
 ]

@@ -237,8 +237,8 @@ def simulate_robot_loop(build, config, x0, out_dir, duration, progress, meshcat,
     """Build a robot scenario's loop (``build(config, meshcat)`` -> `RobotLoopHandles`),
     start its plant at x0 = (q, v) and simulate it (to ``duration``, else
     ``config.duration``), drawn live where MeshCat is on: given, or made for ``out_dir``
-    when ``config.meshcat`` (`publish_robot_run` replays it afterwards). Returns (handles, `collect_logs` of the run, the one-line
-    error that stopped it or None)."""
+    when ``config.meshcat`` (`publish_robot_run` replays it afterwards). Returns
+    (handles, `collect_logs` of the run, the one-line error that stopped it or None)."""
     from pydrake.systems.analysis import Simulator
 
     if meshcat is None and config.meshcat and out_dir is not None:

@@ -60,7 +60,13 @@ _PUBLIC = {
 __all__ = sorted(_PUBLIC)
 
 
+_SUBPACKAGES = ("paths", "timing", "plants", "ocp", "problems", "controllers", "design",
+                "scenarios", "viz")
+
+
 def __getattr__(name: str):
+    if name in _SUBPACKAGES:  # dm.viz.plot_loop without importing drake_mpfc.viz first
+        return importlib.import_module(f"drake_mpfc.{name}")
     module = _PUBLIC.get(name)
     if module is None:
         raise AttributeError(f"module 'drake_mpfc' has no attribute {name!r}")

@@ -1,9 +1,15 @@
 """Your own diagram: the car (5.13) follows a spline through your waypoints with the MPFC.
 
+`dm.LogLoop` logs the loop; with ``--out DIR`` the standard figures (`plot_loop`) and the
+MeshCat playback (`publish_car_run`: path, trace, car, reference, t and θ) are written
+into DIR (loop_*.png, meshcat.html).
+
     python examples/custom_path.py --duration 5
+    python examples/custom_path.py --duration 8 --out out/custom_path
 """
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -16,6 +22,8 @@ from drake_mpfc.plants import Car, CarModel
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="write the figures and meshcat.html into DIR")
     args = parser.parse_args(argv)
 
     # Waypoints in the car's state space (x1, x2, heading x3), the heading along the
@@ -39,17 +47,23 @@ def main(argv=None):
     builder.Connect(timing.get_z_output_port(), mpfc.get_path_state_input_port())
     builder.Connect(mpfc.get_control_output_port(), car.get_control_input_port())
     builder.Connect(mpfc.get_virtual_input_output_port(), timing.get_v_input_port())
-    diagram = builder.Build()
-
-    simulator = Simulator(diagram)
+    log = dm.LogLoop(builder, mpfc)  # x, z, u, v and the decisions, read after the run
+    simulator = Simulator(builder.Build())
     simulator.AdvanceTo(args.duration)
-    context = simulator.get_context()
-    x = car.get_state_output_port().Eval(car.GetMyContextFromRoot(context))
-    theta = timing.get_z_output_port().Eval(timing.GetMyContextFromRoot(context))[0]
-    error = float(np.linalg.norm(x - path(theta)))
+    logs = log.logs(simulator)
+    x, theta, error = logs["x"][-1], logs["z"][-1, 0], float(logs["path_error"][-1])
     print(f"t = {args.duration:g} s: car at {np.round(x, 3)}, θ = {theta:.3f} "
           f"of [{path.domain[0]:.2f}, 0], |x - p(θ)| = {error:.4f}")
-    return {"x": x, "theta": float(theta), "path_error": error, "path": path}
+    if args.out is not None:
+        from pydrake.geometry import Meshcat
+
+        from drake_mpfc.viz import plot_loop, publish_car_run
+
+        plot_loop(logs, input_bounds=problem.plant.input_bounds,
+                  virtual_input_bounds=problem.v_bounds, period=mpfc.period, out_dir=args.out)
+        publish_car_run(Meshcat(), path, logs, out=args.out, title="car on your spline")
+        print(f"figures and meshcat.html in {args.out}")
+    return {"x": x, "theta": float(theta), "path_error": error, "path": path, "logs": logs}
 
 
 if __name__ == "__main__":

@@ -58,6 +58,8 @@ def _bounds(ax, bounds, n) -> None:
     entry of n."""
     if bounds is None:
         return
+    if hasattr(bounds, "lower"):  # a Box
+        bounds = (bounds.lower, bounds.upper)
     lower, upper = (np.broadcast_to(np.asarray(b, dtype=float), (n,)) for b in bounds)
     for i in range(n):
         for b in (lower[i], upper[i]):
@@ -97,7 +99,7 @@ def plot_loop(logs, path_points=None, input_bounds=None, virtual_input_bounds=No
 
     Names (`FIGURES`): "path" (`draw_path`; ``path_points`` (M, 2) samples of p for a
     2-D output), "path_error", "path_state" (θ, θ'), "inputs" (u against
-    ``input_bounds`` = (lower, upper) and v against ``virtual_input_bounds``), "solver"
+    ``input_bounds`` = (lower, upper) or a Box and v against ``virtual_input_bounds``), "solver"
     (solve times; ``period`` δ [s] for reference). With ``out_dir`` each is also written
     as OUT/<prefix>_<name>.png. No pyplot: the figures belong to no backend.
     """

@@ -253,13 +253,6 @@ def build(config: Config, meshcat=None) -> RobotLoopHandles:
     return RobotLoopHandles(diagram, arm.plant, loop, arm.visualizer, meshcat)
 
 
-def tool_error(problem: MPFCProblem, logs: dict) -> np.ndarray:
-    """|h(x) - p(θ)| along the logged run [m]."""
-    path = problem.path
-    return np.linalg.norm(problem.plant.h(logs["x"])
-                          - path(np.clip(logs["z"][:, 0], *path.domain)), axis=1)
-
-
 def tool_speed(problem: MPFCProblem, logs: dict) -> np.ndarray:
     """|y'| = |J(q) q'| along the logged run [m/s]."""
     return np.linalg.norm(problem.plant.output_rate(logs["x"], logs["u"])[0], axis=1)
@@ -297,7 +290,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
                                          meshcat, "arm_cartesian")
     pb = h.loop.controller.problem
     metrics = path_following_metrics("arm_cartesian", h.loop.controller, logs, error)
-    logs["tool_error"] = tool_error(pb, logs)
+    logs["tool_error"] = logs["path_error"]  # |h(x) - p(θ)| [m]
     metrics["tool_error_final"] = float(logs["tool_error"][-1])
     metrics["tool_convergence_time"] = convergence_time(logs["t"], logs["tool_error"])
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))

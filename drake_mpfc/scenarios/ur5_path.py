@@ -33,7 +33,7 @@ from drake_mpfc.plants.robots import AddUR5, ur5_plant
 from drake_mpfc.problems import MPFCProblem, tool_speed_reference
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .arm_cartesian import convergence_time, speed_metrics, tool_error, tool_speed
+from .arm_cartesian import convergence_time, speed_metrics, tool_speed
 from .base import Result, config_errors
 from .path_following import (
     AddPathFollowingLoop,
@@ -210,7 +210,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
                                          out_dir, duration, progress, meshcat, "ur5_path")
     pb = h.loop.controller.problem
     metrics = path_following_metrics("ur5_path", h.loop.controller, logs, error)
-    logs["tool_error"] = tool_error(pb, logs)
+    logs["tool_error"] = logs["path_error"]  # |h(x) - p(θ)| [m]
     logs["tool_speed"] = tool_speed(pb, logs)
     metrics["tool_error_final"] = float(logs["tool_error"][-1])
     metrics["tool_convergence_time"] = convergence_time(logs["t"], logs["tool_error"])

@@ -1,7 +1,9 @@
 """Drawing from plain arrays: figures (matplotlib, loaded on first use), MeshCat, diagrams.
 
-Imports nothing else of the package, so any closed loop can use it; the thesis's figures
-are in `drake_mpfc.viz.figures`, one module per scenario.
+Imports nothing else of the package, so any closed loop can use it: `plot_loop` draws the
+standard figures of a loop's logs, `export_robot_recording` plays back any
+`MultibodyPlant`'s run in MeshCat, `publish_car_run` the car's. The thesis's figures are
+in `drake_mpfc.viz.figures`, one module per scenario.
 """
 
 from .diagram import render_diagram

@@ -53,10 +53,9 @@ SCALE = ([1.0, 1.0, _w, _w, 5.3, 1.0], [_u, _u, 50.0])
 """The solver's scaling of (q, q', θ, θ') and (u, v): the magnitudes of the bounds and of
 the path's domain (fewer interior-point iterations than unit scales)."""
 
-ARM_VIEW = dict(tool_offset=TOOL_TIP_OFFSET, marker_radius=0.075, reach=2.0,
-                camera_target=TOOL_TIP_OFFSET)
+ARM_VIEW = dict(tool_offset=TOOL_TIP_OFFSET, marker_radius=0.075)
 """The arm's playback: the tool tip's sphere (r = 0.06) traced, a translucent halo of
-r = 0.075 at the reference, the camera on the shoulder framing the reach a1 + a2."""
+r = 0.075 at the reference (the camera frames the path, the trace and the arm)."""
 
 
 @dataclass(frozen=True)

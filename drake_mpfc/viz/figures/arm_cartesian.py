@@ -4,38 +4,26 @@ from __future__ import annotations
 
 import numpy as np
 
+from drake_mpfc.viz.loop_plots import draw_inputs, draw_path, draw_path_error, draw_path_state
 from drake_mpfc.viz.plots import save, subplots
 
 
 def closed_loop(path, tool, logs: dict, torque_limit: float, out_dir) -> list:
     """Tool-space error |h(q) - p(θ)| (log scale), θ and θ', torques against their bounds,
-    and the tool in its plane with the path; ``tool(x)`` is the output map h."""
-    t, z = logs["t"], logs["z"]
-    error = np.maximum(logs["tool_error"], 1e-12)
+    and the tool in its plane with the path (the panels of `plot_loop`); ``tool(x)`` is
+    the output map h."""
     fig, ax = subplots(2, 2, figsize=(10, 6.5))
-    ax[0, 0].semilogy(t, error, "C3")
+    draw_path_error(ax[0, 0], {"t": logs["t"], "path_error": logs["tool_error"]})
     ax[0, 0].axhline(1e-3, color="k", ls=":", lw=0.8, label="1 mm")
     ax[0, 0].set_title("tool-space error |h(q) - p(θ)| [m]")
-    ax[0, 1].plot(t, z[:, 0], label="θ [m]")
-    ax[0, 1].plot(t, z[:, 1], label="θ' [m/s]")
-    ax[0, 1].set_title("path state")
-    for i, c in enumerate(("C0", "C1")):
-        ax[1, 0].step(logs["sample_t"], logs["sample_u"][:, i], c, where="post",
-                      label=f"u{i + 1}")
-    for b in (-torque_limit, torque_limit):
-        ax[1, 0].axhline(b, color="k", ls="--", lw=0.8)
+    draw_path_state(ax[0, 1], logs)
+    draw_inputs(ax[1, 0], logs, (-torque_limit, torque_limit))
     ax[1, 0].set_title("torques [N m] and their bounds")
-    th = np.linspace(*path.domain, 400)
-    ax[1, 1].plot(*path(th).T, "k--", lw=1.2, label="path p(θ)")
-    ax[1, 1].plot(*tool(logs["x"]).T, "C2", lw=1, label="tool")
-    ax[1, 1].plot(*tool(logs["x"][:1])[0], "C2o", ms=4)
-    ax[1, 1].set_aspect("equal")
-    ax[1, 1].set_title("tool in the arm's plane [m]")
+    draw_path(ax[1, 1], {"y": tool(logs["x"])}, path(np.linspace(*path.domain, 400)))
+    ax[1, 1].set(title="tool in the arm's plane [m]", xlabel="x", ylabel="z")
     for a in ax.flat:
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
-    for a in ax[:, 0].tolist() + [ax[0, 1]]:
-        a.set_xlabel("t [s]")
     return [save(fig, out_dir, "arm_cartesian_closed_loop")]
 
 

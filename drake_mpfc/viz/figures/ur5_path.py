@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from drake_mpfc.viz.loop_plots import draw_path_error
 from drake_mpfc.viz.plots import save, subplots
 
 
@@ -12,7 +13,7 @@ def closed_loop(logs: dict, speed: float, torque_limits, speed_limits, out_dir) 
     the joint torques and the joint speeds as fractions of their limits."""
     t = logs["t"]
     fig, ax = subplots(2, 2, figsize=(11, 6.5))
-    ax[0, 0].semilogy(t, np.maximum(logs["tool_error"], 1e-12), "C3")
+    draw_path_error(ax[0, 0], {"t": t, "path_error": logs["tool_error"]})
     ax[0, 0].axhline(1e-3, color="k", ls=":", lw=0.8, label="1 mm")
     ax[0, 0].set_title("tool error |h(q) - p(θ)| [m]")
     ax[0, 1].plot(t, logs["tool_speed"], "C2", label="|J(q) q'|")

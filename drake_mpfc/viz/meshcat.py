@@ -225,9 +225,12 @@ def export_robot_recording(meshcat, diagram, t, q, theta, path, out=None, *,
     scene_graph = _only(diagram, SceneGraph, "SceneGraph")
     frame = plant.GetFrameByName(tool_frame) if isinstance(tool_frame, str) else tool_frame
     nq = plant.num_positions()
-    t = np.asarray(t, dtype=float)
-    q = np.asarray(q, dtype=float).reshape(len(t), -1)[:, :nq]
-    theta = np.asarray(theta, dtype=float).reshape(len(t))
+    t, q, theta = (np.asarray(a, dtype=float) for a in (t, q, theta))
+    if not (t.ndim == 1 and q.ndim == 2 and len(q) == len(t) == theta.size
+            and q.shape[1] >= nq):
+        raise ValueError(f"need t (K,), q (K, {nq}) or the state (K, nq + nv) and theta (K,), "
+                         f"got {t.shape}, {q.shape}, {theta.shape}")
+    q, theta = q[:, :nq], theta.reshape(-1)
     p, domain = _path_function(path, domain)
     point = np.asarray(tool_offset, dtype=float).reshape(3, 1)
 

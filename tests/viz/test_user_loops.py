@@ -149,3 +149,40 @@ def test_the_trace_grows_each_piece_shown_from_its_first_frame():
         assert joint - 1e-9 <= shown[piece] / fps <= first + 1e-9
     assert pieces[0] not in hidden  # the start is there from the first frame
     assert len(pieces) == len(frames) - 1  # fewer frames than TRACE_SEGMENTS: one a frame
+
+
+def test_a_joint_space_playback_of_plain_arrays_shows_t_and_theta_per_frame(tmp_path):
+    """No loop at all: q(t) along a joint-space path, replayed and written with its clock."""
+    import json
+    import re
+
+    from pydrake.geometry import Meshcat
+    from pydrake.systems.framework import DiagramBuilder
+
+    from drake_mpfc.paths import FunctionPath
+    from drake_mpfc.plants import AddTwoLinkArm
+    from drake_mpfc.viz import export_robot_recording
+
+    meshcat = Meshcat()
+    builder = DiagramBuilder()
+    AddTwoLinkArm(builder, meshcat=meshcat)
+    diagram = builder.Build()
+    path = FunctionPath(lambda th: (th, 0.5 + 0 * th), (-1.0, 0.0), dim=2, name="q path")
+    t = np.linspace(0.0, 0.5, 26)
+    theta = -1.0 + t
+    q = np.column_stack([theta, np.full_like(t, 0.5)])  # on the path
+    page = export_robot_recording(meshcat, diagram, t, q, theta, path, tmp_path, fps=20.0,
+                                  space="joint")
+    assert page == tmp_path / "meshcat.html"
+    html = page.read_text()
+    T, TH = (json.loads(m) for m in re.search(
+        r"const T = (\[.*?\]);\s*const TH = (\[.*?\]);", html).groups())
+    np.testing.assert_allclose(T, np.arange(11) / 20.0)
+    np.testing.assert_allclose(TH, -1.0 + np.arange(11) / 20.0, atol=1e-5)
+    assert "path p(θ), its image" in html
+    assert all(meshcat.HasPath(p) for p in ("/path_following/path", "/path_following/trace/1",
+                                            "/path_following/reference"))
+    with pytest.raises(ValueError, match=r"need t \(K,\), q \(K, 2\)"):
+        export_robot_recording(meshcat, diagram, t, q[:, :1], theta, path)
+    with pytest.raises(ValueError, match="not a valid PathSpace"):
+        export_robot_recording(meshcat, diagram, t, q, theta, path, space="tool")

@@ -49,8 +49,10 @@ from .path_following import (
     check_speed_reference,
     mpfc_controller,
     path_following_metrics,
+    publish_robot_run,
     simulate_robot_loop,
 )
+from .robot_mpfc import ARM_VIEW
 
 THESIS_SECTION = "5.2.2"
 
@@ -279,13 +281,6 @@ def build(config: Config, meshcat=None) -> RobotLoopHandles:
     return RobotLoopHandles(diagram, arm.plant, loop, arm.visualizer, meshcat)
 
 
-def tool_error(problem: MPFCProblem, logs: dict) -> np.ndarray:
-    """|h(x) - p(θ)| along the logged run [m]."""
-    path = problem.path
-    return np.linalg.norm(problem.plant.h(logs["x"])
-                          - path(np.clip(logs["z"][:, 0], *path.domain)), axis=1)
-
-
 def tool_speed(problem: MPFCProblem, logs: dict) -> np.ndarray:
     """|y'| = |J(q) q'| along the logged run [m/s]."""
     return np.linalg.norm(problem.plant.output_rate(logs["x"], logs["u"])[0], axis=1)
@@ -323,7 +318,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
                                          meshcat, "arm_cartesian")
     pb = h.loop.controller.problem
     metrics = path_following_metrics("arm_cartesian", h.loop.controller, logs, error)
-    logs["tool_error"] = tool_error(pb, logs)
+    logs["tool_error"] = logs["path_error"]  # |h(x) - p(θ)| [m]
     metrics["tool_error_final"] = float(logs["tool_error"][-1])
     metrics["tool_convergence_time"] = convergence_time(logs["t"], logs["tool_error"])
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
@@ -340,14 +335,9 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
         render_diagram(h.diagram, f"{out_dir}/diagram.svg")
         result.figures = draw.closed_loop(pb.path, pb.plant.h, logs,
                                           PLANT_PARAMS.torque_limit, out_dir)
-        if h.visualizer is not None:
-            from drake_mpfc.viz.meshcat import export_robot_recording
-
-            result.figures.append(export_robot_recording(
-                h, logs, out_dir, tool=pb.plant.h, reference=pb.path,
-                reach=PLANT_PARAMS.a1 + PLANT_PARAMS.a2))
-    elif h.visualizer is not None:
-        h.visualizer.PublishRecording()
+    if h.meshcat is not None:
+        result.figures += publish_robot_run(h, logs, out_dir, "task", output_axes=(0, 2),
+                                            **ARM_VIEW)
     return result
 
 

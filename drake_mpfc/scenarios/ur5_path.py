@@ -34,7 +34,7 @@ from drake_mpfc.plants.robots import AddUR5, ur5_plant
 from drake_mpfc.problems import MPFCProblem, braking_speed_reference, tool_speed_reference
 from drake_mpfc.timing import IntegratorChainTimingLaw
 
-from .arm_cartesian import convergence_time, speed_metrics, tool_error, tool_speed
+from .arm_cartesian import convergence_time, speed_metrics, tool_speed
 from .base import Result, config_errors
 from .path_following import (
     PATH_FOLLOWING_METRICS,
@@ -43,6 +43,7 @@ from .path_following import (
     RobotLoopHandles,
     mpfc_controller,
     path_following_metrics,
+    publish_robot_run,
     simulate_robot_loop,
 )
 
@@ -226,7 +227,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
                                          out_dir, duration, progress, meshcat, "ur5_path")
     pb = h.loop.controller.problem
     metrics = path_following_metrics("ur5_path", h.loop.controller, logs, error)
-    logs["tool_error"] = tool_error(pb, logs)
+    logs["tool_error"] = logs["path_error"]  # |h(x) - p(θ)| [m]
     logs["tool_speed"] = tool_speed(pb, logs)
     metrics["tool_error_final"] = float(logs["tool_error"][-1])
     metrics["tool_convergence_time"] = convergence_time(logs["t"], logs["tool_error"])
@@ -252,15 +253,10 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
         result.figures = draw.closed_loop(logs, config.tool_speed,
                                           bounds.input_bounds.upper,
                                           bounds.state_bounds.upper[NQ:], out_dir)
-        if h.visualizer is not None:
-            from drake_mpfc.viz.meshcat import export_robot_recording
-
-            result.figures.append(export_robot_recording(
-                h, logs, out_dir, tool=pb.plant.h, reference=pb.path, reach=0.9,
-                marker_radius=0.02, camera_target=np.asarray(config.center) / 2,
-                camera_direction=(1.0, 0.8, 0.5)))
-    elif h.visualizer is not None:
-        h.visualizer.PublishRecording()
+    if h.meshcat is not None:
+        result.figures += publish_robot_run(
+            h, logs, out_dir, "task", tool_frame="tool0", reach=0.9, marker_radius=0.02,
+            camera_target=np.asarray(config.center) / 2, camera_direction=(1.0, 0.8, 0.5))
     return result
 
 

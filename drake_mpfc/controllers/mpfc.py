@@ -7,6 +7,7 @@ import numpy as np
 from drake_mpfc.ocp.rti import RTI_QP_TOLERANCE, RealTimeIteration
 from drake_mpfc.ocp.shooting import rk4, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
+from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.problems.mpfc import MPFCProblem, mpfc_ocp
 from drake_mpfc.problems.terminal import ZeroTerminalConstraint
 from drake_mpfc.timing import IntegratorChainTimingLaw
@@ -23,6 +24,7 @@ class MPFC(SampledDataController):
     input_ports:
     - estimated_state
     - path_state
+    - estimated_disturbance (only for an `InputDisturbanceModel` plant)
     output_ports:
     - control
     - virtual_input
@@ -36,6 +38,14 @@ class MPFC(SampledDataController):
     (5.6f)). Angles listed in ``periodic_states`` are moved, at the first sample, to
     the 2π-branch nearest the path; the same shift is applied to every later
     measurement (a measured configuration is otherwise taken as it is).
+
+    Offset-free MPFC: where the problem's plant is an `InputDisturbanceModel`
+    (x' = f(x, u + d), or f(x, u ∘ (1 + d))), the controller has the input
+    ``estimated_disturbance`` d̂ (from a `DisturbanceEstimator`) and each sample's OCP
+    predicts with d = d̂ (`set_disturbance`; the object face `solve` uses the disturbance
+    last set). A real-time iteration's
+    preparation is made with the d̂ of its sample, its feedback applied with that of the
+    next: d̂ moves little between samples.
 
     ``options.max_iterations = 1`` gives a real-time iteration; the first sample then
     still runs ``first_iterations`` SQP iterations.
@@ -108,6 +118,9 @@ class MPFC(SampledDataController):
         opts = self.solver.options
         if opts.max_iterations == 1 and (opts.real_time_full_step or not opts.line_search):
             self._rti = RealTimeIteration(self.solver, qp_tolerance=rti_qp_tolerance)
+        self._disturbance = None
+        if isinstance(pl, InputDisturbanceModel):
+            self._disturbance = self.DeclareVectorInputPort("estimated_disturbance", pl.nu)
         self._theta = self.DeclareVectorOutputPort(
             "path_parameter", 1, lambda c, o: o.SetFromVector(self._z_now(c)[:1]),
             {self.all_state_ticket()})
@@ -115,6 +128,24 @@ class MPFC(SampledDataController):
             "reference", pl.ny,
             lambda c, o: o.SetFromVector(problem.path(self._clip(self._z_now(c)[0]))),
             {self.all_state_ticket()})
+
+    def get_estimated_disturbance_input_port(self):
+        """The input d̂ of offset-free MPFC (None where the plant has no disturbance)."""
+        return self._disturbance
+
+    def set_disturbance(self, d) -> None:
+        """The constant input disturbance d the OCP predicts with (`InputDisturbanceModel`)."""
+        if self._disturbance is None:
+            raise TypeError("set_disturbance needs a problem whose plant is an "
+                            "InputDisturbanceModel")
+        self.problem.plant.disturbance = d
+
+    def _on_sample(self, context, state):
+        if self._disturbance is not None:
+            d = self._disturbance.Eval(context)
+            if np.all(np.isfinite(d)):
+                self.set_disturbance(d)
+        super()._on_sample(context, state)
 
     def get_path_parameter_output_port(self):
         return self._theta

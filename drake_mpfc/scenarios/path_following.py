@@ -3,7 +3,8 @@
 `AddPathFollowingLoop` closes the loop of (5.17) around a plant's ports: the timing
 law beside the plant, the MPFC measuring both; loggers for the plant state, the path
 state, u and v, and the decisions; between plant and controller the `Faults` of a run
-(seeded measurement noise, a constant input bias, a one-period delay of the input).
+(seeded measurement noise, a constant input bias, a one-period delay of the input) and,
+for offset-free MPFC, the `DisturbanceEstimator` of (x, d) (`offset_free_estimator`).
 `collect_logs` reads them after a simulation, `path_following_metrics` computes what
 every path-following run reports; `check_prediction_model`, `check_sampling` and
 `check_faults` validate a Config's fields.
@@ -11,6 +12,7 @@ every path-following run reports; `check_prediction_model`, `check_sampling` and
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -20,6 +22,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from drake_mpfc.bounds import check_vector
 from drake_mpfc.controllers.decision_log import DecisionLogger
+from drake_mpfc.controllers.estimator import DisturbanceEstimator
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.problems import MPFCProblem
@@ -114,6 +117,28 @@ def check_sampling(period, horizon, intervals) -> None:
         raise ValueError(f"horizon T_p = {horizon} is shorter than the period δ = {period}")
     if isinstance(intervals, bool) or int(intervals) != intervals or intervals < 1:
         raise ValueError(f"intervals must be a positive integer, got {intervals}")
+
+
+def plant_parameters(overrides, defaults):
+    """The parameter dataclass ``defaults`` with ``overrides`` ({name: number}) applied:
+    the simulated plant's parameters (the controller keeps its nominal model). An unknown
+    name, a value that is not a number or a value the parameters refuse is a ValueError
+    naming the valid names."""
+    valid = [f.name for f in dataclasses.fields(defaults)]
+    if not isinstance(overrides, dict):
+        raise ValueError(f"plant_params must be a mapping of names to numbers, got "
+                         f"{overrides!r}")
+    unknown = sorted(set(overrides) - set(valid))
+    if unknown:
+        raise ValueError(f"plant_params: unknown parameter{'s' * (len(unknown) > 1)} "
+                         f"{', '.join(map(repr, unknown))}; valid: {', '.join(valid)}")
+    for name, value in overrides.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"plant_params[{name!r}] must be a number, got {value!r}")
+    try:
+        return dataclasses.replace(defaults, **{k: float(v) for k, v in overrides.items()})
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"plant_params: {err}") from None
 
 
 def check_faults(config, nx: int, nu: int) -> None:
@@ -218,6 +243,7 @@ class PathFollowingLoopHandles:
     virtual_input_log: object
     decisions: DecisionLogger
     faults: Faults = Faults()
+    estimator: DisturbanceEstimator | None = None
 
 
 @dataclass
@@ -257,10 +283,30 @@ def simulate_robot_loop(build, config, x0, out_dir, duration, progress, meshcat,
     return h, collect_logs(h.loop, ctx), error
 
 
+def hold_interval(controller: MPFC) -> float:
+    """The interval on which the controller's input is constant: the OCP's h where it is
+    shorter than δ (the hold applies the prediction piece by piece), else δ."""
+    step = controller.ocp.step
+    return step if step < controller.period * (1 - 1e-9) else controller.period
+
+
+def offset_free_estimator(controller: MPFC, measurement_std, process_std,
+                          disturbance_std) -> DisturbanceEstimator:
+    """The `DisturbanceEstimator` of offset-free MPFC for ``controller`` (whose plant is an
+    `InputDisturbanceModel`): its nominal model and kind of disturbance, at the hold's
+    interval, RK4 with the OCP's substeps per interval h."""
+    plant = controller.problem.plant
+    h = hold_interval(controller)
+    substeps = max(1, int(np.ceil(controller.ocp.substeps * h / controller.ocp.step - 1e-9)))
+    return DisturbanceEstimator(plant.model, h, measurement_std, process_std, disturbance_std,
+                                substeps=substeps, gain=plant.gain)
+
+
 def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, controller: MPFC,
                          z0, log_period: float | None = None, faults: Faults | None = None,
-                         predictions: bool = False,
-                         reducers=None) -> PathFollowingLoopHandles:
+                         predictions: bool = False, reducers=None,
+                         estimator: DisturbanceEstimator | None = None
+                         ) -> PathFollowingLoopHandles:
     """Add the timing law, the controller and loggers to ``builder`` and close the loop.
 
     ``state_port`` is the plant's state output (the controller's measurement),
@@ -273,6 +319,10 @@ def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, cont
     ``faults``: "measurement_noise" between the plant's state and the controller,
     "input_bias" and (with ``delay``) "input_delay" between the controller's control
     and the plant. ``predictions`` and ``reducers`` go to the `DecisionLogger`.
+
+    ``estimator`` (offset-free MPFC, "estimator"): between the measurement and the
+    controller, fed with the controller's control (what it commands, before any fault);
+    its estimated disturbance goes to the controller.
     """
     faults = Faults() if faults is None else faults.check(controller.nx, controller.nu)
     controller = builder.AddNamedSystem("mpfc", controller)
@@ -284,12 +334,22 @@ def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, cont
             faults.measurement_noise, controller.period, faults.seed))
         builder.Connect(state_port, noise.get_input_port())
         measured = noise.get_output_port()
+    if estimator is not None:
+        if controller.get_estimated_disturbance_input_port() is None:
+            raise ValueError("an estimator needs an MPFC whose plant is an "
+                             "InputDisturbanceModel")
+        estimator = builder.AddNamedSystem("estimator", estimator)
+        builder.Connect(measured, estimator.get_measurement_input_port())
+        builder.Connect(controller.get_control_output_port(),
+                        estimator.get_control_input_port())
+        builder.Connect(estimator.get_estimated_disturbance_output_port(),
+                        controller.get_estimated_disturbance_input_port())
+        measured = estimator.get_estimated_state_output_port()
     builder.Connect(measured, controller.get_estimated_state_input_port())
     builder.Connect(timing.get_z_output_port(), controller.get_path_state_input_port())
     applied = controller.get_control_output_port()
     if faults.delay:
-        step = controller.ocp.step
-        h = step if step < controller.period * (1 - 1e-9) else controller.period
+        h = hold_interval(controller)
         delay = builder.AddNamedSystem("input_delay", InputDelay(
             controller.problem.u_offset, h, int(round(controller.period / h))))
         builder.Connect(applied, delay.get_input_port())
@@ -310,7 +370,7 @@ def AddPathFollowingLoop(builder: DiagramBuilder, state_port, control_port, cont
         controller.get_virtual_input_output_port())]
     for log, name in zip(logs, ("state_log", "path_state_log", "control_log", "v_log")):
         log.set_name(name)
-    return PathFollowingLoopHandles(controller, timing, *logs, decisions, faults)
+    return PathFollowingLoopHandles(controller, timing, *logs, decisions, faults, estimator)
 
 
 def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.ndarray]:
@@ -325,7 +385,12 @@ def collect_logs(handles: PathFollowingLoopHandles, context) -> dict[str, np.nda
     _, v = read(handles.virtual_input_log)
     log, nx = handles.decisions, handles.controller.nx
     x0 = log.column("x0").reshape(len(log), -1)
-    return {
+    extra = {}
+    if handles.estimator is not None:
+        est = handles.estimator
+        _, xi, _ = est.stored(est.GetMyContextFromRoot(context))
+        extra["disturbance_estimate"] = xi[est.nx:].copy()
+    return extra | {
         "t": t, "x": x, "z": z, "u": u, "v": v,
         "sample_t": log.column("t"),
         "sample_u": log.column("u"),
@@ -387,8 +452,18 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
     return metrics
 
 
-def fault_metrics(faults: Faults) -> dict:
-    """The faults of a run as metrics.json records them."""
-    return {"measurement_noise": list(faults.measurement_noise),
-            "input_bias": list(faults.input_bias), "delay": faults.delay,
-            "seed": faults.seed}
+def fault_metrics(faults: Faults, config=None, logs=None) -> dict:
+    """The faults of a run as metrics.json records them; with ``config``, also its
+    ``plant_params`` (and ``payload``) and ``offset_free``; with ``logs`` of an
+    offset-free run, the final ``disturbance_estimate`` d̂."""
+    out = {"measurement_noise": list(faults.measurement_noise),
+           "input_bias": list(faults.input_bias), "delay": faults.delay,
+           "seed": faults.seed}
+    if config is not None:
+        out["plant_params"] = dict(getattr(config, "plant_params", {}))
+        if hasattr(config, "payload"):
+            out["payload"] = float(config.payload)
+        out["offset_free"] = bool(getattr(config, "offset_free", False))
+    if logs is not None and "disturbance_estimate" in logs:
+        out["disturbance_estimate"] = np.asarray(logs["disturbance_estimate"]).tolist()
+    return out

@@ -27,7 +27,7 @@ not seen by the OCP (the along-path error zig-zags through zero at the nodes).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
@@ -35,7 +35,8 @@ from pydrake.systems.framework import DiagramBuilder
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.ocp.sqp import SQPOptions
-from drake_mpfc.plants.ship import Ship, ShipModel
+from drake_mpfc.plants.disturbance import InputDisturbanceModel
+from drake_mpfc.plants.ship import Ship, ShipModel, ShipParameters
 from drake_mpfc.problems import MPFCProblem
 from drake_mpfc.thesis.ship import (
     SHIP_C1,
@@ -55,7 +56,9 @@ from .path_following import (
     check_sampling,
     collect_logs,
     fault_metrics,
+    offset_free_estimator,
     path_following_metrics,
+    plant_parameters,
 )
 
 THESIS_SECTION = "5.2.3"
@@ -136,8 +139,18 @@ class Config:
     """The input computed at t_k is applied at t_{k+1}."""
     seed: int = 0
     """Seed of the measurement noise."""
+    plant_params: dict = field(default_factory=dict)
+    """Overrides of the simulated ship's `ShipParameters` (e.g. {"K": -0.030}); the
+    controller predicts with the nominal ones."""
+    offset_free: bool = False
+    """Offset-free MPFC: the OCP predicts with x' = f(x, u + d̂), x̂ and d̂ from a
+    `DisturbanceEstimator` (an EKF of (x, d)) between the measurement and the controller."""
+    disturbance_std: float = 0.01
+    """σ_d of the estimator's rudder-gain disturbance d per 20 s step (offset_free; the
+    model's rudder is u (1 + d))."""
 
     def __post_init__(self):
+        plant_parameters(self.plant_params, ShipParameters())
         check_faults(self, 4, 1)
         check_sampling(self.period, self.horizon, self.intervals)
         if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
@@ -162,8 +175,12 @@ def path(config: Config):
 
 def problem(config: Config) -> MPFCProblem:
     pth = path(config)
+    # The rudder's gain as the disturbance (`InputDisturbanceModel`): a mismatch of K is a
+    # constant gain, its equivalent offset (K/K_nom - 1) u changes with every rudder move.
+    plant = (InputDisturbanceModel(ShipModel(), gain=True) if config.offset_free
+             else ShipModel())
     return MPFCProblem(
-        plant=ShipModel(), path=pth, timing=IntegratorChainTimingLaw(2),
+        plant=plant, path=pth, timing=IntegratorChainTimingLaw(2),
         Q=np.diag([*config.q, 0.0]), R=np.zeros((2, 2)), input_weight_semidefinite=True,
         horizon=config.horizon, intervals=config.intervals, substeps=config.substeps,
         error_derivative=True, v_bounds=(-config.v_bound, config.v_bound),
@@ -195,6 +212,20 @@ def initial_path_state(config: Config, pb: MPFCProblem) -> np.ndarray:
     return np.array([theta0, max(config.theta_dot_min, float(np.linalg.norm(y_dot) / speed))])
 
 
+ESTIMATOR_STD = ((0.1, 0.1, 1e-3, 1e-5), (0.1, 0.1, 1e-3, 1e-5))
+"""σ_v (measurement) and σ_x (process, per step) of the ship's estimator, in the units of
+(x1, x2, x3, x4); σ_v is the Config's measurement noise where it has one."""
+
+
+def estimator(config: Config, ctrl: MPFC):
+    """The `DisturbanceEstimator` of offset-free MPFC (None without ``offset_free``)."""
+    if not config.offset_free:
+        return None
+    noise = np.asarray(config.measurement_noise or ESTIMATOR_STD[0], dtype=float)
+    return offset_free_estimator(ctrl, np.maximum(noise, ESTIMATOR_STD[0]), ESTIMATOR_STD[1],
+                                 [config.disturbance_std])
+
+
 @dataclass
 class Handles:
     diagram: object
@@ -207,12 +238,14 @@ class Handles:
 def build(config: Config) -> Handles:
     """Ship + timing law + MPFC + loggers: the closed loop of (5.17)."""
     builder = DiagramBuilder()
-    ship = builder.AddNamedSystem("ship", Ship(x0=config.x0))
+    params = plant_parameters(config.plant_params, ShipParameters())
+    ship = builder.AddNamedSystem("ship", Ship(ShipModel(params), x0=config.x0))
     ctrl = controller(config)
     z0 = initial_path_state(config, ctrl.problem)
     loop = AddPathFollowingLoop(builder, ship.get_state_output_port(),
                                 ship.get_control_input_port(), ctrl, z0, config.log_period,
-                                faults=Faults.of(config), predictions=True)
+                                faults=Faults.of(config), predictions=True,
+                                estimator=estimator(config, ctrl))
     diagram = builder.Build()
     diagram.set_name("ship_mpfc")
     return Handles(diagram, ship, loop, z0)
@@ -334,7 +367,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     metrics["theta0"], metrics["theta_dot0"] = float(h.z0[0]), float(h.z0[1])
     metrics["max_applied_abs_u"] = float(np.max(np.abs(logs["u"])))
     metrics["max_applied_abs_v"] = float(np.max(np.abs(logs["v"])))
-    metrics["faults"] = fault_metrics(h.loop.faults)
+    metrics["faults"] = fault_metrics(h.loop.faults, config, logs)
     metrics |= convergence(logs, config)
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:

@@ -342,7 +342,7 @@ class MPFC(SampledDataController):
             top = pb.z_bounds.upper[1]
             typical = top if np.isfinite(top) and top > 0 else (hi - lo) / pb.horizon
             v0 = 0.1 * typical / pb.horizon
-        w = np.r_[pb.u_offset, v0]
+        w = np.r_[pb.input_reference, v0]
         width = np.where(np.isfinite(box.upper - box.lower), box.upper - box.lower, 0.0)
         w = np.clip(w, box.lower + 0.1 * width, box.upper - 0.1 * width)
         u = np.tile(w, (self.ocp.intervals, 1))
@@ -357,4 +357,5 @@ class MPFC(SampledDataController):
             u, v = pb.terminal_law(x + offset, z)
             return np.r_[pb.plant.input_bounds.clip(np.ravel(u)), np.clip(np.ravel(v),
                                                                           *pb.v_bounds)]
-        return np.r_[pb.u_offset, np.clip(0.0, *pb.v_bounds)]
+        return np.r_[pb.plant.input_bounds.clip(pb.input_reference),
+                     np.clip(0.0, *pb.v_bounds)]

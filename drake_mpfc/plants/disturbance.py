@@ -63,6 +63,12 @@ class InputDisturbanceModel(PlantModel):
     def disturbance(self, d):
         self._d = self.model.check_input(d, "disturbance")
 
+    def input_for(self, w) -> np.ndarray:
+        """The u the model turns into w: w - d for an offset, w / (1 + d) for a gain (the
+        steady input of an OCP whose nominal steady input is w)."""
+        w = np.asarray(w, dtype=float)
+        return w / (1.0 + self._d) if self.gain else w - self._d
+
     def _w(self, x, u):
         x, u = self.broadcast(x, u)
         return x, (u * (1.0 + self._d) if self.gain else u + self._d)

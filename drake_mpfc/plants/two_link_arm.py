@@ -40,7 +40,7 @@ import numpy as np
 from pydrake.geometry import MeshcatVisualizer, SceneGraph
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
-from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.multibody.tree import ModelInstanceIndex, SpatialInertia
 
 from drake_mpfc.bounds import Box, broadcast_pair, check_last_axis, check_parameters
 from drake_mpfc.plants.base import PlantModel, selection_output, selection_output_jacobian
@@ -323,12 +323,20 @@ class TwoLinkArmHandles(NamedTuple):
     """The MeshcatVisualizer (for StartRecording/PublishRecording), or None."""
 
 
-def AddTwoLinkArm(builder, time_step: float = 0.0, meshcat=None) -> TwoLinkArmHandles:
+PAYLOAD_RADIUS = 0.05
+"""Radius [m] of the solid sphere a payload is modelled as (its own inertia 2/5 m r²)."""
+
+
+def AddTwoLinkArm(builder, time_step: float = 0.0, meshcat=None,
+                  payload: float = 0.0) -> TwoLinkArmHandles:
     """Add the robot of Section 5.2.2 as a `MultibodyPlant` parsed from its URDF.
 
     Adds a plant ("plant") and scene graph ("scene_graph") with
     `AddMultibodyPlantSceneGraph`, parses ``package://drake_mpfc/two_link_arm.urdf``,
     finalises the plant and, if ``meshcat`` is given, adds a `MeshcatVisualizer`.
+    ``payload`` [kg] > 0 adds a body "payload" welded to the ``tool`` frame at the tip
+    of link 2, a solid sphere of radius `PAYLOAD_RADIUS` centred there (the models of
+    (5.21) do not know it).
     ``time_step = 0`` gives a continuous-time plant. The plant's state output is
     x = (q1, q2, q1', q2') of (5.21a) and its actuation input is u (joint torques;
     the gear ratio only enters the reflected rotor inertias of B(q)).
@@ -339,6 +347,13 @@ def AddTwoLinkArm(builder, time_step: float = 0.0, meshcat=None) -> TwoLinkArmHa
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step)
     parser = ConfigureParser(Parser(plant))
     (model_instance,) = parser.AddModelsFromUrl(TWO_LINK_ARM_URL)
+    payload = float(payload)
+    if not (math.isfinite(payload) and payload >= 0.0):
+        raise ValueError(f"payload must be a mass >= 0 [kg], got {payload}")
+    if payload > 0.0:
+        body = plant.AddRigidBody("payload", model_instance,
+                                  SpatialInertia.SolidSphereWithMass(payload, PAYLOAD_RADIUS))
+        plant.WeldFrames(plant.GetFrameByName("tool", model_instance), body.body_frame())
     plant.Finalize()
     visualizer = None
     if meshcat is not None:

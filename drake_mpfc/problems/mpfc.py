@@ -31,6 +31,7 @@ from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPol
 from drake_mpfc.ocp.shooting import linearize
 from drake_mpfc.paths import Path
 from drake_mpfc.plants.base import PlantModel
+from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.timing import FirstOrderTimingLaw, IntegratorChainTimingLaw, TimingLaw
 
 from .end_penalties import EndPenalty
@@ -230,6 +231,16 @@ class MPFCProblem(PlantProblem):
                                  f"θ = {th[k]:.4g} (by {out[k]:.3g})")
 
     @property
+    def input_reference(self) -> np.ndarray:
+        """ũ of the cost's u - ũ: ``u_offset``, or for an `InputDisturbanceModel` plant
+        the input the model with its current d turns into ``u_offset`` (offset-free MPFC:
+        the steady input moves with the disturbance, so the cost does not hold the plant
+        off the path's end to keep u near a ũ the disturbance has moved)."""
+        if isinstance(self.plant, InputDisturbanceModel):
+            return self.plant.input_for(self.u_offset)
+        return self.u_offset
+
+    @property
     def nx(self):
         return self.plant.nx
 
@@ -264,7 +275,11 @@ class PathErrorResidual:
         the residual and its curvature use."""
         lo, hi = problem.path.domain
         self._ends = problem.path.derivatives(np.array([lo, hi]), self.extension)
-        self._u_hold = np.r_[problem.u_offset, 0.0][None, :]
+
+    @property
+    def _u_hold(self):
+        """(ũ, v = 0): the input e' at the end of the horizon is evaluated with."""
+        return np.r_[self.pb.input_reference, 0.0][None, :]
 
     def path_derivatives(self, theta, order):
         """p and its first ``order`` derivatives, extended beyond the domain by the Taylor
@@ -327,7 +342,7 @@ class PathErrorResidual:
             if speed is None:
                 speed = self.speed.derivatives(xa[:, nx], 0)
             progress = xa[:, nx + 1:nx + 2] - speed[0][:, None]
-        parts += [progress, ua[:, :nu] - self.pb.u_offset, ua[:, nu:]]
+        parts += [progress, ua[:, :nu] - self.pb.input_reference, ua[:, nu:]]
         if self.posture is not None:
             parts.append(xa[:, :self.posture.size] - self.posture)
         return np.concatenate(parts, 1)

@@ -195,7 +195,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     logs = collect_logs(h.loop, sim.get_context())
     metrics = path_following_metrics("car_mpfc", h.loop.controller, logs, error)
     metrics["theta0"] = h.theta0
-    metrics["faults"] = fault_metrics(h.loop.faults)
+    metrics["faults"] = fault_metrics(h.loop.faults, config, logs)
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

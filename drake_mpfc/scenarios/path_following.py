@@ -453,17 +453,18 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
 
 
 def fault_metrics(faults: Faults, config=None, logs=None) -> dict:
-    """The faults of a run as metrics.json records them; with ``config``, also its
-    ``plant_params`` (and ``payload``) and ``offset_free``; with ``logs`` of an
+    """The faults of a run as metrics.json records them; with ``config``, also the
+    ``plant_params``, ``payload`` and ``offset_free`` it has; with ``logs`` of an
     offset-free run, the final ``disturbance_estimate`` d̂."""
     out = {"measurement_noise": list(faults.measurement_noise),
            "input_bias": list(faults.input_bias), "delay": faults.delay,
            "seed": faults.seed}
-    if config is not None:
-        out["plant_params"] = dict(getattr(config, "plant_params", {}))
-        if hasattr(config, "payload"):
-            out["payload"] = float(config.payload)
-        out["offset_free"] = bool(getattr(config, "offset_free", False))
+    if hasattr(config, "plant_params"):
+        out["plant_params"] = dict(config.plant_params)
+    if hasattr(config, "payload"):
+        out["payload"] = float(config.payload)
+    if hasattr(config, "offset_free"):
+        out["offset_free"] = bool(config.offset_free)
     if logs is not None and "disturbance_estimate" in logs:
         out["disturbance_estimate"] = np.asarray(logs["disturbance_estimate"]).tolist()
     return out

@@ -15,6 +15,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.plants.two_link_arm import AddTwoLinkArm, TwoLinkArmModel
 from drake_mpfc.problems import MPFCProblem
 from drake_mpfc.thesis.robot import (
@@ -38,6 +39,7 @@ from .path_following import (
     check_sampling,
     fault_metrics,
     mpfc_controller,
+    offset_free_estimator,
     path_following_metrics,
     simulate_robot_loop,
 )
@@ -97,9 +99,22 @@ class Config:
     """The input computed at t_k is applied at t_{k+1}."""
     seed: int = 0
     """Seed of the measurement noise."""
+    payload: float = 0.0
+    """A mass [kg] at the tool (the tip of link 2) of the simulated arm (`AddTwoLinkArm`);
+    the controller predicts with the nominal (5.21)."""
+    offset_free: bool = False
+    """Offset-free MPFC: the OCP predicts with x' = f(x, u + d̂), a constant torque offset
+    d̂, x̂ and d̂ from a `DisturbanceEstimator` (an EKF of (x, d)) between the measurement
+    and the controller."""
+    disturbance_std: float = 5.0
+    """σ_d of the estimator's torque offset per 5 ms step [N m] (offset_free)."""
 
     def __post_init__(self):
         check_prediction_model(self.model)
+        if not (np.isfinite(self.payload) and self.payload >= 0):
+            raise ValueError(f"payload must be a mass >= 0 [kg], got {self.payload}")
+        if not (np.isfinite(self.disturbance_std) and self.disturbance_std > 0):
+            raise ValueError(f"disturbance_std must be positive, got {self.disturbance_std}")
         check_faults(self, 4, 2)
         check_sampling(self.period, self.horizon, self.intervals)
         if self.terminal_radius is not None and not (np.isfinite(self.terminal_radius)
@@ -124,6 +139,8 @@ def problem(config: Config) -> MPFCProblem:
     if config.terminal_radius is not None:
         region = region.with_radius(config.terminal_radius)
     plant = model if config.model == "hand_written" else two_link_arm_symbolic_model(model)
+    if config.offset_free:
+        plant = InputDisturbanceModel(plant)
     return MPFCProblem(
         plant=plant, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(config.q),
         R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
@@ -144,14 +161,30 @@ def controller(config: Config) -> MPFC:
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
 
 
+ESTIMATOR_STD = ((1e-4, 1e-4, 1e-3, 1e-3), (1e-6, 1e-6, 1e-4, 1e-4))
+"""σ_v (measurement) and σ_x (process, per 5 ms step) of the arm's estimator on (q, q')
+[rad, rad/s]; σ_v is the Config's measurement noise where that is larger."""
+
+
+def estimator(config: Config, ctrl: MPFC):
+    """The `DisturbanceEstimator` of offset-free MPFC (None without ``offset_free``)."""
+    if not config.offset_free:
+        return None
+    noise = np.asarray(config.measurement_noise or ESTIMATOR_STD[0], dtype=float)
+    return offset_free_estimator(ctrl, np.maximum(noise, ESTIMATOR_STD[0]), ESTIMATOR_STD[1],
+                                 [config.disturbance_std] * 2)
+
+
 @config_errors
 def build(config: Config, meshcat=None) -> RobotLoopHandles:
     """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
     builder = DiagramBuilder()
-    arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat)
+    arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat, payload=config.payload)
+    ctrl = controller(config)
     loop = AddPathFollowingLoop(builder, arm.plant.get_state_output_port(),
-                                arm.plant.get_actuation_input_port(), controller(config),
-                                [config.theta0, 0.0], faults=Faults.of(config))
+                                arm.plant.get_actuation_input_port(), ctrl,
+                                [config.theta0, 0.0], faults=Faults.of(config),
+                                estimator=estimator(config, ctrl))
     diagram = builder.Build()
     diagram.set_name("robot_mpfc")
     return RobotLoopHandles(diagram, arm.plant, loop, arm.visualizer, meshcat)
@@ -169,7 +202,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
                                          meshcat, "robot_mpfc")
     metrics = path_following_metrics("robot_mpfc", h.loop.controller, logs, error)
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
-    metrics["faults"] = fault_metrics(h.loop.faults)
+    metrics["faults"] = fault_metrics(h.loop.faults, config, logs)
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

@@ -29,6 +29,7 @@ _PUBLIC = {
     "PlantModel": "drake_mpfc.plants",
     "PlantSystem": "drake_mpfc.plants",
     "SymbolicPlantModel": "drake_mpfc.plants",
+    "InputDisturbanceModel": "drake_mpfc.plants",
     # the OCP core
     "SQPOptions": "drake_mpfc.ocp",
     "SQPStatus": "drake_mpfc.ocp",
@@ -52,6 +53,7 @@ _PUBLIC = {
     "Decision": "drake_mpfc.controllers",
     "SolverStatus": "drake_mpfc.controllers",
     "DecisionLogger": "drake_mpfc.controllers",
+    "DisturbanceEstimator": "drake_mpfc.controllers",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -1,14 +1,16 @@
-"""Sampled-data predictive controllers as Drake systems: MPFC, tracking and set-point NMPC."""
+"""Sampled-data predictive controllers as Drake systems: MPFC, tracking and set-point NMPC;
+the disturbance estimator of offset-free MPFC."""
 
 from .base import Decision, SampledDataController, shift_prediction, usable
 from .decision_log import DecisionLogger
+from .estimator import DisturbanceEstimator
 from .mpfc import MPFC
 from .setpoint import SetPointNMPC
 from .status import SolverStatus
 from .tracking import TrackingNMPC, TwoDofController, TwoDofLaw
 
 __all__ = [
-    "MPFC", "Decision", "DecisionLogger", "SampledDataController", "SetPointNMPC",
-    "SolverStatus", "TrackingNMPC", "TwoDofController", "TwoDofLaw", "shift_prediction",
-    "usable",
+    "MPFC", "Decision", "DecisionLogger", "DisturbanceEstimator", "SampledDataController",
+    "SetPointNMPC", "SolverStatus", "TrackingNMPC", "TwoDofController", "TwoDofLaw",
+    "shift_prediction", "usable",
 ]

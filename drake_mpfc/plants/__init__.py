@@ -4,6 +4,7 @@ from .base import PlantModel, PlantSystem, selection_output, selection_output_ja
 from .car import Car, CarModel, CarParameters
 from .checks import check_jacobians
 from .cstr import Cstr, CstrModel, CstrParameters
+from .disturbance import AugmentedDisturbanceModel, InputDisturbanceModel
 from .multibody import MultibodyPlantModel
 from .ship import Ship, ShipModel, ShipParameters
 from .symbolic import SymbolicPlantModel
@@ -18,8 +19,9 @@ from .two_link_arm import (
 from .van_de_vusse import VanDeVusse, VanDeVusseModel, VanDeVusseParameters
 
 __all__ = [
-    "AddTwoLinkArm", "Car", "CarModel", "CarParameters", "ConfigureParser", "Cstr",
-    "CstrModel", "CstrParameters", "MultibodyPlantModel", "PlantModel", "PlantSystem",
+    "AddTwoLinkArm", "AugmentedDisturbanceModel", "Car", "CarModel", "CarParameters",
+    "ConfigureParser", "Cstr", "CstrModel", "CstrParameters", "InputDisturbanceModel",
+    "MultibodyPlantModel", "PlantModel", "PlantSystem",
     "Ship", "ShipModel",
     "ShipParameters", "SymbolicPlantModel", "TwoLinkArmHandles", "TwoLinkArmModel",
     "TwoLinkArmParams", "TwoLinkArmToolModel", "VanDeVusse", "VanDeVusseModel",

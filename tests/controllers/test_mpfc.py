@@ -14,6 +14,7 @@ r = (e, [e'], θ, u - ũ, v) of (5.11)/Remark 5.2 is checked against central dif
 """
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -24,6 +25,7 @@ from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.controllers.status import SolverStatus
 from drake_mpfc.ocp.shooting import rk4
 from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.problems import EllipsoidTerminalRegion, PathErrorResidual, ZeroTerminalConstraint
 from drake_mpfc.scenarios import car_mpfc, robot_mpfc, ship_mpfc
 from drake_mpfc.testing import assert_jacobian_close, central_differences
@@ -110,8 +112,14 @@ def test_ports_are_those_of_the_docstring(problems):
     # (control, virtual_input, predicted_trajectory, solver_status) before MPFC's.
     inputs = [ctrl.get_input_port(i).get_name() for i in range(ctrl.num_input_ports())]
     outputs = [ctrl.get_output_port(i).get_name() for i in range(ctrl.num_output_ports())]
-    assert sorted(inputs) == sorted(block["input_ports"]) == sorted(INPUT_PORTS)
+    assert sorted(inputs + ["estimated_disturbance"]) == sorted(block["input_ports"])
+    assert sorted(inputs) == sorted(INPUT_PORTS)
     assert sorted(outputs) == sorted(block["output_ports"]) == sorted(OUTPUT_PORTS)
+    # offset-free MPFC: a plant with an input disturbance adds its input
+    disturbed = replace(problems["car"], plant=InputDisturbanceModel(problems["car"].plant))
+    ctrl = MPFC(disturbed, 0.05, OPTIONS)
+    inputs = [ctrl.get_input_port(i).get_name() for i in range(ctrl.num_input_ports())]
+    assert sorted(inputs) == sorted(block["input_ports"])
 
 
 def test_ports_by_name_and_by_accessor_agree(run):

@@ -105,3 +105,35 @@ def test_the_mpfc_reads_the_disturbance_only_for_a_disturbed_plant():
     arm = robot_mpfc.controller(robot_mpfc.Config(offset_free=True))
     arm.set_disturbance([70.0, 140.0])
     np.testing.assert_allclose(arm.problem.input_reference, arm.problem.u_offset - [70, 140])
+
+
+@pytest.mark.parametrize("case", ["car", "robot", "robot_offset_free"])
+def test_the_set_point_at_the_path_end_is_a_steady_state(case):
+    """The OCP at θ = θ1 (`MPFC.end_solver`; the car's own set-point OCP, the robot's one
+    OCP) targets (p(θ1), ũ): the augmented dynamics vanish there, f(x_s, ũ) = 0 and
+    l(z_s, 0) = 0, and the stage residual's path error and input entries are zero. With
+    offset-free MPFC ũ is the input the disturbed model turns into the nominal one."""
+    from drake_mpfc.scenarios import car_mpfc
+
+    if case == "car":
+        ctrl = car_mpfc.controller(car_mpfc.Config())
+        assert ctrl.end_ocp_differs
+        x_s = ctrl.problem.path(0.0)
+    else:
+        ctrl = robot_mpfc.controller(robot_mpfc.Config(offset_free=case != "robot"))
+        x_s = np.r_[ctrl.problem.path(0.0), 0.0, 0.0]
+        if case == "robot_offset_free":
+            ctrl.set_disturbance([70.0, 140.0])
+    pb, ocp = ctrl.problem, ctrl.end_solver.ocp
+    theta1 = pb.path.domain[1]
+    xa = np.r_[x_s, theta1, np.zeros(pb.nz - 1)]
+    ua = np.r_[pb.input_reference, 0.0]
+    f = ocp.dynamics.f(xa, ua)
+    scale = np.abs(pb.plant.f(x_s, pb.input_reference + 1.0)).max()  # f off the set point
+    assert scale > 1e-3
+    assert np.abs(f).max() <= 1e-12 * max(1.0, scale)
+    r, _, _ = ocp.stage_cost.residual(xa[None, :], ua[None, :], None)
+    ny, nu = pb.plant.ny, pb.plant.nu
+    ne = ny * (2 if pb.error_derivative else 1)
+    assert np.abs(r[0, :ne]).max() <= 1e-12           # e (and e') = 0
+    assert np.abs(r[0, ne + 1:ne + 2 + nu]).max() == 0  # u - ũ = 0, v = 0

@@ -145,12 +145,19 @@ class Config:
     offset_free: bool = False
     """Offset-free MPFC: the OCP predicts with x' = f(x, u + d̂), x̂ and d̂ from a
     `DisturbanceEstimator` (an EKF of (x, d)) between the measurement and the controller."""
+    disturbance: str = "gain"
+    """The disturbance model of offset_free: "gain", the model's rudder is u (1 + d) (a
+    mismatch of K); "offset", u + d (a rudder bias)."""
     disturbance_std: float = 0.01
-    """σ_d of the estimator's rudder-gain disturbance d per 20 s step (offset_free; the
-    model's rudder is u (1 + d))."""
+    """σ_d of the estimator's disturbance d per 20 s step (offset_free; rad for an
+    offset)."""
 
     def __post_init__(self):
         plant_parameters(self.plant_params, ShipParameters())
+        if self.disturbance not in ("gain", "offset"):
+            raise ValueError(f"disturbance must be 'gain' or 'offset', got {self.disturbance!r}")
+        if not (np.isfinite(self.disturbance_std) and self.disturbance_std > 0):
+            raise ValueError(f"disturbance_std must be positive, got {self.disturbance_std}")
         check_faults(self, 4, 1)
         check_sampling(self.period, self.horizon, self.intervals)
         if len(self.x0) != 4 or not np.all(np.isfinite(self.x0)):
@@ -175,10 +182,10 @@ def path(config: Config):
 
 def problem(config: Config) -> MPFCProblem:
     pth = path(config)
-    # The rudder's gain as the disturbance (`InputDisturbanceModel`): a mismatch of K is a
-    # constant gain, its equivalent offset (K/K_nom - 1) u changes with every rudder move.
-    plant = (InputDisturbanceModel(ShipModel(), gain=True) if config.offset_free
-             else ShipModel())
+    # By default the rudder's gain is the disturbance (`InputDisturbanceModel`): a mismatch
+    # of K is a constant gain, its equivalent offset (K/K_nom - 1) u changes with every turn.
+    plant = (InputDisturbanceModel(ShipModel(), gain=config.disturbance == "gain")
+             if config.offset_free else ShipModel())
     return MPFCProblem(
         plant=plant, path=pth, timing=IntegratorChainTimingLaw(2),
         Q=np.diag([*config.q, 0.0]), R=np.zeros((2, 2)), input_weight_semidefinite=True,

@@ -45,6 +45,11 @@ def test_plant_params_are_validated_by_name(capsys, tmp_path):
         ship_mpfc.Config(plant_params={"tau": -1.0})
     with pytest.raises(ValueError, match="payload"):
         robot_mpfc.Config(payload=-1.0)
+    with pytest.raises(ValueError, match="'gain' or 'offset'"):
+        ship_mpfc.Config(disturbance="bias")
+    assert ship_mpfc.controller(ship_mpfc.Config(offset_free=True)).problem.plant.gain
+    assert not ship_mpfc.controller(ship_mpfc.Config(
+        offset_free=True, disturbance="offset")).problem.plant.gain
     code = cli.main(["run", "ship_mpfc", "--set", 'plant_params={"Kx": 1}', "--duration", "60",
                      "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()

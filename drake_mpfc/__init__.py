@@ -30,6 +30,7 @@ _PUBLIC = {
     "PlantModel": "drake_mpfc.plants",
     "PlantSystem": "drake_mpfc.plants",
     "SymbolicPlantModel": "drake_mpfc.plants",
+    "InputDisturbanceModel": "drake_mpfc.plants",
     # the OCP core
     "SQPOptions": "drake_mpfc.ocp",
     "SQPStatus": "drake_mpfc.ocp",
@@ -55,6 +56,7 @@ _PUBLIC = {
     "DecisionLogger": "drake_mpfc.controllers",
     "LogLoop": "drake_mpfc.controllers",
     "LoopLog": "drake_mpfc.controllers",
+    "DisturbanceEstimator": "drake_mpfc.controllers",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -1,7 +1,9 @@
-"""Sampled-data predictive controllers as Drake systems: MPFC, tracking and set-point NMPC."""
+"""Sampled-data predictive controllers as Drake systems: MPFC, tracking and set-point NMPC;
+the disturbance estimator of offset-free MPFC."""
 
 from .base import Decision, SampledDataController, shift_prediction, usable
 from .decision_log import DecisionLogger
+from .estimator import DisturbanceEstimator
 from .loop_log import LogLoop, LoopLog
 from .mpfc import MPFC
 from .setpoint import SetPointNMPC
@@ -9,7 +11,8 @@ from .status import SolverStatus
 from .tracking import TrackingNMPC, TwoDofController, TwoDofLaw
 
 __all__ = [
-    "MPFC", "Decision", "DecisionLogger", "LogLoop", "LoopLog", "SampledDataController",
+    "MPFC", "Decision", "DecisionLogger", "DisturbanceEstimator", "LogLoop", "LoopLog",
+    "SampledDataController",
     "SetPointNMPC", "SolverStatus", "TrackingNMPC", "TwoDofController", "TwoDofLaw",
     "shift_prediction", "usable",
 ]

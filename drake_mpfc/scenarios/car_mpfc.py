@@ -38,6 +38,7 @@ from drake_mpfc.timing import FirstOrderTimingLaw
 from .base import Result, config_errors, progress_note, simulate_to_failure, with_progress
 from .path_following import (
     FAULT_METRICS,
+    OPTIONAL_FAULT_METRICS,
     PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
     Faults,
@@ -60,6 +61,8 @@ METRICS: dict[str, str] = {
     **FAULT_METRICS,
 }
 """The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
+
+OPTIONAL_METRICS = OPTIONAL_FAULT_METRICS
 
 
 class CarEndPenalty(enum.Enum):
@@ -209,7 +212,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     logs = collect_logs(h.loop, sim.get_context())
     metrics = path_following_metrics("car_mpfc", h.loop.controller, logs, error)
     metrics["theta0"] = h.theta0
-    metrics["faults"] = fault_metrics(h.loop.faults)
+    metrics["faults"] = fault_metrics(h.loop.faults, config, logs)
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

@@ -15,6 +15,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.plants.two_link_arm import TOOL_TIP_OFFSET, AddTwoLinkArm, TwoLinkArmModel
 from drake_mpfc.problems import MPFCProblem, braking_speed_reference, tool_speed_reference
 from drake_mpfc.thesis.robot import (
@@ -30,6 +31,7 @@ from drake_mpfc.timing import IntegratorChainTimingLaw
 from .base import Result, config_errors, progress_note, with_progress
 from .path_following import (
     FAULT_METRICS,
+    OPTIONAL_FAULT_METRICS,
     PATH_FOLLOWING_METRICS,
     AddPathFollowingLoop,
     Faults,
@@ -41,6 +43,7 @@ from .path_following import (
     check_speed_reference,
     fault_metrics,
     mpfc_controller,
+    offset_free_estimator,
     path_following_metrics,
     publish_robot_run,
     simulate_robot_loop,
@@ -54,6 +57,8 @@ METRICS: dict[str, str] = {
     **FAULT_METRICS,
 }
 """The keys of this scenario's metrics.json (nested records as ``outer.inner``)."""
+
+OPTIONAL_METRICS = OPTIONAL_FAULT_METRICS
 
 # PLANT_PARAMS: the URDF's g2 = 25 kg * 9.81 m/s^2 * 1 m = 245.25 N m (Table 5.1 rounds to
 # 245.3; docs/thesis_examples.md, D3); the prediction model uses the plant's value.
@@ -124,9 +129,22 @@ class Config:
     """The weight of (θ' - θ'_ref)² with a speed reference: 1e3 holds the speed to 0.1 %
     once on the path; the thesis's θ weight (5) would let the path-error terms (1e5) trade
     about 10 % of it."""
+    payload: float = 0.0
+    """A mass [kg] at the tool (the tip of link 2) of the simulated arm (`AddTwoLinkArm`);
+    the controller predicts with the nominal (5.21)."""
+    offset_free: bool = False
+    """Offset-free MPFC: the OCP predicts with x' = f(x, u + d̂), a constant torque offset
+    d̂, x̂ and d̂ from a `DisturbanceEstimator` (an EKF of (x, d)) between the measurement
+    and the controller."""
+    disturbance_std: float = 5.0
+    """σ_d of the estimator's torque offset per 5 ms step [N m] (offset_free)."""
 
     def __post_init__(self):
         check_prediction_model(self.model)
+        if not (np.isfinite(self.payload) and self.payload >= 0):
+            raise ValueError(f"payload must be a mass >= 0 [kg], got {self.payload}")
+        if not (np.isfinite(self.disturbance_std) and self.disturbance_std > 0):
+            raise ValueError(f"disturbance_std must be positive, got {self.disturbance_std}")
         check_speed_reference(self.speed_reference, "rad/s")
         if not (np.isfinite(self.speed_weight) and self.speed_weight > 0):
             raise ValueError(f"speed_weight must be positive and finite, got "
@@ -165,6 +183,8 @@ def problem(config: Config) -> MPFCProblem:
         region = region.with_radius(config.terminal_radius)
     plant = model if config.model == "hand_written" else two_link_arm_symbolic_model(model)
     q = config.q if config.speed_reference is None else (*config.q[:-1], config.speed_weight)
+    if config.offset_free:
+        plant = InputDisturbanceModel(plant)
     return MPFCProblem(
         plant=plant, path=path, timing=IntegratorChainTimingLaw(2), Q=np.diag(q),
         R=np.diag(config.r), horizon=config.horizon, intervals=config.intervals,
@@ -186,14 +206,30 @@ def controller(config: Config) -> MPFC:
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
 
 
+ESTIMATOR_STD = ((1e-4, 1e-4, 1e-3, 1e-3), (1e-6, 1e-6, 1e-4, 1e-4))
+"""σ_v (measurement) and σ_x (process, per 5 ms step) of the arm's estimator on (q, q')
+[rad, rad/s]; σ_v is the Config's measurement noise where that is larger."""
+
+
+def estimator(config: Config, ctrl: MPFC):
+    """The `DisturbanceEstimator` of offset-free MPFC (None without ``offset_free``)."""
+    if not config.offset_free:
+        return None
+    noise = np.asarray(config.measurement_noise or ESTIMATOR_STD[0], dtype=float)
+    return offset_free_estimator(ctrl, np.maximum(noise, ESTIMATOR_STD[0]), ESTIMATOR_STD[1],
+                                 [config.disturbance_std] * 2)
+
+
 @config_errors
 def build(config: Config, meshcat=None) -> RobotLoopHandles:
     """MultibodyPlant + SceneGraph + timing law + MPFC + loggers (+ MeshCat)."""
     builder = DiagramBuilder()
-    arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat)
+    arm = AddTwoLinkArm(builder, time_step=0.0, meshcat=meshcat, payload=config.payload)
+    ctrl = controller(config)
     loop = AddPathFollowingLoop(builder, arm.plant.get_state_output_port(),
-                                arm.plant.get_actuation_input_port(), controller(config),
-                                [config.theta0, 0.0], faults=Faults.of(config))
+                                arm.plant.get_actuation_input_port(), ctrl,
+                                [config.theta0, 0.0], faults=Faults.of(config),
+                                estimator=estimator(config, ctrl))
     diagram = builder.Build()
     diagram.set_name("robot_mpfc")
     return RobotLoopHandles(diagram, arm.plant, loop, arm.visualizer, meshcat)
@@ -211,7 +247,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
                                          meshcat, "robot_mpfc")
     metrics = path_following_metrics("robot_mpfc", h.loop.controller, logs, error)
     metrics["max_joint_speed"] = float(np.max(np.abs(logs["x"][:, 2:])))
-    metrics["faults"] = fault_metrics(h.loop.faults)
+    metrics["faults"] = fault_metrics(h.loop.faults, config, logs)
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

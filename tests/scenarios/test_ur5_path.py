@@ -65,7 +65,9 @@ def test_it_is_registered():
     assert get_scenario("ur5_path") is ur
 
 
-def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(tmp_path):
+@pytest.fixture(scope="module")
+def playback(tmp_path_factory):
+    """A 0.4 s run with an output directory: figures and the MeshCat page."""
     pytest.importorskip("matplotlib")
     import shutil
 
@@ -73,15 +75,38 @@ def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(
         pytest.skip("graphviz's dot not installed")
     from pydrake.geometry import Meshcat
 
-    meshcat = Meshcat()
-    result = ur.run(ur.Config(duration=0.05), out_dir=tmp_path, progress=False,
-                    meshcat=meshcat)
+    meshcat, out = Meshcat(), tmp_path_factory.mktemp("ur5")
+    result = ur.run(ur.Config(duration=0.4), out_dir=out, progress=False, meshcat=meshcat)
+    return meshcat, out, result
+
+
+def test_a_run_with_an_output_directory_writes_figures_and_the_meshcat_playback(playback):
+    meshcat, out, result = playback
     names = sorted(p.name for p in result.figures)
     assert names == ["meshcat.html", "ur5_path_closed_loop.png"]
     assert all(meshcat.HasPath(p) for p in ("/path_following/path", "/path_following/trace/0",
                                           "/path_following/reference"))
     # the robot's visual meshes are in the scene
-    assert (tmp_path / "meshcat.html").stat().st_size > 1_000_000
+    assert (out / "meshcat.html").stat().st_size > 1_000_000
+
+
+@pytest.mark.browser
+def test_the_playback_shows_the_ur5_its_path_the_trace_and_the_reference(
+        playback, screenshot, colour_pixels):
+    """Headless Chromium: the UR5's (white) meshes, the path, the tool's trace and the
+    reference marker in the scene, below the legend."""
+    from matplotlib.image import imread
+
+    from drake_mpfc.viz.meshcat import DESIRED, REFERENCE, TRACED
+
+    png = screenshot(playback[1] / "meshcat.html")
+    colours = {name: (c.r(), c.g(), c.b()) for name, c in
+               (("path", DESIRED), ("trace", TRACED), ("reference", REFERENCE))}
+    scene = colour_pixels(png, colours, (slice(140, None), slice(None)))
+    assert scene["path"] > 150 and scene["trace"] > 50 and scene["reference"] > 40, scene
+    # the background is a grey-blue gradient below 0.8; the UR5's meshes are near white
+    bright = imread(png)[140:, :, :3].min(axis=-1) > 0.88
+    assert bright.sum() > 800, int(bright.sum())
 
 
 @pytest.mark.parametrize("center, radius", [((1.5, 0.0, 0.4), 0.15), ((0.5, -0.35, 0.4), 0.4)])

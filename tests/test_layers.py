@@ -1,7 +1,10 @@
 """The house's layering: no module imports from a layer above its own.
 
     bounds, jets, symbolic -> paths, timing, plants -> ocp -> problems
-      -> design, controllers -> thesis -> (viz) -> scenarios -> cli
+      -> design, controllers -> thesis -> (viz) -> scenarios -> campaigns, cli
+
+campaigns and cli share the top layer; cli may import campaigns (its ``sweep`` command),
+never the other way round.
 
 viz draws (matplotlib figures, MeshCat recordings) from plain arrays and imports nothing
 else of the package, so any closed loop can use it; the scenarios call it to write their
@@ -31,6 +34,9 @@ LAYERS = {
 }
 LOW = {"bounds", "jets", "symbolic", "viz"}
 """Units that import no other part of the package."""
+SIBLINGS = {("paths", "timing"), ("paths", "plants"), ("timing", "paths"), ("timing", "plants"),
+            ("plants", "paths"), ("plants", "timing"), ("cli", "campaigns")}
+"""Edges allowed between units of one layer (importer, imported)."""
 
 
 def _unit(module: str) -> str:
@@ -70,8 +76,7 @@ def test_no_import_runs_up_the_layers(path):
         if src == dst or path.name == "__init__.py" and importer == "drake_mpfc":
             continue
         assert src not in LOW, f"{importer}:{line} imports {target}: {src} is the lowest layer"
-        assert LAYERS[dst] < LAYERS[src] or (LAYERS[dst] == LAYERS[src] and src in (
-            "paths", "timing", "plants") and dst in ("paths", "timing", "plants")), (
+        assert LAYERS[dst] < LAYERS[src] or (src, dst) in SIBLINGS, (
             f"{importer}:{line} imports {target}, a layer above or beside it "
             f"({src} {LAYERS[src]} -> {dst} {LAYERS[dst]})")
 

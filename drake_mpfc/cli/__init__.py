@@ -124,15 +124,6 @@ def _cmd_list(args) -> int:
     return 0
 
 
-def _flatten(metrics: dict, prefix: str = ""):
-    for key, value in metrics.items():
-        label = f"{prefix}{key}"
-        if isinstance(value, dict):
-            yield from _flatten(value, label + ".")
-        elif isinstance(value, (bool, int, float, str)) or value is None:
-            yield label, value
-
-
 def _format_value(value) -> str:
     if isinstance(value, float):
         return f"{value:.6g}"
@@ -158,6 +149,7 @@ def _cmd_run(args) -> int:
     from drake_mpfc.scenarios.base import (
         ConfigError,
         SimulationError,
+        flatten_metrics,
         read_metrics,
         write_config,
         write_logs,
@@ -180,7 +172,7 @@ def _cmd_run(args) -> int:
     if result.logs:
         write_logs(result.logs, out)
     print(f"{args.name}: results in {out}")
-    lines = list(_flatten(read_metrics(out)))
+    lines = list(flatten_metrics(read_metrics(out)))
     for label, value in lines[:_SUMMARY_LINES]:
         print(f"  {label} = {_format_value(value)}")
     if len(lines) > _SUMMARY_LINES:

@@ -4,7 +4,8 @@
 - `simulate` advances a Drake Simulator with a progress bar on a terminal and stops it
   with a `SimulationError` where a state becomes non-finite; `simulate_to_failure`
   returns that error instead, so a scenario can report the run up to it.
-- `write_metrics`, `write_logs` / `read_logs` store a run in its output folder.
+- `write_metrics`, `write_logs` / `read_logs` store a run in its output folder;
+  `flatten_metrics` names a metric by its dotted path (``solver.failures``).
 - `solver_summary` aggregates the controllers' `SolverStatus` records.
 """
 
@@ -241,6 +242,18 @@ def write_config(config, out_dir) -> Path:
 
 def read_metrics(out_dir) -> dict:
     return json.loads((Path(out_dir) / METRICS_FILE).read_text())
+
+
+def flatten_metrics(metrics: Mapping, prefix: str = ""):
+    """(dotted name, value) of every scalar of nested ``metrics`` (JSON data, e.g. from
+    `to_jsonable`): ``{"solver": {"failures": 0}}`` gives ``("solver.failures", 0)``;
+    lists are left out."""
+    for key, value in metrics.items():
+        label = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            yield from flatten_metrics(value, label + ".")
+        elif isinstance(value, (bool, int, float, str)) or value is None:
+            yield label, value
 
 
 def write_logs(logs: Mapping[str, np.ndarray], out_dir) -> Path:

@@ -53,7 +53,7 @@ $(STAMP): pyproject.toml
 	       "Python >= 3.12 (remove $(VENV) and run make venv again)" >&2; \
 	  exit 1; \
 	fi
-	$(PYTHON) -m pip install -q -e '.[test,plot,dev,robots]'
+	$(PYTHON) -m pip install -q -e '.[test,plot,dev,robots,campaigns]'
 	@touch $@
 
 # Debian packages the tests use: graphviz's `dot` (diagram rendering, required)

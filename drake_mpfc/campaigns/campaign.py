@@ -138,9 +138,8 @@ class Campaign:
         points = []
         for values in itertools.product(*(a.values for a in self.grid)):
             grid_point = dict(zip((a.label for a in self.grid), values, strict=True))
-            for k in range(self.samples):
-                sample = len(points)
-                points.append({**grid_point, **draw(self.random, self.seed, sample)})
+            for _ in range(self.samples):  # draw k is the k-th run: its values and seed
+                points.append({**grid_point, **draw(self.random, self.seed, len(points))})
         return points
 
     def _task(self, run_id: int, point: dict, module) -> RunTask:
@@ -208,9 +207,8 @@ class Campaign:
             raise CampaignError(f"cannot write to {out}: {exc.strerror or exc}") from None
         old = store.read_spec()
         if resume and old is not None and old != self.spec():
-            raise CampaignError(f"{out} holds another campaign (its {store.folder / 'campaign.json'}"
-                                f" differs); resume it with the same arguments or use "
-                                f"another --out")
+            raise CampaignError(f"{out} holds another campaign (its campaign.json differs); "
+                                f"resume it with the same arguments or use another --out")
         if not resume and (old is not None or store.has_rows()):
             raise CampaignError(f"{out} already holds a campaign ({RESULTS_FILE}); use "
                                 f"--resume to run its missing rows, or another --out")

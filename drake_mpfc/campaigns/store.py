@@ -66,7 +66,8 @@ def columns(table) -> dict:
     out = {}
     for name in table.column_names:
         column = table.column(name)
-        if pa.types.is_integer(column.type) or pa.types.is_floating(column.type):
+        if (pa.types.is_integer(column.type) or pa.types.is_floating(column.type)
+                or pa.types.is_null(column.type)):
             out[name] = np.array([np.nan if v is None else v for v in column.to_pylist()],
                                  dtype=float)
         else:
@@ -99,7 +100,8 @@ class ResultStore:
         path = self._parts / f"part-{self._next:06d}.parquet"
         self._next += 1
         tmp = path.with_suffix(".tmp")
-        pq.write_table(pa.Table.from_pylist(rows), tmp)
+        names = list(dict.fromkeys(name for row in rows for name in row))  # every row's
+        pq.write_table(pa.table({n: [row.get(n) for row in rows] for n in names}), tmp)
         tmp.replace(path)
         return path
 

@@ -4,13 +4,24 @@
     python -m drake_mpfc run NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
                                   [--no-progress]
     python -m drake_mpfc figures NAME [--set FIELD=JSON ...] [--duration S] [--out DIR]
+                                      [--campaign DIR]
+    python -m drake_mpfc sweep NAME --grid 'FIELD[i]=linspace(a, b, n)' ... |
+                                    --random 'FIELD[i]=uniform(lo, hi)' ... --samples K
+                                    [--seed S] [--set FIELD=JSON ...] [--duration S]
+                                    [--timeout S] [--workers W | --scheduler ADDRESS]
+                                    [--resume] [--no-progress] [--no-figures] --out DIR
 
 ``run`` simulates the scenario's Config (the thesis's settings, changed by ``--set``)
 and writes ``metrics.json``, ``config.json``, ``logs.npz``, the block diagram (for the
 scenarios that draw one) and the figures of that one run into DIR (default
 ``out/NAME``). ``figures`` runs the closed loops (or simulations) a thesis figure
 needs, e.g. several initial conditions or end penalties, starting from the same
-Config, and writes the figures into DIR; nothing is read from an earlier run.
+Config, and writes the figures into DIR; nothing is read from an earlier run, except
+with ``--campaign DIR``: then the figures of that campaign are drawn (for robot_mpfc
+over x0[0], x0[1]: Fig. 5.8's region of initial conditions). ``sweep`` runs a
+`drake_mpfc.campaigns.Campaign` (one closed loop per grid point or random draw, on a
+Dask LocalCluster or the cluster at ``--scheduler``) into DIR/results.parquet and draws
+its figures; a bad grid is refused with one line and status 2 before anything runs.
 
 ``--set`` assignments are converted and validated by
 `drake_mpfc.cli.overrides.apply_overrides`; a bad ``--set`` or an unknown name prints
@@ -81,8 +92,50 @@ def _parser() -> argparse.ArgumentParser:
     _add_config_arguments(figures, "every run of the figures")
     figures.add_argument("--out", type=Path, default=None, metavar="DIR",
                          help="folder of the figures (default: out/NAME)")
+    figures.add_argument("--campaign", type=Path, default=None, metavar="DIR",
+                         help="draw the figures of the campaign in DIR (`sweep`) instead "
+                              "of running closed loops; robot_mpfc over x0[0], x0[1]: "
+                              "Fig. 5.8's region of initial conditions")
     figures.set_defaults(handler=_cmd_figures)
+    _add_sweep(commands)
     return parser
+
+
+def _add_sweep(commands) -> None:
+    sweep = commands.add_parser(
+        "sweep", help="run a campaign of closed loops over a grid or a random sample",
+        description="Run one closed loop of the scenario (as `run` would, without "
+                    "figures) per point of the Cartesian product of the --grid axes, or "
+                    "per random draw, on a Dask LocalCluster (--workers) or an existing "
+                    "Dask cluster (--scheduler), and write one row per run into "
+                    "DIR/results.parquet as runs finish, then the campaign's figures.")
+    sweep.add_argument("name", help="scenario name (see `list`) or a dotted module path")
+    sweep.add_argument("--grid", action="append", default=[], metavar="AXIS",
+                       help="FIELD=[v1, ...], FIELD[i]=[v1, ...] or "
+                            "FIELD[i]=linspace(a, b, n) (repeatable: the Cartesian product)")
+    sweep.add_argument("--random", action="append", default=[], metavar="AXIS",
+                       help="FIELD[i]=uniform(lo, hi), drawn --samples times (repeatable)")
+    sweep.add_argument("--samples", type=int, default=None, metavar="K",
+                       help="number of random draws")
+    sweep.add_argument("--seed", type=int, default=0,
+                       help="seed of the random draws and of each run's noise (default 0)")
+    _add_config_arguments(sweep, "each run")
+    sweep.add_argument("--timeout", type=_positive_duration, default=None, metavar="S",
+                       help="wall time after which a run is killed and recorded as an "
+                            "error (default 600 s)")
+    engine = sweep.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, default=None, metavar="W",
+                        help="worker processes of the local Dask cluster (default: the "
+                             "number of CPUs)")
+    engine.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+    sweep.add_argument("--resume", action="store_true",
+                       help="run only the rows missing from DIR")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sweep.add_argument("--no-figures", action="store_true", help="no figures")
+    sweep.add_argument("--out", type=Path, required=True, metavar="DIR",
+                       help="folder of results.parquet and the figures")
+    sweep.set_defaults(handler=_cmd_sweep)
 
 
 def _add_config_arguments(parser: argparse.ArgumentParser, runs: str) -> None:
@@ -201,7 +254,55 @@ def _error(message: str) -> None:
     print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
 
 
+def _cmd_sweep(args) -> int:
+    try:
+        from drake_mpfc.campaigns import DEFAULT_TIMEOUT, Campaign, CampaignError
+    except ImportError as exc:
+        raise _UsageError(f"sweep needs the extra 'drake_mpfc[campaigns]': {exc}") from None
+    if args.workers is not None and args.workers < 1:
+        raise _UsageError(f"--workers must be at least 1, got {args.workers}")
+    try:
+        campaign = Campaign(args.name, grid=args.grid, random=args.random,
+                            samples=args.samples, seed=args.seed, overrides=args.assignments,
+                            duration=args.duration,
+                            timeout=DEFAULT_TIMEOUT if args.timeout is None else args.timeout)
+        out = _output_folder(args)
+        summary = campaign.run(out, workers=args.workers, scheduler=args.scheduler,
+                               resume=args.resume, progress=False if args.no_progress else None)
+    except CampaignError as exc:
+        raise _UsageError(str(exc)) from None
+    print(f"{args.name}: {summary.ran} runs ({summary.failed} failed, {summary.skipped} "
+          f"already done) of {summary.total} in {summary.wall_time:.1f} s; "
+          f"results in {summary.results}")
+    if not args.no_figures:
+        _print_figures(_campaign_figures(out, args.name, out))
+    return 0
+
+
+def _campaign_figures(folder, name, out) -> list:
+    try:
+        import matplotlib  # noqa: F401  (an optional extra)
+    except ImportError as exc:
+        print(f"{PROG}: figures skipped: {exc} (pip install 'drake_mpfc[plot]')",
+              file=sys.stderr)
+        return []
+    from drake_mpfc.campaigns import draw_campaign
+
+    try:
+        return draw_campaign(folder, name, out)
+    except (OSError, ValueError) as exc:
+        raise _UsageError(f"--campaign {folder}: {exc}") from None
+
+
 def _cmd_figures(args) -> int:
+    if args.campaign is not None:
+        if not args.campaign.is_dir():
+            raise _UsageError(f"--campaign {args.campaign}: no such folder")
+        out = _output_folder(args)
+        paths = _campaign_figures(args.campaign, args.name, out)
+        print(f"{args.name}: figures of the campaign {args.campaign} in {out}")
+        _print_figures(paths)
+        return 0
     module = _scenario(args.name)
     config = _config(module, args.assignments)
     try:

@@ -8,8 +8,9 @@ import drake_mpfc as dm
 
 SUBPACKAGES = ["drake_mpfc.ocp", "drake_mpfc.problems", "drake_mpfc.controllers",
                "drake_mpfc.plants", "drake_mpfc.design", "drake_mpfc.viz",
-               "drake_mpfc.scenarios"] + [f"drake_mpfc.thesis.{name}" for name in (
-                   "car", "cstr", "double_integrator", "robot", "ship", "van_de_vusse")]
+               "drake_mpfc.scenarios", "drake_mpfc.campaigns"] + [
+                   f"drake_mpfc.thesis.{name}" for name in (
+                       "car", "cstr", "double_integrator", "robot", "ship", "van_de_vusse")]
 
 
 def test_the_names_a_diagram_script_needs():

@@ -230,7 +230,10 @@ class Campaign:
                 if future.status == "finished":
                     outcome = future.result()
                 else:  # the worker died with the run (Dask gave up rescheduling it)
-                    exc = future.exception()
+                    try:
+                        exc = future.exception()
+                    except Exception as lost:  # noqa: BLE001  (cancelled: scheduler lost)
+                        exc = lost
                     outcome = RunOutcome(ids[future.key], "error",
                                          " ".join(f"worker lost: {type(exc).__name__}: "
                                                   f"{exc}".split()), {}, math.nan)

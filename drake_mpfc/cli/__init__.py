@@ -43,6 +43,7 @@ from pathlib import Path
 PROG = "drake_mpfc"
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
+EXIT_INTERRUPTED = 130
 _SUMMARY_LINES = 20
 
 
@@ -271,6 +272,10 @@ def _cmd_sweep(args) -> int:
                                resume=args.resume, progress=False if args.no_progress else None)
     except CampaignError as exc:
         raise _UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        _error(f"interrupted; the finished runs' rows are kept in {args.out} (run the same "
+               f"command with --resume to run the others)")
+        return EXIT_INTERRUPTED
     print(f"{args.name}: {summary.ran} runs ({summary.failed} failed, {summary.skipped} "
           f"already done) of {summary.total} in {summary.wall_time:.1f} s; "
           f"results in {summary.results}")

@@ -209,7 +209,7 @@ class Campaign:
         if resume and old is not None and old != self.spec():
             raise CampaignError(f"{out} holds another campaign (its campaign.json differs); "
                                 f"resume it with the same arguments or use another --out")
-        if not resume and (old is not None or store.has_rows()):
+        if not resume and store.has_rows():
             raise CampaignError(f"{out} already holds a campaign ({RESULTS_FILE}); use "
                                 f"--resume to run its missing rows, or another --out")
         store.write_spec(self.spec())

@@ -47,6 +47,8 @@ MODULES = (
     "drake_mpfc.scenarios.base",
     "drake_mpfc.scenarios.path_following",
     "drake_mpfc.scenarios.fields",
+    "drake_mpfc.scenarios.overrides",
+    "drake_mpfc.campaigns",
     "drake_mpfc.cli",
     "drake_mpfc.testing",
 )

@@ -57,7 +57,7 @@ $(STAMP): pyproject.toml
 	       "Python >= 3.12 (remove $(VENV) and run make venv again)" >&2; \
 	  exit 1; \
 	fi
-	$(PYTHON) -m pip install -q -e '.[test,plot,dev,robots,docs]'
+	$(PYTHON) -m pip install -q -e '.[test,plot,dev,robots,docs,bench]'
 	@touch $@
 
 # Debian packages the tests use: graphviz's `dot` (diagram rendering, required)

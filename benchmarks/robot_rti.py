@@ -300,6 +300,15 @@ LEVERS = (
     ("prepared, tol 1e-9, max_step_fraction 0.999", dict(qp_options={"max_step_fraction": 0.999})),
     ("prepared, tol 1e-6, max_step_fraction 0.999",
      dict(rti_tol=1e-6, qp_options={"max_step_fraction": 0.999})),
+    ("prepared, tol 1e-6, presolve_enable off", dict(rti_tol=1e-6,
+                                                      qp_options={"presolve_enable": 0})),
+    ("prepared, tol 1e-6, equilibrate_max_iter 3",
+     dict(rti_tol=1e-6, qp_options={"equilibrate_max_iter": 3})),
+    # Feasibility converges first (residuals ~1e-11 by the 9th of 12 iterations): the
+    # duality gap decides when Clarabel stops.
+    *((f"prepared, tol_feas 1e-6, gap tolerances {gap:g}",
+       dict(rti_tol=1e-6, qp_options={"tol_gap_abs": gap, "tol_gap_rel": gap}))
+      for gap in (1e-5, 1e-4, 1e-3)),
 )
 """Drake's Clarabel takes no ``direct_solve_method`` (QDLDL only) and wants integers for
 its boolean settings."""

@@ -72,6 +72,9 @@ class QPSubproblem:
         self.revision = 0
         """Counts the set-ups of the program's coefficients (`set_costs`, `set_constraints`)."""
         self._eye_x = np.eye(nx)
+        # The continuity rows' scaling D_x^-1 [A D_x, B D_u], made once.
+        self._A_scale = self.Dx[None, :] / self.Dx[:, None]
+        self._B_scale = self.Du[None, :] / self.Dx[:, None]
 
         # Costs: one quadratic per node block (x_k, u_k) and one on x_N.
         m = nx + nu
@@ -262,12 +265,10 @@ class QPSubproblem:
         o, nx = self.ocp, self.nx
         Dx, Du = self.Dx, self.Du
         check_finite("linearisation of the dynamics", Phi, A, B, s, q)
-        At = A * (Dx[None, None, :] / Dx[None, :, None])
-        Bt = B * (Du[None, None, :] / Dx[None, :, None])
         defect = (Phi - s[1:]) / Dx
-        self.dynamics_binding.evaluator().UpdateCoefficients(self._dyn_matrix(At, Bt),
-                                                             -defect.reshape(-1))
-        self._init.evaluator().UpdateCoefficients(np.eye(nx), (x0 - s[0]) / Dx)
+        self.dynamics_binding.evaluator().UpdateCoefficients(
+            self._dyn_matrix(A * self._A_scale, B * self._B_scale), -defect.reshape(-1))
+        self.set_initial_state(x0, s[0])
         ib = o.input_bounds
         self._input_box.evaluator().set_bounds(((ib.lower - q) / Du).reshape(-1),
                                                ((ib.upper - q) / Du).reshape(-1))

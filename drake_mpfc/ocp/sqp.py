@@ -164,6 +164,8 @@ class OCPSolution:
     message: str = ""
     """The status, with details where there are any (e.g. Clarabel's code)."""
     multipliers: dict = field(default_factory=dict)
+    """The continuity rows' QP multipliers ("dynamics", (N, nx)) where the solve read the
+    QP's duals; a real-time iteration reads none (60 µs of Drake's per sample)."""
     history: list = field(default_factory=list)
     """Per iteration: objective, stationarity, violation, step and step length."""
     tolerance: float = 1e-7
@@ -245,6 +247,10 @@ class SQPSolver:
         self.qp = QPSubproblem(ocp)
         self.nx, self.nu, self.N = self.qp.nx, self.qp.nu, self.qp.N
         self.Dx, self.Du = self.qp.Dx, self.qp.Du
+        # The scalings of the linearisation, made once: D (x, u) and D D^T of a node block.
+        self._D = np.concatenate([self.Dx, self.Du])
+        self._DD = self._D[:, None] * self._D[None, :]
+        self._Du_rows = np.tile(self.Du, self.N)
 
     # ------------------------------------------------------------------ solve
     def solve(self, x0, x_guess=None, u_guess=None, params=None,
@@ -486,10 +492,8 @@ class SQPSolver:
             elif st.line_search or st.limit > 1:
                 _, objective, _, viol = self._merit(st, st.s, st.q, 0.0)
         multipliers = {}
-        if st.result is not None and st.result.is_success():
-            lam = st.duals[0] if st.duals is not None else st.result.GetDualSolution(
-                self.qp.dynamics_binding)
-            multipliers["dynamics"] = lam.reshape(self.N, self.nx)
+        if st.duals is not None and st.result is not None and st.result.is_success():
+            multipliers["dynamics"] = st.duals[0].reshape(self.N, self.nx)
         q = self.ocp.input_bounds.clip(st.q)  # the QP's steps keep the box up to 1e-15
         soft, miss, where = self._soft_miss(st.s)
         message = st.message or st.status.value
@@ -560,7 +564,7 @@ class SQPSolver:
         hard = [dyn.reshape(-1)]
         ib = o.input_bounds
         hard.append((np.maximum(ib.lower - q, 0) + np.maximum(q - ib.upper, 0)).reshape(-1)
-                    / np.tile(self.Du, self.N))
+                    / self._Du_rows)
         soft = float(np.sum(self._box_violation(s, self.qp.soft_states)))
         hard.append(self._box_violation(s, self.qp.hard_states).reshape(-1))
         for c, nodes, _ in self.qp.node_constraints:
@@ -590,7 +594,7 @@ class SQPSolver:
         `NonFiniteQPDataError` where the model or the cost is not finite there (checked before
         anything reaches the QP)."""
         o, nx = self.ocp, self.nx
-        Dx, Du = self.Dx, self.Du
+        Dx = self.Dx
         with np.errstate(all="ignore"):  # a non-finite value is reported, not warned of
             Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, st.h, o.substeps)
             check_finite("linearisation of the dynamics", Phi, A, B)
@@ -598,14 +602,13 @@ class SQPSolver:
                 J, g, H = self._stage(st, s[:-1], q, True)
                 JN, gN, HN = self._terminal_value(st, s[-1])
                 check_finite("cost", J, g, H, JN, gN, HN)
-                D = np.concatenate([Dx, Du])
                 if self.options.hessian is Hessian.EXACT and np.any(st.lam_dyn):
-                    H = _project_psd(H + self._lagrangian_curvature(st, s[:-1], q, D))
+                    H = _project_psd(H + self._lagrangian_curvature(st, s[:-1], q, self._D))
             except np.linalg.LinAlgError as err:  # eigh of a non-finite Hessian
                 raise NonFiniteQPDataError(f"non-finite cost curvature ({err})") from None
         reg = self.options.regularization + st.boost
-        self.qp.set_costs(H * D[None, :, None] * D[None, None, :] + reg * np.eye(nx + self.nu),
-                          g * D, HN * Dx[:, None] * Dx[None, :] + reg * np.eye(nx), gN * Dx)
+        self.qp.set_costs(H * self._DD + reg * np.eye(nx + self.nu), g * self._D,
+                          HN * self._DD[:nx, :nx] + reg * np.eye(nx), gN * Dx)
         terminal = self.qp.set_constraints(st.x0, s, q, Phi, A, B, st.rho_e, st.p_end)
         soft, hard, viol = self._violations(st, s, q, Phi, terminal)
         return J + JN + o.soft_penalty * soft, soft, hard, viol

@@ -302,8 +302,8 @@ LEVERS = (
      dict(rti_tol=1e-6, qp_options={"max_step_fraction": 0.999})),
     ("prepared, tol 1e-6, presolve_enable off", dict(rti_tol=1e-6,
                                                       qp_options={"presolve_enable": 0})),
-    ("prepared, tol 1e-6, equilibrate_max_iter 3",
-     dict(rti_tol=1e-6, qp_options={"equilibrate_max_iter": 3})),
+    ("prepared, tol 1e-6, equilibrate_max_iter 10 (Clarabel's; the RTI's is 3)",
+     dict(rti_tol=1e-6, qp_options={"equilibrate_max_iter": 10})),
     # Feasibility converges first (residuals ~1e-11 by the 9th of 12 iterations): the
     # duality gap decides when Clarabel stops.
     *((f"prepared, tol_feas 1e-6, gap tolerances {gap:g}",

@@ -29,8 +29,15 @@ from .sqp import CLARABEL_DEFAULTS, OCPSolution, SQPSolver, _Solve
 
 RTI_QP_TOLERANCE = 1e-6
 """The MPFC's default tolerance of the feedback QPs: on the robot's closed loop (N = 30,
-benchmarks/robot_rti.py) 15 % fewer interior-point iterations than 1e-9, the inputs
-within 5e-6 of the input range of those at 1e-9."""
+benchmarks/robot_rti.py) 13 % fewer interior-point iterations than 1e-9, the inputs
+within 2.2e-4 of the input range of those at 1e-9."""
+
+RTI_QP_OPTIONS = {"equilibrate_max_iter": 3}
+"""Clarabel settings of the feedback QPs (under the solver's ``qp_options``). Each Solve
+through Drake sets Clarabel up anew, its Ruiz equilibration included (0.2 ms of 4 for
+the robot, 10 passes by default); 3 passes give the same interior-point iterations and
+inputs within 3e-5 of the input range on the robot's closed loop, 3 % less feedback
+time (benchmarks/robot_rti.py)."""
 
 
 @dataclass
@@ -56,8 +63,9 @@ class RealTimeIteration:
     The solver's options must describe a full-step real-time iteration
     (``max_iterations = 1`` and ``real_time_full_step``); a line search would weigh
     the initial state's constraint, which the preparation does not know yet.
-    ``qp_tolerance`` (default: the solver's) and ``qp_options`` set Clarabel for the
-    feedback QPs only; the solver's other solves keep theirs.
+    ``qp_tolerance`` (default: the solver's) and ``qp_options`` (over `RTI_QP_OPTIONS`
+    and the solver's) set Clarabel for the feedback QPs only; the solver's other solves
+    keep theirs.
     """
 
     def __init__(self, solver: SQPSolver, qp_tolerance: float | None = None,
@@ -71,7 +79,8 @@ class RealTimeIteration:
         if not tol > 0:
             raise ValueError(f"qp_tolerance must be positive, got {qp_tolerance}")
         self.qp_tolerance = tol
-        self.qp_options = {**CLARABEL_DEFAULTS, **opts.qp_options, **(qp_options or {})}
+        self.qp_options = {**CLARABEL_DEFAULTS, **RTI_QP_OPTIONS, **opts.qp_options,
+                           **(qp_options or {})}
         self._options = _clarabel_options(solver, tol, opts.qp_max_iterations, self.qp_options)
 
     def prepare(self, x_guess, u_guess, params=None, steps=None,

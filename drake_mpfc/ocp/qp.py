@@ -37,10 +37,9 @@ def check_finite(what: str, *arrays) -> None:
     infinite entry."""
     for a in arrays:
         a = a.data if sp.issparse(a) else np.asarray(a, dtype=float)
-        bad = ~np.isfinite(a)
-        if np.any(bad):
-            raise NonFiniteQPDataError(f"non-finite {what} ({int(np.sum(bad))} of {a.size} "
-                                  f"entries)")
+        if not np.isfinite(a).all():  # (the method: no wrapper, on the hot path)
+            bad = int(np.count_nonzero(~np.isfinite(a)))
+            raise NonFiniteQPDataError(f"non-finite {what} ({bad} of {a.size} entries)")
 
 
 class QPSubproblem:

@@ -64,8 +64,9 @@ class MPFC(SampledDataController):
     applied input; the next sample only puts its measurement into the initial-state
     constraint and solves that QP (``status.solve_time``: the feedback time,
     ``status.preparation_time``: the preparation's). ``rti_qp_tolerance`` is the
-    Clarabel tolerance of those QPs (`RTI_QP_TOLERANCE`; None: ``options.qp_tolerance``);
-    the converged first sample keeps ``options.qp_tolerance``.
+    Clarabel tolerance of those QPs (`RTI_QP_TOLERANCE`; None: ``options.qp_tolerance``),
+    their other Clarabel settings `drake_mpfc.ocp.rti.RTI_QP_OPTIONS`; the converged first
+    sample keeps ``options.qp_tolerance``.
 
     At the path's end. Once the measured θ is at θ1 (up to 1e-6 of the path's length)
     a sample's OCP has no zero terminal constraint and a hard θ <= θ1, started from

@@ -36,7 +36,7 @@ RTI_QP_OPTIONS = {"equilibrate_max_iter": 3}
 """Clarabel settings of the feedback QPs (under the solver's ``qp_options``). Each Solve
 through Drake sets Clarabel up anew, its Ruiz equilibration included (0.2 ms of 4 for
 the robot, 10 passes by default); 3 passes give the same interior-point iterations and
-inputs within 3e-5 of the input range on the robot's closed loop, 3 % less feedback
+inputs within 3e-5 of the input range on the robot's closed loop, 2-3 % less feedback
 time (benchmarks/robot_rti.py)."""
 
 

@@ -97,7 +97,9 @@ figures: venv system-deps
 	  $(PYTHON) -m drake_mpfc figures $$name --out docs/figures/$$name; \
 	done
 
+# The extra bench (the clarabel package, to time Clarabel's phases outside Drake) only here.
 bench: venv
+	$(PYTHON) -m pip install -q -e '.[bench]'
 	@set -e; found=0; \
 	for script in benchmarks/*.py; do \
 	  [ -e "$$script" ] || continue; \

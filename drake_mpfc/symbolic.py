@@ -75,7 +75,7 @@ class NumpyFunction:
         self._outputs = [self._compile(expression(e)) for e in exprs.reshape(-1)]
         del self._memo
         self._program_fn = self._generate()
-        self._jacobian_fn = None
+        self._jacobian_fns: dict[tuple[int, ...], object] = {}
 
     def _new_slot(self) -> int:
         self._nslots += 1
@@ -188,40 +188,48 @@ class NumpyFunction:
              namespace)
         return namespace["program"]
 
-    def _generate_with_jacobian(self):
-        """The program with forward-mode derivatives: each slot's tangent ∂s/∂w, shape
-        (..., n), beside its value (constants have none), by the derivative rule of its
-        operation (`_TANGENT_RULES`). The cost grows with the program, not with the size
-        of expression trees, as symbolic differentiation's does."""
+    def _generate_with_jacobian(self, wrt: tuple[int, ...]):
+        """The program with forward-mode derivatives with respect to the variables ``wrt``
+        (indices): each slot's tangent ∂s/∂w_wrt beside its value, the lanes on a leading
+        axis (shape (L, ...) against the value's (...), so values broadcast against
+        tangents as they are), by the derivative rule of its operation
+        (`_TANGENT_RULES`); slots that depend on no variable of ``wrt`` have none. The
+        cost grows with the program, not with the size of expression trees, as symbolic
+        differentiation's does."""
         value_of = {i: repr(c) for c, i in self._constants.items()}
-        names = {"_unit": np.eye(self.n)}
-        tangent = {i: f"_unit[{i}]" for i in range(self.n)}
+        names = {}
+        tangent = {i: f"_u{k}" for k, i in enumerate(wrt)}
 
         def ref(i):
             return value_of.get(i, f"s{i}")
 
-        def col(i):  # a value broadcast against tangents
-            return value_of[i] if i in value_of else f"s{i}[..., None]"
-
-        lines = ["def program(w, out, jac):"]
-        lines += [f"    s{i} = w[..., {i}]" for i in range(self.n)]
+        lines = ["def program(w, units, out, jac):"]
+        lines += [f"    s{i} = w[{i}]" for i in range(self.n)]
+        lines += [f"    _u{k} = units[{k}]" for k in range(len(wrt))]
         for out, op, args in self._program:
             names[op.__name__] = op
             lines.append(f"    s{out} = {op.__name__}({', '.join(map(ref, args))})")
-            d = _TANGENT_RULES[op](f"s{out}", [col(a) for a in args],
+            d = _TANGENT_RULES[op](f"s{out}", [ref(a) for a in args],
                                    [tangent.get(a) for a in args])
             if d is not None:
                 tangent[out] = f"d{out}"
                 lines.append(f"    d{out} = {d}")
         for j, i in enumerate(self._outputs):
-            lines.append(f"    out[..., {j}] = {ref(i)}")
+            lines.append(f"    out[{j}] = {ref(i)}")
             if i in tangent:
-                lines.append(f"    jac[..., {j}, :] = {tangent[i]}")
+                lines.append(f"    jac[{j}] = {tangent[i]}")
         namespace = dict(names, sign=np.sign, sqrt=np.sqrt, where=np.where, log=np.log)
         namespace.update(sin=np.sin, cos=np.cos, cosh=np.cosh, sinh=np.sinh)
         exec(compile("\n".join(lines) + "\n", f"<NumpyFunction jacobian {self.shape}>",
                      "exec"), namespace)
         return namespace["program"]
+
+    def _wrt(self, wrt) -> tuple[int, ...]:
+        wrt = tuple(range(self.n)) if wrt is None else tuple(int(k) for k in wrt)
+        if len(set(wrt)) != len(wrt) or not all(0 <= k < self.n for k in wrt):
+            raise ValueError(f"wrt must be distinct indices of the {self.n} variables, "
+                             f"got {wrt}")
+        return wrt
 
     def _check(self, values) -> np.ndarray:
         w = np.asarray(values, dtype=float)
@@ -237,18 +245,40 @@ class NumpyFunction:
         self._program_fn(w, out)
         return out.reshape(lead + self.shape)
 
-    def value_and_jacobian(self, values) -> tuple[np.ndarray, np.ndarray]:
+    def value_and_jacobian(self, values, wrt=None) -> tuple[np.ndarray, np.ndarray]:
         """The values, shape (..., *shape), and their exact derivatives with respect to the
-        variables, shape (..., *shape, n), by forward-mode differentiation of the compiled
-        program (generated on first use)."""
-        if self._jacobian_fn is None:
-            self._jacobian_fn = self._generate_with_jacobian()
+        variables ``wrt`` (indices; default all), shape (..., *shape, len(wrt)), by
+        forward-mode differentiation of the compiled program (generated on first use)."""
         w = self._check(values)
         lead = w.shape[:-1]
-        out = np.empty(lead + (len(self._outputs),))
-        jac = np.zeros(lead + (len(self._outputs), self.n))
-        self._jacobian_fn(w, out, jac)
-        return out.reshape(lead + self.shape), jac.reshape(lead + self.shape + (self.n,))
+        out = np.empty((len(self._outputs),) + lead)
+        jac = self.columns_with_jacobian(np.moveaxis(w, -1, 0), wrt, out)
+        return (np.moveaxis(out, 0, -1).reshape(lead + self.shape),
+                np.moveaxis(jac, (0, 1), (-2, -1)).reshape(lead + self.shape + (-1,)))
+
+    def columns_with_jacobian(self, columns, wrt, out, jac_shape=None) -> np.ndarray:
+        """The forward-mode program on a sequence of one array per variable (broadcast
+        together): the values into ``out`` (``out[j]`` the output j), and returned, the
+        derivatives with respect to the variables ``wrt`` (indices, default all), shape
+        (outputs, *jac_shape); exact zeros where an output does not depend on them.
+
+        The lanes of the derivatives lead the shape the columns of ``wrt`` broadcast to:
+        columns of shape (N,) give derivatives of shape (L, N), the default
+        ``jac_shape``; a further column of shape (2, 1, 1) (two values of a variable
+        outside ``wrt``) gives values of shape (2, 1, N) and derivatives of shape
+        (2, L, N), to be asked for."""
+        wrt = self._wrt(wrt)
+        if wrt not in self._jacobian_fns:
+            self._jacobian_fns[wrt] = self._generate_with_jacobian(wrt)
+        if len(columns) != self.n:
+            raise ValueError(f"need {self.n} columns, got {len(columns)}")
+        shape = np.broadcast_shapes(*(np.shape(c) for c in columns))
+        jac_shape = (len(wrt),) + shape if jac_shape is None else tuple(jac_shape)
+        own = np.broadcast_shapes(*(np.shape(columns[k]) for k in wrt))
+        units = np.eye(len(wrt)).reshape((len(wrt), len(wrt)) + (1,) * len(own))
+        jac = np.zeros((len(self._outputs),) + jac_shape)
+        self._jacobian_fns[wrt](columns, units, out, jac)
+        return jac
 
 
 def _sum(*terms) -> str | None:
@@ -261,10 +291,24 @@ def _scaled(factor: str, d: str | None) -> str | None:
     return None if d is None else f"{factor} * {d}"
 
 
+def _difference(d):
+    """The tangent of a - b from those of a and b (None: zero)."""
+    if d[1] is None:
+        return d[0]
+    return f"-{d[1]}" if d[0] is None else f"{d[0]} - {d[1]}"
+
+
+def _quotient_rule(out, a, d):
+    if d[1] is None:
+        return None if d[0] is None else f"{d[0]} / {a[1]}"
+    db = f"(-{out} / {a[1]}) * {d[1]}"
+    return db if d[0] is None else f"({d[0]} - {out} * {d[1]}) / {a[1]}"
+
+
 def _power_rule(out, a, d):
     (x, y), (dx, dy) = a, d
     return _sum(_scaled(f"({y} * {x} ** ({y} - 1.0))", dx),
-                _scaled(f"({out}[..., None] * log({x}))", dy))
+                _scaled(f"({out} * log({x}))", dy))
 
 
 def _minmax_rule(pick_first):
@@ -277,28 +321,28 @@ def _minmax_rule(pick_first):
 
 
 _TANGENT_RULES = {
-    # rule(out, value columns of the arguments, their tangents) -> tangent source or None
+    # rule(out, value sources of the arguments, their tangents) -> tangent source or None;
+    # values broadcast against tangents (the lanes lead), factors are formed on values
     np.add: lambda out, a, d: _sum(*d),
-    np.subtract: lambda out, a, d: _sum(d[0], _scaled("-1.0", d[1])),
-    np.negative: lambda out, a, d: _scaled("-1.0", d[0]),
+    np.subtract: lambda out, a, d: _difference(d),
+    np.negative: lambda out, a, d: None if d[0] is None else f"-{d[0]}",
     np.multiply: lambda out, a, d: _sum(_scaled(a[1], d[0]), _scaled(a[0], d[1])),
-    np.divide: lambda out, a, d: None if d[0] is None and d[1] is None else
-    f"({_sum(d[0], _scaled(f'-{out}[..., None]', d[1]))}) / {a[1]}",
+    np.divide: _quotient_rule,
     np.power: _power_rule,
-    np.sqrt: lambda out, a, d: _scaled(f"(0.5 / {out}[..., None])", d[0]),
+    np.sqrt: lambda out, a, d: _scaled(f"(0.5 / {out})", d[0]),
     np.sin: lambda out, a, d: _scaled(f"cos({a[0]})", d[0]),
     np.cos: lambda out, a, d: _scaled(f"(-sin({a[0]}))", d[0]),
-    np.tan: lambda out, a, d: _scaled(f"(1.0 + {out}[..., None] ** 2)", d[0]),
-    np.exp: lambda out, a, d: _scaled(f"{out}[..., None]", d[0]),
-    np.log: lambda out, a, d: _scaled(f"(1.0 / {a[0]})", d[0]),
+    np.tan: lambda out, a, d: _scaled(f"(1.0 + {out} ** 2)", d[0]),
+    np.exp: lambda out, a, d: _scaled(out, d[0]),
+    np.log: lambda out, a, d: None if d[0] is None else f"{d[0]} / {a[0]}",
     np.arctan2: lambda out, a, d: None if d[0] is None and d[1] is None else
-    f"({_sum(_scaled(a[1], d[0]), _scaled(f'-{a[0]}', d[1]))}) / ({a[0]} ** 2 + {a[1]} ** 2)",
+    f"({_sum(_scaled(a[1], d[0]), _scaled(f'(-{a[0]})', d[1]))}) / ({a[0]} ** 2 + {a[1]} ** 2)",
     np.arcsin: lambda out, a, d: _scaled(f"(1.0 / sqrt(1.0 - {a[0]} ** 2))", d[0]),
     np.arccos: lambda out, a, d: _scaled(f"(-1.0 / sqrt(1.0 - {a[0]} ** 2))", d[0]),
     np.arctan: lambda out, a, d: _scaled(f"(1.0 / (1.0 + {a[0]} ** 2))", d[0]),
     np.sinh: lambda out, a, d: _scaled(f"cosh({a[0]})", d[0]),
     np.cosh: lambda out, a, d: _scaled(f"sinh({a[0]})", d[0]),
-    np.tanh: lambda out, a, d: _scaled(f"(1.0 - {out}[..., None] ** 2)", d[0]),
+    np.tanh: lambda out, a, d: _scaled(f"(1.0 - {out} ** 2)", d[0]),
     np.abs: lambda out, a, d: _scaled(f"sign({a[0]})", d[0]),
     np.minimum: _minmax_rule("<="),
     np.maximum: _minmax_rule(">="),

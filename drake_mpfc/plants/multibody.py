@@ -168,10 +168,10 @@ def _point_mass(mass) -> SpatialInertia_:
 
 
 @ignore_fp_errors
-def _symbolic_terms(plant, frame, offset, axes, q, v, mass):
-    """M(q), τ(q, v) and the tool point p(q) as expression arrays (see the module); the
-    moving massless bodies with the mass ``mass`` (a variable), those welded to the world
-    with 1 kg (they do not move)."""
+def _symbolic_terms(plant, frame, offset, axes, q, v, a, mass):
+    """The inverse dynamics ID(q, v, a) and the tool point p(q) as expression arrays (see
+    the module); the moving massless bodies with the mass ``mass`` (a variable), those
+    welded to the world with 1 kg (they do not move)."""
     ps = plant.ToSymbolic()
     context = ps.CreateDefaultContext()
     fixed, moving = _massless_bodies(plant)
@@ -181,16 +181,15 @@ def _symbolic_terms(plant, frame, offset, axes, q, v, mass):
     ps.SetPositions(context, q)
     ps.SetVelocities(context, v)
     try:
-        M = ps.CalcMassMatrix(context)
         forces = MultibodyForces_[Expression](ps)
         ps.CalcForceElementsContribution(context, forces)
-        tau = ps.CalcInverseDynamics(context, np.array([Expression(0.0)] * len(v)), forces)
+        inverse_dynamics = ps.CalcInverseDynamics(context, a, forces)
         p = ps.CalcPointsPositions(context, ps.get_frame(frame.index()),
                                    np.asarray(offset, dtype=float).reshape(3, 1),
                                    ps.world_frame())[list(axes), 0]
     except RuntimeError as err:
         raise ValueError(f"Drake could not write the plant symbolically: {err}") from None
-    return M, tau, p, bool(moving)
+    return inverse_dynamics, p, bool(moving)
 
 
 class MultibodyPlantModel(PlantModel):
@@ -244,13 +243,17 @@ class MultibodyPlantModel(PlantModel):
         x = np.array([Variable(n) for n in self.state_names], dtype=object)
         u = np.array([Variable(n) for n in self.input_names], dtype=object)
         q, v = x[:nv], x[nv:]
+        a = np.array([Variable(n + "_ddot") for n in self.state_names[:nv]], dtype=object)
         mass = Variable("massless_body_mass")
-        M, tau, p, self._massless = _symbolic_terms(plant, frame, offset, self.output_axes,
-                                                    q, v, mass)
-        self._dynamics = NumpyFunction(np.concatenate([M.ravel(), tau]),
-                                       list(x) + [mass] * self._massless)
-        """M(q) and τ(q, v) (and the massless bodies' mass m, if any); their derivatives
-        from `NumpyFunction.value_and_jacobian`."""
+        inverse_dynamics, p, self._massless = _symbolic_terms(
+            plant, frame, offset, self.output_axes, q, v, a, mass)
+        self._inverse_dynamics = NumpyFunction(inverse_dynamics,
+                                               list(x) + list(a) + [mass] * self._massless)
+        """ID(q, v, a) (and the massless bodies' mass m, if any), differentiated with
+        respect to x = (q, v) by `NumpyFunction.columns_with_jacobian`."""
+        self._plant, self._context = plant, plant.CreateDefaultContext()
+        self._forces = MultibodyForces_[float](plant)
+        """M(q) and τ(q, v) in double from the plant itself (its default parameters)."""
         self.output_model = SymbolicPlantModel(
             x, u, np.concatenate([v, [Expression(0.0)] * nv]), h=p,
             state_names=self.state_names, input_names=self.input_names,
@@ -263,60 +266,66 @@ class MultibodyPlantModel(PlantModel):
 
     # ---------------------------------------------------------------- dynamics
 
-    def _evaluate(self, x, derivatives: bool):
-        """(M, τ) stacked, shape (..., nv² + nv), and with ``derivatives`` their Jacobian
-        (..., nv² + nv, nx); with massless bodies F(0) = 2 F(1) - F(2) in m, both
-        evaluated in one call (the program's cost hardly grows with the rows)."""
-        fn = self._dynamics.value_and_jacobian if derivatives else self._dynamics
-        if not self._massless:
-            return fn(x)
-        w = np.stack([np.concatenate([x, np.full(x.shape[:-1] + (1,), m)], axis=-1)
-                      for m in (1.0, 2.0)])
-        out = fn(w)
-        if not derivatives:
-            return 2.0 * out[0] - out[1]
-        return 2.0 * out[0][0] - out[0][1], (2.0 * out[1][0] - out[1][1])[..., :self.nx]
-
-    def _terms(self, x):
-        """M, ∂M/∂q ([..., i, j, k] = ∂M_ij/∂q_k), τ, ∂τ/∂q, ∂τ/∂v at x (..., nx)."""
-        n = self.nv
-        values, jac = self._evaluate(x, True)
-        lead = x.shape[:-1]
-        M, tau = values[..., :n * n].reshape(lead + (n, n)), values[..., n * n:]
-        dM = jac[..., :n * n, :n].reshape(lead + (n, n, n))
-        return M, dM, tau, jac[..., n * n:, :n], jac[..., n * n:, n:]
+    def _mass_and_bias(self, x, bias: bool = True):
+        """M(q) (P, nv, nv) and τ(q, v) (P, nv) at the rows of x (P, nx): the plant's
+        CalcMassMatrix and CalcInverseDynamics at v' = 0 with its force elements' forces,
+        node by node."""
+        plant, context, forces, n = self._plant, self._context, self._forces, self.nv
+        M, tau, zero = np.empty((len(x), n, n)), np.empty((len(x), n)), np.zeros(n)
+        for k, xk in enumerate(x):
+            plant.SetPositionsAndVelocities(context, xk)
+            M[k] = plant.CalcMassMatrix(context)
+            if bias:
+                plant.CalcForceElementsContribution(context, forces)
+                tau[k] = plant.CalcInverseDynamics(context, zero, forces)
+        return M, tau
 
     def _acceleration(self, x, u):
+        """x and u broadcast and flattened to (P, nx), (P, nu), M(q) and v'."""
         x, u = broadcast_pair(x, u, self.nx, self.nu, "x", "u")
-        M, dM, tau, tau_q, tau_v = self._terms(x)
-        a = np.linalg.solve(M, (u @ self.actuation_matrix.T - tau)[..., None])[..., 0]
-        return x, M, dM, tau_q, tau_v, a
+        x, u = x.reshape(-1, self.nx), u.reshape(-1, self.nu)
+        M, tau = self._mass_and_bias(x)
+        return x, u, M, np.linalg.solve(M, (u @ self.actuation_matrix.T - tau)[..., None])[..., 0]
+
+    def _inverse_dynamics_jacobian(self, x, a):
+        """∂ID/∂x (P, nv, nx) at the rows of x (P, nx) and a (P, nv); with massless bodies
+        2 J(1) - J(2) in their mass m (ID is affine in m), m as a second value on its own
+        axis, so that the operations not involving m are done once."""
+        columns = list(x.T) + list(a.T)
+        n, nx, P = self.nv, self.nx, len(x)
+        if not self._massless:
+            jac = self._inverse_dynamics.columns_with_jacobian(columns, range(nx),
+                                                               np.empty((n, P)))
+        else:
+            columns.append(np.array([1.0, 2.0]).reshape(2, 1, 1))
+            jac = self._inverse_dynamics.columns_with_jacobian(
+                columns, range(nx), np.empty((n, 2, 1, P)), (2, nx, P))
+            jac = 2.0 * jac[:, 0] - jac[:, 1]
+        return jac.transpose(2, 0, 1)
 
     def f(self, x, u) -> np.ndarray:
-        n = self.nv
-        x, u = broadcast_pair(x, u, self.nx, self.nu, "x", "u")
-        values = self._evaluate(x, False)
-        M = values[..., :n * n].reshape(x.shape[:-1] + (n, n))
-        r = u @ self.actuation_matrix.T - values[..., n * n:]
-        return np.concatenate([x[..., n:], np.linalg.solve(M, r[..., None])[..., 0]], axis=-1)
+        lead = np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1])
+        x, _, _, a = self._acceleration(x, u)
+        return np.concatenate([x[:, self.nv:], a], axis=-1).reshape(lead + (self.nx,))
 
     def linearize(self, x, u):
-        """f and its exact Jacobians (see the module): two batched solves with M(q)."""
-        n = self.nv
-        x, M, dM, tau_q, tau_v, a = self._acceleration(x, u)
-        lead = x.shape[:-1]
-        rhs = np.concatenate([
-            -(tau_q + np.einsum("...ijk,...j->...ik", dM, a)), -tau_v,
-            np.broadcast_to(self.actuation_matrix, lead + self.actuation_matrix.shape)],
-            axis=-1)
-        S = np.linalg.solve(M, rhs)                                     # (..., n, 2n + nu)
-        f = np.concatenate([x[..., n:], a], axis=-1)
-        A = np.zeros(lead + (2 * n, 2 * n))
-        A[..., :n, n:] = np.eye(n)
-        A[..., n:, :] = S[..., :2 * n]
-        B = np.zeros(lead + (2 * n, self.nu))
-        B[..., n:, :] = S[..., 2 * n:]
-        return f, A, B
+        """f and its exact Jacobians (see the module): ∂ID/∂x at v' and one batched solve
+        with M(q)."""
+        n, nx, nu = self.nv, self.nx, self.nu
+        lead = np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1])
+        x, u, M, a = self._acceleration(x, u)
+        P = len(x)
+        rhs = np.concatenate([-self._inverse_dynamics_jacobian(x, a),
+                              np.broadcast_to(self.actuation_matrix, (P, n, nu))], axis=-1)
+        S = np.linalg.solve(M, rhs)                                      # (P, n, nx + nu)
+        f = np.concatenate([x[:, n:], a], axis=-1)
+        A = np.zeros((P, nx, nx))
+        A[:, :n, n:] = np.eye(n)
+        A[:, n:, :] = S[..., :nx]
+        B = np.zeros((P, nx, nu))
+        B[:, n:, :] = S[..., nx:]
+        return (f.reshape(lead + (nx,)), A.reshape(lead + (nx, nx)),
+                B.reshape(lead + (nx, nu)))
 
     def jacobians(self, x, u):
         return self.linearize(x, u)[1:]
@@ -324,8 +333,8 @@ class MultibodyPlantModel(PlantModel):
     def mass_matrix(self, q) -> np.ndarray:
         """M(q), shape (..., nv, nv)."""
         q = np.asarray(q, dtype=float)
-        values = self._evaluate(np.concatenate([q, np.zeros_like(q)], axis=-1), False)
-        return values[..., :self.nv ** 2].reshape(q.shape[:-1] + (self.nv, self.nv))
+        x = np.concatenate([q, np.zeros_like(q)], axis=-1).reshape(-1, self.nx)
+        return self._mass_and_bias(x, bias=False)[0].reshape(q.shape[:-1] + (self.nv,) * 2)
 
     # ---------------------------------------------------------------- output
 

@@ -203,10 +203,21 @@ class NumpyFunction:
         def ref(i):
             return value_of.get(i, f"s{i}")
 
+        outputs: dict[int, list[int]] = {}
+        for j, i in enumerate(self._outputs):
+            outputs.setdefault(i, []).append(j)
+        last_use = {a: t for t, (_, _, args) in enumerate(self._program) for a in args}
+
+        def store(i):  # the outputs of slot i
+            for j in outputs.pop(i, ()):
+                lines.append(f"    out[{j}] = {ref(i)}")
+                if i in tangent:
+                    lines.append(f"    jac[{j}] = {tangent[i]}")
+
         lines = ["def program(w, units, out, jac):"]
         lines += [f"    s{i} = w[{i}]" for i in range(self.n)]
         lines += [f"    _u{k} = units[{k}]" for k in range(len(wrt))]
-        for out, op, args in self._program:
+        for t, (out, op, args) in enumerate(self._program):
             names[op.__name__] = op
             lines.append(f"    s{out} = {op.__name__}({', '.join(map(ref, args))})")
             d = _TANGENT_RULES[op](f"s{out}", [ref(a) for a in args],
@@ -214,10 +225,15 @@ class NumpyFunction:
             if d is not None:
                 tangent[out] = f"d{out}"
                 lines.append(f"    d{out} = {d}")
-        for j, i in enumerate(self._outputs):
-            lines.append(f"    out[{j}] = {ref(i)}")
-            if i in tangent:
-                lines.append(f"    jac[{j}] = {tangent[i]}")
+            store(out)
+            # free what no later operation reads: the working set stays in the caches
+            dead = sorted({a for a in args if a >= self.n and last_use[a] == t
+                           and a not in value_of})
+            if dead:
+                lines.append("    del " + ", ".join(
+                    [f"s{a}" for a in dead] + [tangent[a] for a in dead if a in tangent]))
+        for i in list(outputs):  # variables and constants
+            store(i)
         namespace = dict(names, sign=np.sign, sqrt=np.sqrt, where=np.where, log=np.log)
         namespace.update(sin=np.sin, cos=np.cos, cosh=np.cosh, sinh=np.sinh)
         exec(compile("\n".join(lines) + "\n", f"<NumpyFunction jacobian {self.shape}>",

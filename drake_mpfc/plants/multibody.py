@@ -162,22 +162,69 @@ def _massless_bodies(plant) -> tuple[list, list]:
             [b for b in massless if b.index() not in fixed])
 
 
-def _point_mass(mass) -> SpatialInertia_:
-    return SpatialInertia_[Expression](Expression(mass), np.zeros(3),
+def _point_mass(mass, p=(0.0, 0.0, 0.0)) -> SpatialInertia_:
+    return SpatialInertia_[Expression](Expression(mass), np.asarray(p, dtype=float),
                                        UnitInertia_[Expression](0.0, 0.0, 0.0))
+
+
+def _welded_carrier(plant, context, body):
+    """The first body of mass > 0 up the chain of weld joints from ``body``, or None."""
+    inboard = {plant.get_joint(i).child_body().index(): plant.get_joint(i)
+               for i in plant.GetJointIndices()}
+    while body.index() in inboard and inboard[body.index()].type_name() == "weld":
+        body = inboard[body.index()].parent_body()
+        if body.get_mass(context) > 0.0:
+            return body
+    return None
+
+
+def _split_inertias(plant, context, moving) -> tuple[dict, list]:
+    """Spatial inertias (by body index) that give each moving massless body welded to a
+    body A of mass m_A > 0 a point mass m_A / (k + 1) at its origin (k such bodies on A)
+    and A the rest: the sum, all that the dynamics of the rigidly joined bodies sees, is
+    A's; and the moving massless bodies without such a carrier."""
+    carried, alone = {}, []
+    for body in moving:
+        carrier = _welded_carrier(plant, context, body)
+        if carrier is None:
+            alone.append(body)
+        else:
+            carried.setdefault(carrier.index(), []).append(body)
+    inertias = {}
+    for index, bodies in carried.items():
+        carrier = plant.get_body(index)
+        M = carrier.CalcSpatialInertiaInBodyFrame(context)
+        mu = M.get_mass() / (len(bodies) + 1)
+        mass = M.get_mass() - mu * len(bodies)
+        moment = M.get_mass() * np.asarray(M.get_com())   # about the carrier's origin
+        inertia = M.CalcRotationalInertia().CopyToFullMatrix3()
+        for body in bodies:
+            p = plant.CalcRelativeTransform(context, carrier.body_frame(),
+                                            body.body_frame()).translation()
+            moment = moment - mu * p
+            inertia = inertia - mu * (p @ p * np.eye(3) - np.outer(p, p))
+            inertias[body.index()] = _point_mass(mu)
+        G = inertia / mass
+        inertias[index] = SpatialInertia_[Expression](
+            Expression(mass), moment / mass, UnitInertia_[Expression](
+                G[0, 0], G[1, 1], G[2, 2], G[0, 1], G[0, 2], G[1, 2]), True)
+    return inertias, alone
 
 
 @ignore_fp_errors
 def _symbolic_terms(plant, frame, offset, axes, q, v, a, mass):
     """The inverse dynamics ID(q, v, a) and the tool point p(q) as expression arrays (see
-    the module); the moving massless bodies with the mass ``mass`` (a variable), those
-    welded to the world with 1 kg (they do not move)."""
+    the module); the massless bodies welded to the world with 1 kg (they do not move),
+    the moving ones welded to a body with mass with a share of it (`_split_inertias`),
+    the others with the mass ``mass`` (a variable); whether there are such others."""
     ps = plant.ToSymbolic()
     context = ps.CreateDefaultContext()
     fixed, moving = _massless_bodies(plant)
-    for bodies, m in ((fixed, 1.0), (moving, mass)):
-        for body in bodies:
-            ps.get_body(body.index()).SetSpatialInertiaInBodyFrame(context, _point_mass(m))
+    inertias, alone = _split_inertias(plant, plant.CreateDefaultContext(), moving)
+    inertias.update({body.index(): _point_mass(1.0) for body in fixed})
+    inertias.update({body.index(): _point_mass(mass) for body in alone})
+    for index, inertia in inertias.items():
+        ps.get_body(index).SetSpatialInertiaInBodyFrame(context, inertia)
     ps.SetPositions(context, q)
     ps.SetVelocities(context, v)
     try:
@@ -189,7 +236,7 @@ def _symbolic_terms(plant, frame, offset, axes, q, v, a, mass):
                                    ps.world_frame())[list(axes), 0]
     except RuntimeError as err:
         raise ValueError(f"Drake could not write the plant symbolically: {err}") from None
-    return inverse_dynamics, p, bool(moving)
+    return inverse_dynamics, p, bool(alone)
 
 
 class MultibodyPlantModel(PlantModel):

@@ -4,8 +4,9 @@ The construction time and the time of one ``linearize(x, u)`` (f, ∂f/∂x, ∂
 random nodes (leading shape (N,)): the thesis's 2-DoF arm from its URDF against the
 hand-written `TwoLinkArmToolModel` and the `SymbolicPlantModel` of arm_cartesian, and, if
 example-robot-data is installed (extra ``robots``), the 6-DoF UR5 against a loop of
-AutoDiffXd ``EvalTimeDerivatives`` over the nodes. Medians over the repetitions. Prints;
-writes nothing.
+AutoDiffXd ``EvalTimeDerivatives`` over the nodes, with the UR5 model's parts (M and τ
+from the plant, the forward-mode program of ∂ID/∂x, f alone, the output rate). Medians
+over the repetitions. Prints; writes nothing.
 
     python benchmarks/multibody_model.py [--nodes 30] [--repeats 30]
 """
@@ -101,8 +102,19 @@ def main(argv=None):
     report(f"UR5 (6 DoF), {n} nodes", [
         ("MultibodyPlantModel", mb, t_mb),
         ("AutoDiffXd loop", autodiff_linearize(ur5), None)], x, u, args.repeats)
-    t = median_time(lambda: mb.output_rate(x, u), args.repeats)
-    print(f"  MultibodyPlantModel output_rate  {t * 1e3:8.3f} ms")
+    print("  of which (see drake_mpfc/plants/multibody.py for the choice):")
+    a = mb.f(x, u)[:, 6:]
+    for label, fn in (
+            ("M(q), τ(q, v) from the plant, per node", lambda: mb._mass_and_bias(x)),
+            (f"∂ID/∂x, {len(mb._inverse_dynamics._program)} operations × 12 lanes",
+             lambda: mb._inverse_dynamics_jacobian(x, a)),
+            ("f alone", lambda: mb.f(x, u)),
+            ("output_rate", lambda: mb.output_rate(x, u))):
+        print(f"    {label:<44} {median_time(fn, args.repeats) * 1e3:8.3f} ms")
+    print("  chosen: M, τ in double by the plant (C++, ~12 µs a node) and only the 6 x 12\n"
+          "  Jacobian of the inverse dynamics M(q) a + τ(q, v) at a = v', by forward mode\n"
+          "  over x alone; before, M and τ with their 42 x 13 Jacobians (a program of ~2150\n"
+          "  operations, evaluated twice for the massless tool0) took 2.5-3.5x as long.")
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ from drake_mpfc.scenarios import ur5_path as ur
 START, END = common.markers("ur5_path")
 
 MODEL_PARTS = {
-    "linearize": "f, ∂f/∂x, ∂f/∂u (M(q), τ(q, v) and their Jacobians, batched solves)",
+    "linearize": "f, ∂f/∂x, ∂f/∂u (M(q), τ(q, v) from the plant, ∂ID/∂x, batched solves)",
     "f": "f alone (RK4 stages)",
     "h": "h",
     "output_jacobian": "∂h/∂x",

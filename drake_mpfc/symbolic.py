@@ -175,7 +175,7 @@ class NumpyFunction:
         lines += [f"    s{i} = w[..., {i}]" for i in range(self.n)]
         for out, op, args in self._program:
             names[op.__name__] = op
-            lines.append(f"    s{out} = {op.__name__}({', '.join(map(ref, args))})")
+            lines.append(f"    s{out} = {_call(op, [ref(a) for a in args])}")
         constant = [j for j, i in enumerate(self._outputs) if i in value_of]
         if constant:
             values = [float(value_of[self._outputs[j]]) for j in constant]
@@ -219,7 +219,7 @@ class NumpyFunction:
         lines += [f"    _u{k} = units[{k}]" for k in range(len(wrt))]
         for t, (out, op, args) in enumerate(self._program):
             names[op.__name__] = op
-            lines.append(f"    s{out} = {op.__name__}({', '.join(map(ref, args))})")
+            lines.append(f"    s{out} = {_call(op, [ref(a) for a in args])}")
             d = _TANGENT_RULES[op](f"s{out}", [ref(a) for a in args],
                                    [tangent.get(a) for a in args])
             if d is not None:
@@ -295,6 +295,16 @@ class NumpyFunction:
         jac = np.zeros((len(self._outputs),) + jac_shape)
         self._jacobian_fns[wrt](columns, units, out, jac)
         return jac
+
+
+_OPERATORS = {np.add: "+", np.subtract: "-", np.multiply: "*", np.divide: "/"}
+
+
+def _call(op, args) -> str:
+    """The source of op(*args): an operator where there is one (cheaper than a call)."""
+    if op in _OPERATORS:
+        return f"{args[0]} {_OPERATORS[op]} {args[1]}"
+    return f"-{args[0]}" if op is np.negative else f"{op.__name__}({', '.join(args)})"
 
 
 def _sum(*terms) -> str | None:

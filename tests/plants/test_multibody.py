@@ -4,6 +4,8 @@ Checked against the `MultibodyPlant` itself at random states and inputs: the for
 dynamics (EvalTimeDerivatives with the actuation fixed), the tool point
 (CalcPointsPositions), the Jacobians of f and h (AutoDiffXd), y' = J(q) v; the thesis's
 arm through its URDF equals the hand-written model; bad input is refused at construction.
+The variants cover a massless tool welded to a link (it takes a share of the link's
+inertia) and a massless body with a joint (evaluated at two masses).
 """
 
 from __future__ import annotations
@@ -50,6 +52,13 @@ def _variant(name: str) -> MultibodyPlant:
     if name == "damped, massless tip":  # joint damping; a massless body as the tool
         return _plant(URDF.replace("</robot>", MASSLESS_TIP),
                       damping={"shoulder": 30.0, "elbow": 12.0})
+    if name == "massless hub":  # a massless body with a joint: link1 welded to it
+        hub = ('<link name="hub"/>\n  <joint name="hub_weld" type="fixed">\n'
+               '    <parent link="hub"/><child link="link1"/>'
+               '<origin xyz="0.05 0 0.02" rpy="0.1 0 0"/>\n  </joint>\n  ')
+        urdf = URDF.replace('<parent link="base"/>\n    <child link="link1"/>',
+                            '<parent link="base"/>\n    <child link="hub"/>')
+        return _plant(urdf.replace('<joint name="shoulder"', hub + '<joint name="shoulder"', 1))
     if name == "under-actuated":  # the elbow passive
         start = URDF.index('<transmission type="SimpleTransmission" name="elbow_trans')
         end = URDF.index("</transmission>", start) + len("</transmission>")
@@ -61,6 +70,7 @@ VARIANTS = {  # plant, tool frame, tool offset, output axes
     "arm": ("tool", (0.0, 0.0, 0.0), (0, 2)),
     "damped, massless tip": ("tip", (0.1, -0.2, 0.3), None),
     "under-actuated": ("tool", (-0.3, 0.05, 0.0), (2, 0)),
+    "massless hub": ("tool", (0.0, 0.0, 0.0), (0, 2)),
 }
 
 

@@ -337,11 +337,12 @@ class MultibodyPlantModel(PlantModel):
     def _mass_and_bias(self, x, bias: bool = True):
         """M(q) (P, nv, nv) and τ(q, v) (P, nv) at the rows of x (P, nx): the plant's
         CalcMassMatrix and CalcInverseDynamics at v' = 0 with its force elements' forces,
-        node by node."""
+        node by node; NaN at rows not all finite (which the plant refuses)."""
         plant, context, forces, n = self._plant, self._context, self._forces, self.nv
-        M, tau, zero = np.empty((len(x), n, n)), np.empty((len(x), n)), np.zeros(n)
-        for k, xk in enumerate(x):
-            plant.SetPositionsAndVelocities(context, xk)
+        M, tau, zero = np.full((len(x), n, n), np.nan), np.full((len(x), n), np.nan), np.zeros(n)
+        finite = np.all(np.isfinite(x), axis=-1)
+        for k in np.flatnonzero(finite):
+            plant.SetPositionsAndVelocities(context, x[k])
             M[k] = plant.CalcMassMatrix(context)
             if bias:
                 plant.CalcForceElementsContribution(context, forces)

@@ -158,6 +158,17 @@ def test_evaluation_is_vectorised(case):
     check_vectorised(model, x.reshape(3, 4, -1), u.reshape(3, 4, -1))
 
 
+def test_a_node_not_finite_gives_nan_there_and_leaves_the_others(case):
+    _, model, _, _ = case
+    x, u = _random(model, 3, seed=6)
+    bad = x.copy()
+    bad[1, 0] = np.nan
+    for got, ref in zip(model.linearize(bad, u), model.linearize(x, u), strict=True):
+        assert np.all(np.isnan(got[1, model.nv:]))
+        np.testing.assert_array_equal(got[[0, 2]], ref[[0, 2]])
+    assert np.all(np.isnan(model.f(bad, u)[1, model.nv:]))
+
+
 def test_the_thesis_arm_through_its_urdf_is_the_hand_written_model():
     """(5.21) with the URDF's g2 = 25 * 9.81 = 245.25 (`PLANT_PARAMS`) and the tool output
     (5.21g): f, A, B, h, ∂h/∂x, y' and its Jacobians, the output's second derivatives."""

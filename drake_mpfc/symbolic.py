@@ -75,7 +75,7 @@ class NumpyFunction:
         self._outputs = [self._compile(expression(e)) for e in exprs.reshape(-1)]
         del self._memo
         self._program_fn = self._generate()
-        self._jacobian_fns: dict[tuple[int, ...], object] = {}
+        self._plans: dict[tuple[int, ...], _ForwardPlan] = {}
 
     def _new_slot(self) -> int:
         self._nslots += 1
@@ -188,58 +188,6 @@ class NumpyFunction:
              namespace)
         return namespace["program"]
 
-    def _generate_with_jacobian(self, wrt: tuple[int, ...]):
-        """The program with forward-mode derivatives with respect to the variables ``wrt``
-        (indices): each slot's tangent ∂s/∂w_wrt beside its value, the lanes on a leading
-        axis (shape (L, ...) against the value's (...), so values broadcast against
-        tangents as they are), by the derivative rule of its operation
-        (`_TANGENT_RULES`); slots that depend on no variable of ``wrt`` have none. The
-        cost grows with the program, not with the size of expression trees, as symbolic
-        differentiation's does."""
-        value_of = {i: repr(c) for c, i in self._constants.items()}
-        names = {}
-        tangent = {i: f"_u{k}" for k, i in enumerate(wrt)}
-
-        def ref(i):
-            return value_of.get(i, f"s{i}")
-
-        outputs: dict[int, list[int]] = {}
-        for j, i in enumerate(self._outputs):
-            outputs.setdefault(i, []).append(j)
-        last_use = {a: t for t, (_, _, args) in enumerate(self._program) for a in args}
-
-        def store(i):  # the outputs of slot i
-            for j in outputs.pop(i, ()):
-                lines.append(f"    out[{j}] = {ref(i)}")
-                if i in tangent:
-                    lines.append(f"    jac[{j}] = {tangent[i]}")
-
-        lines = ["def program(w, units, out, jac):"]
-        lines += [f"    s{i} = w[{i}]" for i in range(self.n)]
-        lines += [f"    _u{k} = units[{k}]" for k in range(len(wrt))]
-        for t, (out, op, args) in enumerate(self._program):
-            names[op.__name__] = op
-            lines.append(f"    s{out} = {_call(op, [ref(a) for a in args])}")
-            d = _TANGENT_RULES[op](f"s{out}", [ref(a) for a in args],
-                                   [tangent.get(a) for a in args])
-            if d is not None:
-                tangent[out] = f"d{out}"
-                lines.append(f"    d{out} = {d}")
-            store(out)
-            # free what no later operation reads: the working set stays in the caches
-            dead = sorted({a for a in args if a >= self.n and last_use[a] == t
-                           and a not in value_of})
-            if dead:
-                lines.append("    del " + ", ".join(
-                    [f"s{a}" for a in dead] + [tangent[a] for a in dead if a in tangent]))
-        for i in list(outputs):  # variables and constants
-            store(i)
-        namespace = dict(names, sign=np.sign, sqrt=np.sqrt, where=np.where, log=np.log)
-        namespace.update(sin=np.sin, cos=np.cos, cosh=np.cosh, sinh=np.sinh)
-        exec(compile("\n".join(lines) + "\n", f"<NumpyFunction jacobian {self.shape}>",
-                     "exec"), namespace)
-        return namespace["program"]
-
     def _wrt(self, wrt) -> tuple[int, ...]:
         wrt = tuple(range(self.n)) if wrt is None else tuple(int(k) for k in wrt)
         if len(set(wrt)) != len(wrt) or not all(0 <= k < self.n for k in wrt):
@@ -264,37 +212,142 @@ class NumpyFunction:
     def value_and_jacobian(self, values, wrt=None) -> tuple[np.ndarray, np.ndarray]:
         """The values, shape (..., *shape), and their exact derivatives with respect to the
         variables ``wrt`` (indices; default all), shape (..., *shape, len(wrt)), by
-        forward-mode differentiation of the compiled program (generated on first use)."""
+        forward-mode differentiation of the compiled program (`_ForwardPlan`, made on
+        first use for each ``wrt``)."""
         w = self._check(values)
-        lead = w.shape[:-1]
-        out = np.empty((len(self._outputs),) + lead)
-        jac = self.columns_with_jacobian(np.moveaxis(w, -1, 0), wrt, out)
-        return (np.moveaxis(out, 0, -1).reshape(lead + self.shape),
-                np.moveaxis(jac, (0, 1), (-2, -1)).reshape(lead + self.shape + (-1,)))
-
-    def columns_with_jacobian(self, columns, wrt, out, jac_shape=None) -> np.ndarray:
-        """The forward-mode program on a sequence of one array per variable (broadcast
-        together): the values into ``out`` (``out[j]`` the output j), and returned, the
-        derivatives with respect to the variables ``wrt`` (indices, default all), shape
-        (outputs, *jac_shape); exact zeros where an output does not depend on them.
-
-        The lanes of the derivatives lead the shape the columns of ``wrt`` broadcast to:
-        columns of shape (N,) give derivatives of shape (L, N), the default
-        ``jac_shape``; a further column of shape (2, 1, 1) (two values of a variable
-        outside ``wrt``) gives values of shape (2, 1, N) and derivatives of shape
-        (2, L, N), to be asked for."""
         wrt = self._wrt(wrt)
-        if wrt not in self._jacobian_fns:
-            self._jacobian_fns[wrt] = self._generate_with_jacobian(wrt)
-        if len(columns) != self.n:
-            raise ValueError(f"need {self.n} columns, got {len(columns)}")
-        shape = np.broadcast_shapes(*(np.shape(c) for c in columns))
-        jac_shape = (len(wrt),) + shape if jac_shape is None else tuple(jac_shape)
-        own = np.broadcast_shapes(*(np.shape(columns[k]) for k in wrt))
-        units = np.eye(len(wrt)).reshape((len(wrt), len(wrt)) + (1,) * len(own))
-        jac = np.zeros((len(self._outputs),) + jac_shape)
-        self._jacobian_fns[wrt](columns, units, out, jac)
-        return jac
+        if wrt not in self._plans:
+            self._plans[wrt] = _ForwardPlan(self, wrt)
+        lead = w.shape[:-1]
+        value, jac = self._plans[wrt](w.reshape(-1, self.n))
+        return (value.reshape(lead + self.shape),
+                jac.reshape(lead + self.shape + (len(wrt),)))
+
+
+class _ForwardPlan:
+    """Forward-mode differentiation of a `NumpyFunction` program, batched by levels.
+
+    Each slot of the program carries its value (P,) and its tangent ∂s/∂w_wrt (L, P) over
+    P points. The operations are grouped by their depth in the program and their kind
+    (sums and differences together, with signs; products; each other operation by which
+    arguments have tangents), and each group is one numpy operation on all its slots: the
+    cost of a numpy call is paid once a group (~120 for the UR5's inverse dynamics, of
+    ~1480 operations), not once an operation, gathering the arguments' rows between.
+    Slots without a tangent (constants, functions of other variables) read a zero row.
+    """
+
+    def __init__(self, fn: NumpyFunction, wrt: tuple[int, ...]):
+        n, L = fn.n, len(wrt)
+        constants = {i: c for c, i in fn._constants.items()}
+        depth = dict.fromkeys(list(range(n)) + list(constants), 0)
+        tangent = {i: i in wrt for i in depth}
+        groups: dict[tuple, list] = {}
+        for out, op, args in fn._program:
+            depth[out] = 1 + max(depth[a] for a in args)
+            tangent[out] = any(tangent[a] for a in args)
+            kind = ("sum" if op in (np.add, np.subtract) else "product" if op is np.multiply
+                    else (op.__name__, tuple(tangent[a] for a in args)))
+            groups.setdefault((depth[out], str(kind)), []).append((out, op, args))
+        row = {i: i for i in range(n)}  # value rows: variables, constants, groups
+        row.update({i: n + k for k, i in enumerate(constants)})
+        self.constants = np.array(list(constants.values()), dtype=float).reshape(-1, 1)
+        trow = {v: 1 + k for k, v in enumerate(wrt)}  # tangent rows: zero, units, groups
+        rows, trows, self.steps = n + len(constants), 1 + L, []
+        for key in sorted(groups, key=lambda k: k[0]):
+            # in the order of their arguments' rows: runs of rows are read as slices
+            items = sorted(groups[key], key=lambda item: [row[a] for a in item[2]])
+            lo, tlo, has = rows, trows, any(tangent[out] for out, _, _ in items)
+            for k, (out, _, _) in enumerate(items):
+                row[out] = lo + k
+                if has:
+                    trow[out] = tlo + k
+            rows += len(items)
+            trows += len(items) if has else 0
+            op = items[0][1]
+            nargs = len(items[0][2])
+            args = [_rows([row[a[k]] for _, _, a in items]) for k in range(nargs)]
+            targs = [_rows([trow.get(a[k], 0) for _, _, a in items]) for k in range(nargs)]
+            sign = None
+            if op in (np.add, np.subtract) and any(o is np.subtract for _, o, _ in items):
+                sign = np.array([[-1.0 if o is np.subtract else 1.0] for _, o, _ in items])
+            mask = [tangent[a] for a in items[0][2]]
+            self.steps.append((op, slice(lo, rows), slice(tlo, trows) if has else None,
+                               args, targs, sign, mask))
+        self.rows, self.trows, self.n, self.L = rows, trows, n, L
+        self.outputs = np.array([row[i] for i in fn._outputs])
+        self.toutputs = np.array([trow.get(i, 0) for i in fn._outputs])
+
+    def __call__(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values (P, outputs) and derivatives (P, outputs, L) at the rows of w (P, n)."""
+        n, L, P = self.n, self.L, len(w)
+        V, T = np.empty((self.rows, P)), np.empty((self.trows, L, P))
+        V[:n] = w.T
+        V[n:n + len(self.constants)] = self.constants
+        T[:1 + L] = 0.0
+        T[1 + np.arange(L), np.arange(L)] = 1.0
+        for op, out, tout, args, targs, sign, mask in self.steps:
+            a = [V[i] for i in args]
+            if op is np.add or op is np.subtract:
+                if sign is None:
+                    np.add(a[0], a[1], out=V[out])
+                    if tout is not None:
+                        np.add(T[targs[0]], T[targs[1]], out=T[tout])
+                else:
+                    np.add(a[0], sign * a[1], out=V[out])
+                    if tout is not None:
+                        np.add(T[targs[0]], sign[:, None] * T[targs[1]], out=T[tout])
+                continue
+            op(*a, out=V[out])
+            if tout is None:
+                continue
+            if op is np.multiply:
+                np.multiply(a[1][:, None], T[targs[0]], out=T[tout])
+                T[tout] += a[0][:, None] * T[targs[1]]
+                continue
+            terms = [p[:, None] * T[t] for p, t, m in
+                     zip(_PARTIALS[op](V[out], *a), targs, mask, strict=True) if m]
+            np.add(terms[0], terms[1], out=T[tout]) if len(terms) == 2 else \
+                np.copyto(T[tout], terms[0])
+        return V[self.outputs].T, T[self.toutputs].transpose(2, 0, 1)
+
+
+def _rows(rows: list[int]):
+    """Row indices as a slice where they are a run (a view, not a copy), else an array."""
+    if all(b - a == 1 for a, b in zip(rows, rows[1:], strict=False)):
+        return slice(rows[0], rows[-1] + 1)
+    return np.array(rows)
+
+
+def _unary(derivative):
+    return lambda out, x: (derivative(out, x),)
+
+
+_PARTIALS = {
+    # op -> (value, *arguments) -> the partial derivatives with respect to the arguments
+    np.divide: lambda out, x, y: (1.0 / y, -out / y),
+    np.power: lambda out, x, y: (y * x ** (y - 1.0), out * np.log(np.where(x > 0, x, 1.0))),
+    np.arctan2: lambda out, y, x: (x / (x * x + y * y), -y / (x * x + y * y)),
+    np.minimum: lambda out, x, y: ((x <= y) * 1.0, (x > y) * 1.0),
+    np.maximum: lambda out, x, y: ((x >= y) * 1.0, (x < y) * 1.0),
+    np.negative: _unary(lambda out, x: -np.ones_like(x)),
+    np.sqrt: _unary(lambda out, x: 0.5 / out),
+    np.sin: _unary(lambda out, x: np.cos(x)),
+    np.cos: _unary(lambda out, x: -np.sin(x)),
+    np.tan: _unary(lambda out, x: 1.0 + out * out),
+    np.exp: _unary(lambda out, x: out),
+    np.log: _unary(lambda out, x: 1.0 / x),
+    np.arcsin: _unary(lambda out, x: 1.0 / np.sqrt(1.0 - x * x)),
+    np.arccos: _unary(lambda out, x: -1.0 / np.sqrt(1.0 - x * x)),
+    np.arctan: _unary(lambda out, x: 1.0 / (1.0 + x * x)),
+    np.sinh: _unary(lambda out, x: np.cosh(x)),
+    np.cosh: _unary(lambda out, x: np.sinh(x)),
+    np.tanh: _unary(lambda out, x: 1.0 - out * out),
+    np.abs: _unary(lambda out, x: np.sign(x)),
+    np.ceil: _unary(lambda out, x: np.zeros_like(x)),
+    np.floor: _unary(lambda out, x: np.zeros_like(x)),
+}
+"""Partial derivatives of the operations a `NumpyFunction` program uses, other than sums,
+differences and products (which `_ForwardPlan` does itself)."""
 
 
 _OPERATORS = {np.add: "+", np.subtract: "-", np.multiply: "*", np.divide: "/"}
@@ -305,77 +358,6 @@ def _call(op, args) -> str:
     if op in _OPERATORS:
         return f"{args[0]} {_OPERATORS[op]} {args[1]}"
     return f"-{args[0]}" if op is np.negative else f"{op.__name__}({', '.join(args)})"
-
-
-def _sum(*terms) -> str | None:
-    """The sum of tangent terms (None: zero) as source, None if all are zero."""
-    terms = [t for t in terms if t is not None]
-    return " + ".join(f"({t})" for t in terms) if terms else None
-
-
-def _scaled(factor: str, d: str | None) -> str | None:
-    return None if d is None else f"{factor} * {d}"
-
-
-def _difference(d):
-    """The tangent of a - b from those of a and b (None: zero)."""
-    if d[1] is None:
-        return d[0]
-    return f"-{d[1]}" if d[0] is None else f"{d[0]} - {d[1]}"
-
-
-def _quotient_rule(out, a, d):
-    if d[1] is None:
-        return None if d[0] is None else f"{d[0]} / {a[1]}"
-    db = f"(-{out} / {a[1]}) * {d[1]}"
-    return db if d[0] is None else f"({d[0]} - {out} * {d[1]}) / {a[1]}"
-
-
-def _power_rule(out, a, d):
-    (x, y), (dx, dy) = a, d
-    return _sum(_scaled(f"({y} * {x} ** ({y} - 1.0))", dx),
-                _scaled(f"({out} * log({x}))", dy))
-
-
-def _minmax_rule(pick_first):
-    def rule(out, a, d):
-        if d[0] is None and d[1] is None:
-            return None
-        da, db = (t if t is not None else "0.0" for t in d)
-        return f"where({a[0]} {pick_first} {a[1]}, {da}, {db})"
-    return rule
-
-
-_TANGENT_RULES = {
-    # rule(out, value sources of the arguments, their tangents) -> tangent source or None;
-    # values broadcast against tangents (the lanes lead), factors are formed on values
-    np.add: lambda out, a, d: _sum(*d),
-    np.subtract: lambda out, a, d: _difference(d),
-    np.negative: lambda out, a, d: None if d[0] is None else f"-{d[0]}",
-    np.multiply: lambda out, a, d: _sum(_scaled(a[1], d[0]), _scaled(a[0], d[1])),
-    np.divide: _quotient_rule,
-    np.power: _power_rule,
-    np.sqrt: lambda out, a, d: _scaled(f"(0.5 / {out})", d[0]),
-    np.sin: lambda out, a, d: _scaled(f"cos({a[0]})", d[0]),
-    np.cos: lambda out, a, d: _scaled(f"(-sin({a[0]}))", d[0]),
-    np.tan: lambda out, a, d: _scaled(f"(1.0 + {out} ** 2)", d[0]),
-    np.exp: lambda out, a, d: _scaled(out, d[0]),
-    np.log: lambda out, a, d: None if d[0] is None else f"{d[0]} / {a[0]}",
-    np.arctan2: lambda out, a, d: None if d[0] is None and d[1] is None else
-    f"({_sum(_scaled(a[1], d[0]), _scaled(f'(-{a[0]})', d[1]))}) / ({a[0]} ** 2 + {a[1]} ** 2)",
-    np.arcsin: lambda out, a, d: _scaled(f"(1.0 / sqrt(1.0 - {a[0]} ** 2))", d[0]),
-    np.arccos: lambda out, a, d: _scaled(f"(-1.0 / sqrt(1.0 - {a[0]} ** 2))", d[0]),
-    np.arctan: lambda out, a, d: _scaled(f"(1.0 / (1.0 + {a[0]} ** 2))", d[0]),
-    np.sinh: lambda out, a, d: _scaled(f"cosh({a[0]})", d[0]),
-    np.cosh: lambda out, a, d: _scaled(f"sinh({a[0]})", d[0]),
-    np.tanh: lambda out, a, d: _scaled(f"(1.0 - {out} ** 2)", d[0]),
-    np.abs: lambda out, a, d: _scaled(f"sign({a[0]})", d[0]),
-    np.minimum: _minmax_rule("<="),
-    np.maximum: _minmax_rule(">="),
-    np.ceil: lambda out, a, d: None,
-    np.floor: lambda out, a, d: None,
-}
-"""Forward-mode derivative rules of the operations a `NumpyFunction` program uses."""
 
 
 def _product(factors) -> Expression:

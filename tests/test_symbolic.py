@@ -48,23 +48,20 @@ def test_value_and_jacobian_differentiates_the_compiled_program_exactly():
     np.testing.assert_allclose(jac, exact(w), rtol=1e-13, atol=1e-13)
 
 
-def test_the_jacobian_with_respect_to_some_variables_and_of_broadcast_columns():
-    """``wrt`` picks the derivative lanes; columns broadcast, a second value of a variable
-    outside ``wrt`` on its own axis, give the same derivatives as the full Jacobian."""
+def test_the_jacobian_with_respect_to_some_variables_picks_their_lanes():
+    """``wrt`` picks the derivative lanes of the full Jacobian, in its order; an output
+    that depends on none of them has exact zeros; a negative base to a constant power is
+    differentiated (the exponent's partial, with its logarithm, is not used)."""
     x, y, m = (Variable(n) for n in "xym")
-    es = [x * y * m + sym.sin(x), m * m - y / (1.0 + x * x), 2.0 + 0.0 * x, x]
+    es = [x * y * m + sym.sin(x), m * m - y / (1.0 + x * x), 2.0 + 0.0 * x, m ** 3, x ** 3]
     fn = NumpyFunction(es, [x, y, m])
-    w = np.random.default_rng(2).uniform(0.2, 1.5, (7, 3))
+    w = np.random.default_rng(2).uniform(-1.5, 1.5, (7, 3))
     value, full = fn.value_and_jacobian(w)
-    part = fn.value_and_jacobian(w, wrt=[1, 0])[1]
+    np.testing.assert_array_equal(value, fn(w))
+    value, part = fn.value_and_jacobian(w, wrt=[1, 0])
+    assert part.shape == (7, 5, 2)
     np.testing.assert_array_equal(part, full[..., [1, 0]])
-    masses = np.array([w[0, 2], 2.0]).reshape(2, 1, 1)
-    out = np.empty((4, 2, 1, 7))
-    jac = fn.columns_with_jacobian([w[:, 0], w[:, 1], masses], [0, 1], out, (2, 2, 7))
-    for k, mass in enumerate(masses.ravel()):
-        at = np.c_[w[:, :2], np.full(7, mass)]
-        np.testing.assert_allclose(out[:, k, 0].T, fn(at), rtol=1e-15)
-        np.testing.assert_allclose(jac[:, k].transpose(2, 0, 1),
-                                   fn.value_and_jacobian(at)[1][..., :2], rtol=1e-15)
+    np.testing.assert_array_equal(part[:, 3], 0.0)
+    np.testing.assert_allclose(full[:, 4, 0], 3 * w[:, 0] ** 2, rtol=1e-14)
     with pytest.raises(ValueError, match="distinct indices"):
         fn.value_and_jacobian(w, wrt=[0, 0])

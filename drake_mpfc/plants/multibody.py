@@ -358,19 +358,12 @@ class MultibodyPlantModel(PlantModel):
 
     def _inverse_dynamics_jacobian(self, x, a):
         """∂ID/∂x (P, nv, nx) at the rows of x (P, nx) and a (P, nv); with massless bodies
-        2 J(1) - J(2) in their mass m (ID is affine in m), m as a second value on its own
-        axis, so that the operations not involving m are done once."""
-        columns = list(x.T) + list(a.T)
-        n, nx, P = self.nv, self.nx, len(x)
-        if not self._massless:
-            jac = self._inverse_dynamics.columns_with_jacobian(columns, range(nx),
-                                                               np.empty((n, P)))
-        else:
-            columns.append(np.array([1.0, 2.0]).reshape(2, 1, 1))
-            jac = self._inverse_dynamics.columns_with_jacobian(
-                columns, range(nx), np.empty((n, 2, 1, P)), (2, nx, P))
-            jac = 2.0 * jac[:, 0] - jac[:, 1]
-        return jac.transpose(2, 0, 1)
+        of a variable mass m (see the module) 2 J(1) - J(2), ID being affine in m."""
+        w = np.concatenate([x, a], axis=-1)
+        if self._massless:
+            w = np.concatenate([np.c_[w, np.full(len(w), m)] for m in (1.0, 2.0)])
+        jac = self._inverse_dynamics.value_and_jacobian(w, range(self.nx))[1]
+        return 2.0 * jac[:len(x)] - jac[len(x):] if self._massless else jac
 
     def f(self, x, u) -> np.ndarray:
         lead = np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1])

@@ -113,9 +113,9 @@ def main(argv=None):
         print(f"    {label:<44} {median_time(fn, args.repeats) * 1e3:8.3f} ms")
     print("  chosen: M, τ in double by the plant (C++, ~12 µs a node) and only the 6 x 12\n"
           "  Jacobian of the inverse dynamics M(q) a + τ(q, v) at a = v', by forward mode\n"
-          "  over x alone; before, M and τ with their 42 x 13 Jacobians (a program of ~2150\n"
-          "  operations, evaluated twice for the massless tool0) took 2.5-3.5x as long.")
-
+          "  over x alone, batched by levels; before, M and τ with their 42 x 13 Jacobians\n"
+          "  (~2150 operations, one numpy call each, twice for the massless tool0) took\n"
+          "  2.4-3x as long (see the module for each step and what was not taken).")
 
 if __name__ == "__main__":
     main()

@@ -1,7 +1,9 @@
 """`pydrake.symbolic` expressions compiled into vectorised numpy functions.
 
 - `NumpyFunction` compiles an array of expressions in ordered variables once; calling it
-  evaluates all of them over the leading axes of its argument.
+  evaluates all of them over the leading axes of its argument, and its
+  `value_and_jacobian` differentiates the compiled program exactly by forward mode,
+  batched by levels (`_ForwardPlan`).
 - `variables`, `named_variables`, `expression` and `expressions` build and check the
   arrays of variables and expressions the compiler and the symbolic analyses take;
   `variable_ids` and `check_depends_only` say what an expression depends on.

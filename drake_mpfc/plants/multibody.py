@@ -322,7 +322,7 @@ class MultibodyPlantModel(PlantModel):
         self._inverse_dynamics = NumpyFunction(inverse_dynamics,
                                                list(x) + list(a) + [mass] * self._massless)
         """ID(q, v, a) (and the massless bodies' mass m, if any), differentiated with
-        respect to x = (q, v) by `NumpyFunction.columns_with_jacobian`."""
+        respect to x = (q, v) by `NumpyFunction.value_and_jacobian`."""
         self._plant, self._context = plant, plant.CreateDefaultContext()
         self._forces = MultibodyForces_[float](plant)
         """M(q) and τ(q, v) in double from the plant itself (its default parameters)."""

@@ -1,5 +1,6 @@
 """The UR5 of example-robot-data (extra ``robots``) as a 6-DoF `MultibodyPlantModel`: its
-dynamics are the plant's, and an output MPFC OCP along a small circle solves."""
+dynamics and their Jacobians are the plant's, and an output MPFC OCP along a small circle
+solves."""
 
 from __future__ import annotations
 
@@ -44,6 +45,27 @@ def test_the_ur5_model_is_the_plants_dynamics(ur5):
         p = plant.CalcPointsPositions(context, plant.GetFrameByName("tool0"),
                                       np.zeros((3, 1)), plant.world_frame())[:, 0]
         np.testing.assert_allclose(model.h(x[k]), p, atol=1e-12)
+
+
+def test_the_ur5_jacobians_are_autodiff_of_the_plant(ur5):
+    """∂f/∂x and ∂f/∂u against AutoDiffXd: the UR5's massless ee_link and tool0, welded to
+    wrist_3_link, share its inertia in the symbolic inverse dynamics."""
+    from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+    plant, model = ur5
+    ad = plant.ToAutoDiffXd()
+    context = ad.CreateDefaultContext()
+    rng = np.random.default_rng(1)
+    x = np.c_[rng.uniform(-3, 3, (2, 6)), rng.uniform(-3, 3, (2, 6))]
+    u = rng.uniform(-20, 20, (2, 6))
+    _, A, B = model.linearize(x, u)
+    for k in range(len(x)):
+        w = InitializeAutoDiff(np.r_[x[k], u[k]])[:, 0]
+        ad.SetPositionsAndVelocities(context, w[:12])
+        ad.get_actuation_input_port().FixValue(context, w[12:])
+        d = ExtractGradient(ad.EvalTimeDerivatives(context).CopyToVector())
+        np.testing.assert_allclose(np.c_[A[k], B[k]], d, rtol=0,
+                                   atol=1e-9 * (1 + np.abs(d).max()))
 
 
 def test_an_output_mpfc_ocp_along_a_small_circle_solves(ur5):

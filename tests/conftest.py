@@ -95,13 +95,16 @@ def count_colours(png, colours: dict, region=None) -> dict:
 
 @pytest.fixture
 def screenshot(tmp_path):
-    """``screenshot(page) -> png``: the page in headless Chromium (skips without it)."""
+    """``screenshot(page, timeout=25) -> png``: the page in headless Chromium (skips
+    without it); a heavy page (a robot's meshes) on a loaded machine needs a longer
+    ``timeout`` per attempt [s]."""
     if CHROMIUM is None:
         pytest.skip("headless Chromium not found on PATH (Debian package `chromium`, "
                     "installed by `make system-deps`)")
 
-    def shoot(page):
-        return take_screenshot(page.as_uri(), tmp_path / f"{page.stem}.png", tmp_path / "profile")
+    def shoot(page, timeout: float = 25.0):
+        return take_screenshot(page.as_uri(), tmp_path / f"{page.stem}.png", tmp_path / "profile",
+                               timeout=timeout)
 
     return shoot
 

@@ -99,7 +99,7 @@ def test_the_playback_shows_the_ur5_its_path_the_trace_and_the_reference(
 
     from drake_mpfc.viz.meshcat import DESIRED, REFERENCE, TRACED
 
-    png = screenshot(playback[1] / "meshcat.html")
+    png = screenshot(playback[1] / "meshcat.html", timeout=120.0)  # 11 MB of meshes
     colours = {name: (c.r(), c.g(), c.b()) for name, c in
                (("path", DESIRED), ("trace", TRACED), ("reference", REFERENCE))}
     scene = colour_pixels(png, colours, (slice(140, None), slice(None)))

@@ -46,7 +46,7 @@ def main(argv=None):
         lines.append(f"| {r['mode']} | {r['samples']} | {r['median']:.1f} | {r['p99']:.1f} | "
                      f"{r['first']:.0f} | {r['iterations']:.2f} | {r['failures']} | "
                      f"{r['end']} | {r['error']:.1e} |")
-    lines += ["", "Target: median below δ/10 = 5 ms."]
+    lines += ["", "Target: the real-time iteration's median below δ/20 = 2.5 ms."]
     text = "\n".join(lines)
     print(text)
     if not args.no_write:

@@ -175,6 +175,7 @@ def _fmt(v, digits=1):
 
 
 def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
+    summaries = [lp.summary() for lp in loops]
     m = info
     lines = [
         START,
@@ -205,8 +206,7 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
         "| mean iterations | failed samples | θ > -0.01 at [s] | θ at the end |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for lp in loops:
-        s = lp.summary()
+    for s in summaries:
         lines.append(f"| {s['name']} | {s['median']:.1f} | {s['p99']:.1f} | {s['max']:.1f} "
                      f"| {s['first']:.0f} | {s['mean_iterations']:.2f} | {s['failures']} "
                      f"| {_fmt(s['theta_reached'], 3)} | {s['theta_final']:.4f} |")
@@ -217,16 +217,14 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
               "both further):", "",
               "| controller | feedback median [ms] | feedback p99 [ms] | preparation median [ms] |",
               "|---|---|---|---|"]
-    for lp in loops:
-        s = lp.summary()
+    for s in summaries:
         if s["feedback"] is not None:
             lines.append(f"| {s['name']} | {s['feedback']:.1f} | {s['feedback_p99']:.1f} "
                          f"| {s['preparation']:.1f} |")
     lines += ["", "Where our SQP's time goes (closed loop, summed over all samples):", "",
               "| controller | Clarabel Solve | rest (linearisation, QP update, line search) |",
               "|---|---|---|"]
-    for lp in loops:
-        s = lp.summary()
+    for s in summaries:
         if s["clarabel_share"] is not None:
             lines.append(f"| {s['name']} | {100 * s['clarabel_share']:.0f} % "
                          f"| {100 * (1 - s['clarabel_share']):.0f} % |")

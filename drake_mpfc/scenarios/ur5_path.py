@@ -168,8 +168,8 @@ def problem(config: Config) -> MPFCProblem:
     model = tool_model()
     path = circle(config.center, config.radius, config.tilt)
     theta0 = path.domain[0]
-    q_start = model.inverse_kinematics(path(theta0), config.q0)
-    model.check_reach(path(np.linspace(theta0, path.domain[1], 25)), q_start)
+    # the path's samples reached one after another from q0, the first one the start
+    q_start = model.check_reach(path(np.linspace(theta0, path.domain[1], 25)), config.q0)[0]
     q_rest = model.inverse_kinematics(np.asarray(config.center, dtype=float), q_start)
     margin = np.r_[np.zeros(NQ), np.full(NQ, config.speed_margin)]
     xb = model.state_bounds

@@ -9,6 +9,16 @@ measured node 0), node constraints, and the terminal sets (equality, second-orde
 polytope), each with elastic slacks (Sl1QP) so a QP linearised far from the solution
 stays feasible. Each iteration only updates coefficients and bounds of the bindings kept
 here (`UpdateCoefficients`, `set_bounds`).
+
+Bound screening: rows of the input and state boxes whose bound lies further from the
+linearisation point (d = 0) than a radius are left out of the program handed to Clarabel
+(their bounds set to ±inf, which Drake does not pass on), the radius a multiple of the
+last step per component. The QP is strictly convex, so the minimiser of this relaxation
+is the full QP's minimiser whenever it satisfies the rows left out, with their
+multipliers 0; a solution that violates one is solved again with the violated rows
+back (`solve`), and a failed relaxation with every row. The answer is the full QP's;
+Clarabel's interior-point iterations, whose cost grows with the rows, get cheaper (in
+the robot's real-time iteration about 330 of 530 rows are boxes, nearly all inactive).
 """
 
 from __future__ import annotations
@@ -24,6 +34,11 @@ from pydrake.solvers import (
 
 from .problem import OCP
 from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
+
+_SCREEN_MARGIN = 1e-9
+"""A solution within this (relative) distance of a row left out counts as touching it."""
+_SCREEN_ROUNDS = 2
+"""Re-solves with the violated rows back before every row is put back."""
 
 
 class NonFiniteQPDataError(ValueError):
@@ -45,8 +60,23 @@ def check_finite(what: str, *arrays) -> None:
 class QPSubproblem:
     """The QP of one SQP iteration of an `OCP`, in the scaled step variables ``w``."""
 
-    def __init__(self, ocp: OCP):
+    def __init__(self, ocp: OCP, screening: float = 0.0, screening_floor: float = 0.1):
+        """``screening``: a box row is left out while its bound is further from d = 0
+        than ``screening`` times the last step's largest |d| of its component, and than
+        ``screening_floor`` (scaled units); 0 keeps every row."""
+        if not (np.isfinite(screening) and screening >= 0
+                and np.isfinite(screening_floor) and screening_floor > 0):
+            raise ValueError("screening must be >= 0 and screening_floor > 0 (finite)")
         self.ocp = o = ocp
+        self.screening, self.screening_floor = float(screening), float(screening_floor)
+        self._radius = None  # per step component (ds, dq) after a solved QP
+        self._full_bounds = {}  # the box bounds before screening, by id of the binding
+        self.screened_rows = 0
+        """Rows left out of the program as it stands."""
+        self.resolves = 0
+        """QPs solved again because a solution violated a row left out (a counter)."""
+        self.last_iterations = 0
+        """Clarabel's interior-point iterations of the last `solve`, re-solves included."""
         nx, nu, N = o.dynamics.nx, o.dynamics.nu, o.intervals
         self.nx, self.nu, self.N = nx, nu, N
         self.Dx, self.Du = o.state_scale, o.input_scale
@@ -192,6 +222,8 @@ class QPSubproblem:
                     "cone" if isinstance(e, LorentzConeConstraint) else "linear")
             self._rows.append((binding, kind, hard,
                                prog.FindDecisionVariableIndices(binding.variables())))
+        self._box_index = {id(b): np.asarray(idx) for b, kind, _, idx in self._rows
+                           if b is self._input_box or b is self._state_box}
         if len(self._rows) != len(prog.GetAllConstraints()):
             raise AssertionError("a constraint of the QP is missing from its rows")
 
@@ -236,9 +268,9 @@ class QPSubproblem:
                 continue
             grad[idx] -= lam if kind == "box" else self._A[id(binding)].T @ lam
             if kind != "equality":  # Drake: lambda > 0 at the lower bound, < 0 at the upper
-                e = binding.evaluator()
+                lo, up = self._bounds(binding)
                 pos, neg = lam > 0, lam < 0
-                comp -= float(lam[pos] @ e.lower_bound()[pos] + lam[neg] @ e.upper_bound()[neg])
+                comp -= float(lam[pos] @ lo[pos] + lam[neg] @ up[neg])
         gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gN).max(initial=0.0), 1.0)
         return float(np.abs(grad[: self.w.size]).max(initial=0.0)) / gnorm, abs(comp) / gnorm
     # ------------------------------------------------------------------ coefficients
@@ -269,8 +301,10 @@ class QPSubproblem:
             self._dyn_matrix(A * self._A_scale, B * self._B_scale), -defect.reshape(-1))
         self.set_initial_state(x0, s[0])
         ib = o.input_bounds
-        self._input_box.evaluator().set_bounds(((ib.lower - q) / Du).reshape(-1),
-                                               ((ib.upper - q) / Du).reshape(-1))
+        self.screened_rows = 0
+        radius = (None, None) if self._radius is None else self._radius
+        self._set_box(self._input_box, ((ib.lower - q) / Du).reshape(-1),
+                      ((ib.upper - q) / Du).reshape(-1), radius[1], self.N)
 
         def box_bounds(b):
             return (((o.state_bounds.lower[b] - s[1:, b]) / Dx[b]).reshape(-1),
@@ -281,7 +315,8 @@ class QPSubproblem:
             inf = np.full(lo.size, np.inf)
             self._soft_rows.evaluator().set_bounds(np.r_[lo, -inf], np.r_[inf, up])
         if self._state_box is not None:
-            self._state_box.evaluator().set_bounds(*box_bounds(self.hard_states))
+            self._set_box(self._state_box, *box_bounds(self.hard_states),
+                          None if radius[0] is None else radius[0][self.hard_states], self.N)
         for c, nodes, binding in self.node_constraints:
             val, cx, cu = c.fun(s[nodes], q[nodes])
             check_finite("node constraint", val, cx, cu)
@@ -318,6 +353,50 @@ class QPSubproblem:
                 terminal.append(np.atleast_1d(ts.violation(s[-1])))
         return terminal
 
+    def _set_box(self, binding, lo, up, radius, nodes) -> None:
+        """The box bounds (lo, up) of ``binding``, those further from d = 0 than
+        ``radius`` (per component, tiled over ``nodes``) left out."""
+        self._full_bounds[id(binding)] = (lo, up)
+        if radius is not None:
+            r = np.tile(radius, nodes)
+            out_lo, out_up = -lo > r, up > r
+            self.screened_rows += int(np.count_nonzero(out_lo & np.isfinite(lo))
+                                      + np.count_nonzero(out_up & np.isfinite(up)))
+            lo, up = np.where(out_lo, -np.inf, lo), np.where(out_up, np.inf, up)
+        binding.evaluator().set_bounds(lo, up)
+
+    def _bounds(self, binding):
+        """(lower, upper) of a constraint binding without screening."""
+        full = self._full_bounds.get(id(binding))
+        if full is not None:
+            return full
+        e = binding.evaluator()
+        return e.lower_bound(), e.upper_bound()
+
+    def _restore_violated(self, x, everything: bool = False) -> bool:
+        """Put back the rows left out that ``x`` violates (all of them with
+        ``everything``); True when one was put back."""
+        restored = False
+        for binding in (self._input_box, self._state_box):
+            if binding is None or id(binding) not in self._full_bounds:
+                continue
+            lo, up = self._full_bounds[id(binding)]
+            e = binding.evaluator()
+            cur_lo, cur_up = e.lower_bound(), e.upper_bound()
+            out_lo, out_up = np.isinf(cur_lo) & np.isfinite(lo), np.isinf(cur_up) & np.isfinite(up)
+            if not (out_lo.any() or out_up.any()):
+                continue
+            if not everything:  # (only rows left out, whose bounds are finite)
+                val = x[self._box_index[id(binding)]]
+                i, j = np.flatnonzero(out_lo), np.flatnonzero(out_up)
+                out_lo[i] = val[i] < lo[i] + _SCREEN_MARGIN * np.maximum(1.0, np.abs(lo[i]))
+                out_up[j] = val[j] > up[j] - _SCREEN_MARGIN * np.maximum(1.0, np.abs(up[j]))
+            if out_lo.any() or out_up.any():
+                self.screened_rows -= int(np.count_nonzero(out_lo) + np.count_nonzero(out_up))
+                e.set_bounds(np.where(out_lo, lo, cur_lo), np.where(out_up, up, cur_up))
+                restored = True
+        return restored
+
     def set_initial_state(self, x0, s0):
         """Only the measured initial state's constraint dx_0 = (x0 - s0) / D_x (the
         feedback phase of a real-time iteration; the rest stays as set up)."""
@@ -325,15 +404,40 @@ class QPSubproblem:
 
     # ------------------------------------------------------------------ solution
     def solve(self, solver, options):
-        """Clarabel on the program as it stands; the result is kept as ``last_result``."""
-        self.last_result = solver.Solve(self.prog, None, options)
-        return self.last_result
+        """Clarabel on the program as it stands; the result is kept as ``last_result``.
+
+        With rows screened out, a solution that comes close to one of them (within
+        ``_SCREEN_MARGIN``) is solved again with those rows back, and a failed solve
+        with every row: the result is the full QP's."""
+        result = solver.Solve(self.prog, None, options)
+        self.last_iterations = int(result.get_solver_details().iterations)
+        for attempt in range(_SCREEN_ROUNDS + 1):
+            if not self.screened_rows:
+                break
+            if result.is_success():
+                if not self._restore_violated(result.get_x_val(),
+                                              everything=attempt == _SCREEN_ROUNDS):
+                    break
+            else:
+                self._restore_violated(None, everything=True)
+            self.resolves += 1
+            result = solver.Solve(self.prog, None, options)
+            self.last_iterations += int(result.get_solver_details().iterations)
+        if not result.is_success():
+            self._radius = None  # the next QP keeps every row
+        self.last_result = result
+        return result
 
     def step(self, result):
         """(d, elastic slack sum) of a solved QP: d = (ds (N+1, nx), dq (N, nu), sigma),
         scaled."""
         solution = result.get_x_val()
         d = solution[: self.w.size]
+        if self.screening:  # the next QP's screening radius, per component
+            ds = d[: self.n_s].reshape(self.N + 1, self.nx)
+            dq = d[self.n_s: self.n_s + self.n_q].reshape(self.N, self.nu)
+            self._radius = tuple(np.maximum(self.screening * np.abs(a).max(axis=0),
+                                            self.screening_floor) for a in (ds, dq))
         return d, float(np.sum(solution[self._elastic]))
 
     def stationarity_from_duals(self, result) -> np.ndarray:

@@ -105,6 +105,13 @@ class SQPOptions:
     diagonal (the failed QP solved once more; 0: no retry): a proximal term on the step,
     which vanishes at a solution, conditions the KKT system (e.g. a terminal equality next
     to active hard bounds)."""
+    bound_screening: float = 3.0
+    """Rows of the input and state boxes whose bound is further from the linearisation
+    point than this multiple of the last step (per component; at least
+    ``bound_screening_floor``, scaled) are left out of the QP handed to Clarabel, and put
+    back where a solution reaches them: the full QP's answer with fewer rows (see
+    `drake_mpfc.ocp.qp`). 0 keeps every row."""
+    bound_screening_floor: float = 0.1
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
     qp_options: dict = field(default_factory=dict)
@@ -130,7 +137,10 @@ class SQPOptions:
                                  f"got {self.hessian!r}") from None
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
-        for name in ("regularization", "retry_regularization"):
+        if not (np.isfinite(self.bound_screening_floor) and self.bound_screening_floor > 0):
+            raise ValueError("bound_screening_floor must be finite and > 0, "
+                             f"got {self.bound_screening_floor}")
+        for name in ("regularization", "retry_regularization", "bound_screening"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)}")
 
@@ -244,7 +254,8 @@ class SQPSolver:
         self._solver_options.SetOption(sid, "max_iter", int(self.options.qp_max_iterations))
         for key, value in {**CLARABEL_DEFAULTS, **self.options.qp_options}.items():
             self._solver_options.SetOption(sid, key, value)
-        self.qp = QPSubproblem(ocp)
+        self.qp = QPSubproblem(ocp, self.options.bound_screening,
+                               self.options.bound_screening_floor)
         self.nx, self.nu, self.N = self.qp.nx, self.qp.nu, self.qp.N
         self.Dx, self.Du = self.qp.Dx, self.qp.Du
         # The scalings of the linearisation, made once: D (x, u) and D D^T of a node block.
@@ -388,7 +399,7 @@ class SQPSolver:
         t0 = time.perf_counter()
         result = self.qp.solve(self._solver, self._solver_options)
         st.qp_time += time.perf_counter() - t0
-        st.qp_iterations += int(result.get_solver_details().iterations)
+        st.qp_iterations += self.qp.last_iterations
         st.result = result
         return result
 

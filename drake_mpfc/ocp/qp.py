@@ -32,6 +32,7 @@ from pydrake.solvers import (
     MathematicalProgram,
 )
 
+from .condensing import CondensedProgram
 from .problem import OCP
 from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 
@@ -60,10 +61,15 @@ def check_finite(what: str, *arrays) -> None:
 class QPSubproblem:
     """The QP of one SQP iteration of an `OCP`, in the scaled step variables ``w``."""
 
-    def __init__(self, ocp: OCP, screening: float = 0.0, screening_floor: float = 0.1):
+    def __init__(self, ocp: OCP, screening: float = 0.0, screening_floor: float = 0.1,
+                 condensing: int = 1):
         """``screening``: a box row is left out while its bound is further from d = 0
         than ``screening`` times the last step's largest |d| of its component, and than
-        ``screening_floor`` (scaled units); 0 keeps every row."""
+        ``screening_floor`` (scaled units); 0 keeps every row. ``condensing``: blocks of
+        that many intervals whose inner states Clarabel does not see
+        (`drake_mpfc.ocp.condensing`); 1 hands it the full QP."""
+        if int(condensing) != condensing or condensing < 1:
+            raise ValueError(f"condensing must be a positive integer, got {condensing}")
         if not (np.isfinite(screening) and screening >= 0
                 and np.isfinite(screening_floor) and screening_floor > 0):
             raise ValueError("screening must be >= 0 and screening_floor > 0 (finite)")
@@ -226,6 +232,9 @@ class QPSubproblem:
                            if b is self._input_box or b is self._state_box}
         if len(self._rows) != len(prog.GetAllConstraints()):
             raise AssertionError("a constraint of the QP is missing from its rows")
+        self._row_index = {id(b): i for i, (b, *_) in enumerate(self._rows)}
+        self._condensed = (CondensedProgram(self, condensing) if condensing > 1 and N > 1
+                           else None)
 
     def _dyn_matrix(self, At, Bt):
         """The continuity rows [A_k B_k -I] in their fixed sparsity pattern."""
@@ -240,7 +249,19 @@ class QPSubproblem:
 
     def duals(self, result) -> list:
         """The QP's multipliers, one array per entry of ``self._rows``."""
+        if self._condensed is not None:
+            return self._condensed.duals(result, self.solution(result))
         return [result.GetDualSolution(binding) for binding, *_ in self._rows]
+
+    def duals_of(self, duals, binding) -> np.ndarray:
+        """The entry of ``duals`` (from `duals`) that belongs to ``binding``."""
+        return duals[self._row_index[id(binding)]]
+
+    def solution(self, result) -> np.ndarray:
+        """The values of the (full) program's variables in a solved QP."""
+        if self._condensed is not None:
+            return self._condensed.lift(result)
+        return result.get_x_val()
 
     def kkt_with(self, duals) -> tuple[float, float]:
         """(stationarity, complementarity) of the OCP at the current linearisation point
@@ -284,6 +305,8 @@ class QPSubproblem:
         self._terminal_cost.evaluator().UpdateCoefficients(HNs, gNs, 0.0, True)
         self.hessian = (Hs, HNs)
         self.gradient = (gs, gNs)
+        if self._condensed is not None and self._condensed.lifted:
+            self._condensed.update_costs()
 
     def set_constraints(self, x0, s, q, Phi, A, B, rho_e: float, p_end=None) -> list:
         """Continuity, initial state, boxes, node constraints and the (elastic) terminal
@@ -297,8 +320,10 @@ class QPSubproblem:
         Dx, Du = self.Dx, self.Du
         check_finite("linearisation of the dynamics", Phi, A, B, s, q)
         defect = (Phi - s[1:]) / Dx
+        self.linearisation = (A * self._A_scale, B * self._B_scale, defect)
+        """The scaled continuity Ã (N, nx, nx), B̃ (N, nx, nu) and defects (N, nx)."""
         self.dynamics_binding.evaluator().UpdateCoefficients(
-            self._dyn_matrix(A * self._A_scale, B * self._B_scale), -defect.reshape(-1))
+            self._dyn_matrix(*self.linearisation[:2]), -defect.reshape(-1))
         self.set_initial_state(x0, s[0])
         ib = o.input_bounds
         self.screened_rows = 0
@@ -351,6 +376,8 @@ class QPSubproblem:
                 binding.evaluator().set_bounds(np.full(ts.b.size, -np.inf),
                                                ts.b - ts.A @ s[-1])
                 terminal.append(np.atleast_1d(ts.violation(s[-1])))
+        if self._condensed is not None:
+            self._condensed.update()  # (its costs: at `set_costs`, or before the solve)
         return terminal
 
     def _set_box(self, binding, lo, up, radius, nodes) -> None:
@@ -394,6 +421,8 @@ class QPSubproblem:
             if out_lo.any() or out_up.any():
                 self.screened_rows -= int(np.count_nonzero(out_lo) + np.count_nonzero(out_up))
                 e.set_bounds(np.where(out_lo, lo, cur_lo), np.where(out_up, up, cur_up))
+                if self._condensed is not None:
+                    self._condensed.update_bounds(binding)
                 restored = True
         return restored
 
@@ -401,6 +430,8 @@ class QPSubproblem:
         """Only the measured initial state's constraint dx_0 = (x0 - s0) / D_x (the
         feedback phase of a real-time iteration; the rest stays as set up)."""
         self._init.evaluator().UpdateCoefficients(self._eye_x, (x0 - s0) / self.Dx)
+        if self._condensed is not None and self._condensed.lifted:
+            self._condensed.update_bounds(self._init)
 
     # ------------------------------------------------------------------ solution
     def solve(self, solver, options):
@@ -409,19 +440,24 @@ class QPSubproblem:
         With rows screened out, a solution that comes close to one of them (within
         ``_SCREEN_MARGIN``) is solved again with those rows back, and a failed solve
         with every row: the result is the full QP's."""
-        result = solver.Solve(self.prog, None, options)
+        prog, cp = self.prog, self._condensed
+        if cp is not None:
+            prog = cp.prog
+            if cp.costs_lifted != cp.lifted:  # costs set before the constraints
+                cp.update_costs()
+        result = solver.Solve(prog, None, options)
         self.last_iterations = int(result.get_solver_details().iterations)
         for attempt in range(_SCREEN_ROUNDS + 1):
             if not self.screened_rows:
                 break
             if result.is_success():
-                if not self._restore_violated(result.get_x_val(),
+                if not self._restore_violated(self.solution(result),
                                               everything=attempt == _SCREEN_ROUNDS):
                     break
             else:
                 self._restore_violated(None, everything=True)
             self.resolves += 1
-            result = solver.Solve(self.prog, None, options)
+            result = solver.Solve(prog, None, options)
             self.last_iterations += int(result.get_solver_details().iterations)
         if not result.is_success():
             self._radius = None  # the next QP keeps every row
@@ -431,7 +467,7 @@ class QPSubproblem:
     def step(self, result):
         """(d, elastic slack sum) of a solved QP: d = (ds (N+1, nx), dq (N, nu), sigma),
         scaled."""
-        solution = result.get_x_val()
+        solution = self.solution(result)
         d = solution[: self.w.size]
         if self.screening:  # the next QP's screening radius, per component
             ds = d[: self.n_s].reshape(self.N + 1, self.nx)

@@ -112,6 +112,10 @@ class SQPOptions:
     back where a solution reaches them: the full QP's answer with fewer rows (see
     `drake_mpfc.ocp.qp`). 0 keeps every row."""
     bound_screening_floor: float = 0.1
+    condensing: int = 1
+    """Partial condensing: the states inside blocks of this many intervals are eliminated
+    from the program Clarabel solves (`drake_mpfc.ocp.condensing`); 1 solves the sparse
+    QP as it is. Same answer, a smaller KKT system."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
     qp_options: dict = field(default_factory=dict)
@@ -140,6 +144,8 @@ class SQPOptions:
         if not (np.isfinite(self.bound_screening_floor) and self.bound_screening_floor > 0):
             raise ValueError("bound_screening_floor must be finite and > 0, "
                              f"got {self.bound_screening_floor}")
+        if int(self.condensing) != self.condensing or self.condensing < 1:
+            raise ValueError(f"condensing must be a positive integer, got {self.condensing}")
         for name in ("regularization", "retry_regularization", "bound_screening"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)}")
@@ -255,7 +261,7 @@ class SQPSolver:
         for key, value in {**CLARABEL_DEFAULTS, **self.options.qp_options}.items():
             self._solver_options.SetOption(sid, key, value)
         self.qp = QPSubproblem(ocp, self.options.bound_screening,
-                               self.options.bound_screening_floor)
+                               self.options.bound_screening_floor, self.options.condensing)
         self.nx, self.nu, self.N = self.qp.nx, self.qp.nu, self.qp.N
         self.Dx, self.Du = self.qp.Dx, self.qp.Du
         # The scalings of the linearisation, made once: D (x, u) and D D^T of a node block.
@@ -391,7 +397,7 @@ class SQPSolver:
         st.duals = self.qp.duals(result) if st.read_duals else None
         if self.options.hessian is Hessian.EXACT:  # the next iteration's constraint curvature
             st.lam_dyn = st.duals[0].reshape(self.N, self.nx)
-            st.lam_nodes = [result.GetDualSolution(b).reshape(len(nodes), c.size)
+            st.lam_nodes = [self.qp.duals_of(st.duals, b).reshape(len(nodes), c.size)
                             for c, nodes, b in self.qp.node_constraints]
         return self.qp.step(result)
 
@@ -618,9 +624,10 @@ class SQPSolver:
             except np.linalg.LinAlgError as err:  # eigh of a non-finite Hessian
                 raise NonFiniteQPDataError(f"non-finite cost curvature ({err})") from None
         reg = self.options.regularization + st.boost
+        # (constraints first: a condensed QP's costs need the new linearisation's map)
+        terminal = self.qp.set_constraints(st.x0, s, q, Phi, A, B, st.rho_e, st.p_end)
         self.qp.set_costs(H * self._DD + reg * np.eye(nx + self.nu), g * self._D,
                           HN * self._DD[:nx, :nx] + reg * np.eye(nx), gN * Dx)
-        terminal = self.qp.set_constraints(st.x0, s, q, Phi, A, B, st.rho_e, st.p_end)
         soft, hard, viol = self._violations(st, s, q, Phi, terminal)
         return J + JN + o.soft_penalty * soft, soft, hard, viol
 

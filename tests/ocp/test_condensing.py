@@ -1,0 +1,152 @@
+"""Partial condensing and bound screening give the full QP's answer: the same step, the
+same multipliers of every row (those of the eliminated continuity rows recovered), the
+same SQP iterates; and bad settings are refused."""
+
+import numpy as np
+import pytest
+
+from drake_mpfc.bounds import Box
+from drake_mpfc.ocp.problem import OCP, NodeConstraint, ResidualCost, TerminalCost
+from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalPolytope
+from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
+from drake_mpfc.plants.car import CarModel
+
+MODEL = CarModel()
+X0 = np.array([-6.0, 1.0, 0.3])
+
+
+def residual(x, u, p):
+    n = x.shape[0]
+    r = np.concatenate([x, u], axis=1)
+    rx = np.zeros((n, 5, 3))
+    rx[:, :3] = np.eye(3)
+    ru = np.zeros((n, 5, 2))
+    ru[:, 3:] = np.eye(2)
+    return r, rx, ru
+
+
+def speed_constraint(x, u):
+    """u1 cos x3 <= 1 (nonlinear in x and u)."""
+    c = (u[:, 0] * np.cos(x[:, 2]))[:, None]
+    cx = np.zeros((len(x), 1, 3))
+    cx[:, 0, 2] = -u[:, 0] * np.sin(x[:, 2])
+    cu = np.zeros((len(x), 1, 2))
+    cu[:, 0, 0] = np.cos(x[:, 2])
+    return c, cx, cu
+
+
+def car_ocp(N=20, soft=False, ellipsoid=False):
+    """The car towards the origin with every kind of row: input box, state bounds (hard
+    or soft), a nonlinear node constraint, a terminal polytope and (optionally) a
+    terminal ellipsoid."""
+    sets = [TerminalPolytope([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], [-4.5, 5.0])]
+    if ellipsoid:
+        center = np.array([-4.75, 0.0, 0.0])
+        sets.append(TerminalEllipsoid(lambda x: (x - center, np.eye(3)),
+                                      np.diag([1.0, 4.0, 1.0]), 2.0))
+    return OCP(dynamics=MODEL, horizon=2.0, intervals=N,
+               stage_cost=ResidualCost(residual, 5, [1.0, 1.0, 0.1, 0.01, 0.01]),
+               terminal_cost=TerminalCost(lambda x: (x @ x, 2 * x, 2 * np.eye(3))),
+               input_bounds=MODEL.input_bounds,
+               state_bounds=Box([-np.inf, -0.2, -0.35], [np.inf, 1.2, 0.35]),
+               soft_state_bounds=soft,
+               constraints=[NodeConstraint(speed_constraint, [-np.inf], [1.0])],
+               terminal_sets=sets)
+
+
+def guess(N):
+    """A guess off the dynamics (non-zero defects), inside the bounds."""
+    t = np.linspace(0.0, 1.0, N + 1)[:, None]
+    x = X0 + t * (np.array([1.5, -0.8, -0.5]) + 0.1 * np.sin(7 * t))
+    u = np.tile([0.8, 0.05], (N, 1))
+    return x, u
+
+
+def one_qp(ocp, **options):
+    solver = SQPSolver(ocp, SQPOptions(max_iterations=1, **options))
+    x, u = guess(ocp.intervals)
+    sol = solver.solve(X0, x, u)
+    qp = solver.qp
+    assert qp.last_result.is_success()
+    return sol, qp.duals(qp.last_result), qp
+
+
+@pytest.mark.parametrize("soft, ellipsoid", [(False, True), (True, False)])
+@pytest.mark.parametrize("block", [2, 3, 7])
+def test_condensed_qp_has_the_full_qps_step_and_multipliers(block, soft, ellipsoid):
+    ocp = car_ocp(soft=soft, ellipsoid=ellipsoid)
+    full, full_duals, qp = one_qp(ocp, bound_screening=0.0)
+    cond, cond_duals, cqp = one_qp(ocp, bound_screening=0.0, condensing=block)
+    assert cqp._condensed.prog.num_vars() < qp.prog.num_vars()
+    scale = np.concatenate([ocp.state_scale, ocp.input_scale])
+    assert np.allclose(cond.x / scale[:3], full.x / scale[:3], atol=1e-6)
+    assert np.allclose(cond.u / scale[3:], full.u / scale[3:], atol=1e-6)
+    assert len(cond_duals) == len(full_duals)
+    for a, b in zip(cond_duals, full_duals):
+        size = max(1.0, float(np.abs(b).max(initial=0.0)))
+        assert np.allclose(a, b, atol=1e-5 * size), (a, b)
+    # Among them the continuity multipliers of the eliminated rows: not all zero.
+    assert np.abs(full_duals[0]).max() > 1e-3
+
+
+def test_condensed_sqp_follows_the_full_sqp_with_the_exact_hessian():
+    """The exact Hessian takes the continuity multipliers into the next QP, so the
+    recovered ones shape every iterate: same iterations, same optimum."""
+    ocp = car_ocp(soft=True)
+    x, u = guess(ocp.intervals)
+    opts = dict(max_iterations=100, hessian="exact", bound_screening=0.0)
+    full = SQPSolver(ocp, SQPOptions(**opts)).solve(X0, x, u)
+    cond = SQPSolver(ocp, SQPOptions(condensing=4, **opts)).solve(X0, x, u)
+    assert full.success and cond.success
+    assert cond.iterations == full.iterations
+    assert abs(cond.objective - full.objective) <= 1e-7 * max(1.0, abs(full.objective))
+    assert np.allclose(cond.x, full.x, atol=1e-6) and np.allclose(cond.u, full.u, atol=1e-6)
+    assert cond.kkt_residual <= 1e-6
+
+
+def test_screened_rows_a_solution_reaches_are_put_back():
+    """Screening with a radius far below the steps: the next QPs leave out rows their
+    solutions then violate; those are solved again with the rows back, and the SQP ends
+    where the unscreened one does, with every bound held."""
+    ocp = car_ocp()
+    x, u = guess(ocp.intervals)
+    plain = SQPSolver(ocp, SQPOptions(max_iterations=100, bound_screening=0.0))
+    tight = SQPSolver(ocp, SQPOptions(max_iterations=100, bound_screening=1e-6,
+                                      bound_screening_floor=1e-9))
+    a, b = plain.solve(X0, x, u), tight.solve(X0, x, u)
+    assert a.success and b.success
+    assert tight.qp.resolves > 0 and plain.qp.resolves == 0
+    assert abs(a.objective - b.objective) <= 1e-7 * max(1.0, abs(a.objective))
+    assert np.allclose(a.u, b.u, atol=1e-6)
+    box = ocp.input_bounds
+    assert np.all(b.u >= box.lower - 1e-9) and np.all(b.u <= box.upper + 1e-9)
+    assert np.all(b.x[1:, 1:] >= np.array([-0.2, -0.35]) - 1e-7)
+    assert np.all(b.x[1:, 1:] <= np.array([1.2, 0.35]) + 1e-7)
+
+
+def test_screening_leaves_far_rows_out_of_the_program():
+    ocp = car_ocp()
+    x, u = guess(ocp.intervals)
+    solver = SQPSolver(ocp, SQPOptions(max_iterations=3))
+    solver.solve(X0, x, u)
+    assert solver.qp.screened_rows > 0
+
+
+@pytest.mark.parametrize("kw", [
+    dict(condensing=0), dict(condensing=2.5), dict(condensing=-3),
+    dict(bound_screening=-1.0), dict(bound_screening=np.nan),
+    dict(bound_screening_floor=0.0), dict(bound_screening_floor=np.inf),
+])
+def test_bad_condensing_and_screening_settings_are_refused(kw):
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        SQPOptions(**kw)
+
+
+def test_a_block_longer_than_the_horizon_condenses_it_whole():
+    ocp = car_ocp(N=6)
+    full, full_duals, _ = one_qp(ocp, bound_screening=0.0)
+    cond, cond_duals, cqp = one_qp(ocp, bound_screening=0.0, condensing=50)
+    assert cqp._condensed.starts.tolist() == [0]
+    assert np.allclose(cond.u, full.u, atol=1e-6)
+    assert np.allclose(cond_duals[0], full_duals[0], atol=1e-5 * max(
+        1.0, np.abs(full_duals[0]).max()))

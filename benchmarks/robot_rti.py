@@ -233,8 +233,8 @@ def _captured_stdout(fn) -> str:
         return tmp.read().decode("utf-8", "replace")
 
 
-def make_controller(rp, rti_tol=None, qp_options=None, prepared=True):
-    ctrl = rp.controller(SQPOptions(max_iterations=1), rb.PERIOD)
+def make_controller(rp, rti_tol=None, qp_options=None, prepared=True, sqp=None):
+    ctrl = rp.controller(SQPOptions(max_iterations=1, **(sqp or {})), rb.PERIOD)
     # (the MPFC's default feedback tolerance is RTI_QP_TOLERANCE; a variant names its own)
     ctrl._rti = RealTimeIteration(ctrl.solver, qp_tolerance=rti_tol or 1e-9,
                                   qp_options=qp_options)
@@ -281,34 +281,27 @@ class Run:
                     dead=self.dead)
 
 
+PLAIN = dict(bound_screening=0.0)  # every row handed to Clarabel, no condensing
 LEVERS = (
-    ("RTI, unprepared (one SQP iteration after the measurement)",
-     dict(prepared=False)),
-    ("prepared RTI, feedback QP tol 1e-9 (as the SQP)", {}),
-    ("prepared, feedback QP tol 1e-8", dict(rti_tol=1e-8)),
-    ("prepared, feedback QP tol 1e-7", dict(rti_tol=1e-7)),
-    ("prepared, feedback QP tol 1e-6 (the MPFC's default)", dict(rti_tol=1e-6)),
-    ("prepared, tol 1e-9, static_regularization_constant 1e-7",
-     dict(qp_options={"static_regularization_constant": 1e-7})),
-    ("prepared, tol 1e-9, iterative_refinement_max_iter 2",
-     dict(qp_options={"iterative_refinement_max_iter": 2})),
-    ("prepared, tol 1e-9, Clarabel's refinement tolerances (1e-13, 1e-12)",
-     dict(qp_options={"iterative_refinement_reltol": 1e-13,
-                      "iterative_refinement_abstol": 1e-12})),
-    ("prepared, tol 1e-9, equilibrate_enable off", dict(qp_options={"equilibrate_enable": 0})),
-    ("prepared, tol 1e-9, presolve_enable off", dict(qp_options={"presolve_enable": 0})),
-    ("prepared, tol 1e-9, max_step_fraction 0.999", dict(qp_options={"max_step_fraction": 0.999})),
-    ("prepared, tol 1e-6, max_step_fraction 0.999",
-     dict(rti_tol=1e-6, qp_options={"max_step_fraction": 0.999})),
-    ("prepared, tol 1e-6, presolve_enable off", dict(rti_tol=1e-6,
-                                                      qp_options={"presolve_enable": 0})),
-    ("prepared, tol 1e-6, equilibrate_max_iter 10 (Clarabel's; the RTI's is 3)",
-     dict(rti_tol=1e-6, qp_options={"equilibrate_max_iter": 10})),
+    ("RTI, unprepared (one SQP iteration after the measurement), every row",
+     dict(prepared=False, sqp=PLAIN)),
+    ("prepared RTI, feedback QP tol 1e-9 (as the SQP), every row", dict(sqp=PLAIN)),
+    ("prepared, tol 1e-6, every row", dict(rti_tol=1e-6, sqp=PLAIN)),
+    ("prepared, tol 1e-6, Clarabel's refinement tolerances (1e-13, 1e-12), every row",
+     dict(rti_tol=1e-6, sqp=PLAIN, qp_options={"iterative_refinement_reltol": 1e-13,
+                                               "iterative_refinement_abstol": 1e-12})),
+    ("prepared, tol 1e-6, equilibrate_enable off, every row",
+     dict(rti_tol=1e-6, sqp=PLAIN, qp_options={"equilibrate_enable": 0})),
+    ("prepared, tol 1e-6, bound screening (the default)", dict(rti_tol=1e-6)),
+    *((f"prepared, tol 1e-6, bound screening, condensing {m}",
+       dict(rti_tol=1e-6, sqp=dict(condensing=m))) for m in (2, 3, 4, 6)),
+    ("prepared, tol 1e-6, condensing 3, every row",
+     dict(rti_tol=1e-6, sqp=dict(PLAIN, condensing=3))),
     # Feasibility converges first (residuals ~1e-11 by the 9th of 12 iterations): the
     # duality gap decides when Clarabel stops.
-    *((f"prepared, tol_feas 1e-6, gap tolerances {gap:g}",
-       dict(rti_tol=1e-6, qp_options={"tol_gap_abs": gap, "tol_gap_rel": gap}))
-      for gap in (1e-5, 1e-4, 1e-3)),
+    ("prepared, tol_feas 1e-6, gap tolerances 1e-4, bound screening, condensing 3",
+     dict(rti_tol=1e-6, sqp=dict(condensing=3),
+          qp_options={"tol_gap_abs": 1e-4, "tol_gap_rel": 1e-4})),
 )
 """Drake's Clarabel takes no ``direct_solve_method`` (QDLDL only) and wants integers for
 its boolean settings."""

@@ -53,11 +53,20 @@ def check_prediction_model(model: str) -> str:
     return model
 
 
+def check_condensing(condensing) -> int:
+    """``condensing`` if it is a positive integer (intervals per block), else a ValueError."""
+    if isinstance(condensing, bool) or int(condensing) != condensing or condensing < 1:
+        raise ValueError(f"condensing must be a positive integer (intervals per block), "
+                         f"got {condensing!r}")
+    return int(condensing)
+
+
 def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode, max_iterations: int,
-                    hessian: str = "gauss_newton") -> MPFC:
+                    hessian: str = "gauss_newton", condensing: int = 1) -> MPFC:
     """The MPFC of a scenario: full SQP or real-time iteration."""
     iterations = 1 if mode is Mode.RTI else max_iterations
-    return MPFC(problem, period, SQPOptions(max_iterations=iterations, hessian=hessian))
+    return MPFC(problem, period, SQPOptions(max_iterations=iterations, hessian=hessian,
+                                            condensing=condensing))
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ from .path_following import (
     Faults,
     Mode,
     RobotLoopHandles,
+    check_condensing,
     check_faults,
     check_prediction_model,
     check_sampling,
@@ -104,6 +105,10 @@ class Config:
     """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 50
     """SQP iterations per sample at most (a real-time iteration takes one)."""
+    condensing: int = 1
+    """Partial condensing of each QP (`SQPOptions.condensing`): the states inside blocks
+    of this many intervals are eliminated before Clarabel (1: the sparse QP). 3 gives
+    the robot's real-time iteration its shortest feedback (`benchmarks/robot_rti.py`)."""
     duration: float = 4.0
     """Simulated time [s]."""
     meshcat: bool = True
@@ -141,6 +146,7 @@ class Config:
 
     def __post_init__(self):
         check_prediction_model(self.model)
+        check_condensing(self.condensing)
         if not (np.isfinite(self.payload) and self.payload >= 0):
             raise ValueError(f"payload must be a mass >= 0 [kg], got {self.payload}")
         if not (np.isfinite(self.disturbance_std) and self.disturbance_std > 0):
@@ -203,7 +209,8 @@ def problem(config: Config) -> MPFCProblem:
 
 
 def controller(config: Config) -> MPFC:
-    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
+    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
+                           condensing=config.condensing)
 
 
 ESTIMATOR_STD = ((1e-4, 1e-4, 1e-3, 1e-3), (1e-6, 1e-6, 1e-4, 1e-4))

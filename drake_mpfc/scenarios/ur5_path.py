@@ -41,6 +41,7 @@ from .path_following import (
     AddPathFollowingLoop,
     Mode,
     RobotLoopHandles,
+    check_condensing,
     mpfc_controller,
     path_following_metrics,
     publish_robot_run,
@@ -140,12 +141,17 @@ class Config:
     """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 30
     """SQP iterations per sample at most (a real-time iteration takes one)."""
+    condensing: int = 1
+    """Partial condensing of each QP (`SQPOptions.condensing`): the states inside blocks
+    of this many intervals are eliminated before Clarabel (1: the sparse QP). See
+    `benchmarks/ur5_path.py` for its effect on the feedback."""
     duration: float = 5.0
     """Simulated time [s]."""
     meshcat: bool = True
     """Record the run in MeshCat and export OUT/meshcat.html."""
 
     def __post_init__(self):
+        check_condensing(self.condensing)
         try:
             object.__setattr__(self, "mode", Mode(self.mode))
         except ValueError:
@@ -191,7 +197,8 @@ def problem(config: Config) -> MPFCProblem:
 
 
 def controller(config: Config) -> MPFC:
-    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
+    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
+                           condensing=config.condensing)
 
 
 @config_errors

@@ -58,6 +58,20 @@ def test_thesis_initial_condition_real_time_iteration(rti_thesis):
     assert rti_thesis.logs["branch_offset"][1] == pytest.approx(-2 * np.pi)
 
 
+def test_condensed_real_time_iteration_gives_the_same_closed_loop(rti_thesis):
+    """Partial condensing (blocks of 3 intervals) changes what Clarabel solves, not the
+    answer: every closed-loop check holds and the loop stays on the sparse QP's to
+    within the feedback QP's tolerance."""
+    cond = robot.run(robot.Config(mode=robot.Mode.RTI, meshcat=False, condensing=3),
+                     progress=False)
+    check_closed_loop(cond)
+    assert end_time(cond.logs) == pytest.approx(end_time(rti_thesis.logs), abs=0.011)
+    np.testing.assert_allclose(cond.logs["z"], rti_thesis.logs["z"], atol=1e-3)
+    np.testing.assert_allclose(cond.logs["x"][:, :2], rti_thesis.logs["x"][:, :2], atol=1e-3)
+    with pytest.raises(ValueError, match="condensing must be a positive integer"):
+        robot.Config(condensing=0)
+
+
 @pytest.mark.slow
 def test_thesis_initial_condition_converged_sqp_and_rti_agree(rti_thesis):
     """The converged SQP each sample and the real-time iteration reach the end together,

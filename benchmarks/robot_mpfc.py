@@ -284,6 +284,8 @@ def main(argv=None):
             lambda: run_ours("our SQP (Clarabel)", rp, sqp, steps),
             lambda: run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1),
                              steps),
+            lambda: run_ours("our RTI, condensing 3", rp,
+                             SQPOptions(max_iterations=1, condensing=3), steps),
             lambda: run_ipopt("Ipopt, primal shift", rp, peer, steps, args.ipopt_tolerance,
                               False),
             lambda: run_ipopt("Ipopt, primal + dual warm start", rp, peer, steps,

@@ -10,7 +10,10 @@ first interval is shorter).
 Structure is used where a model declares it: a model with ``parts`` (decoupled
 subsystems side by side, e.g. plant and timing law (5.17)) is integrated part by part
 (RK4's stages do not mix them), and a linear model with ``constant_jacobians()``
-(A, B) has the constant interval map of RK4 applied to x' = A x + B u.
+(A, B) has the constant interval map of RK4 applied to x' = A x + B u. A model with
+``batched_stages = True`` (one whose every call has a fixed cost, e.g. a compiled
+program's few hundred numpy operations) has the four stage points found by ``f`` first
+and their Jacobians taken in one call on all 4 N points.
 """
 
 from __future__ import annotations
@@ -138,16 +141,29 @@ def rk4_with_sensitivities(model, x, u, h, substeps: int = 1):
     dt, dS = _per_node(h, substeps, 1), _per_node(h, substeps, 2)
     Sx = np.broadcast_to(np.eye(nx), (n, nx, nx)).copy()
     Su = np.zeros((n, nx, nu))
+    batched = getattr(model, "batched_stages", False)
     for _ in range(substeps):
         ks, kxs, kus = [], [], []
+        if batched:  # the stage points by f alone, their Jacobians in one call
+            points = [x]
+            for c in (0.5, 0.5, 1.0):
+                ks.append(model.f(points[-1], u))
+                points.append(x + c * dt * ks[-1])
+            F, A4, B4 = linearize(model, np.concatenate(points), np.concatenate([u] * 4))
+            ks.append(F[3 * n:])
+            jacobians = list(zip(A4.reshape(4, n, nx, nx), B4.reshape(4, n, nx, nu)))
         xi, Sxi, Sui = x, Sx, Su
-        for c in (0.0, 0.5, 0.5, 1.0):
-            if ks:
-                xi = x + c * dt * ks[-1]
+        for i, c in enumerate((0.0, 0.5, 0.5, 1.0)):
+            if i:
                 Sxi = Sx + c * dS * kxs[-1]
                 Sui = Su + c * dS * kus[-1]
-            fi, Ai, Bi = linearize(model, xi, u)
-            ks.append(fi)
+            if batched:
+                Ai, Bi = jacobians[i]
+            else:
+                if i:
+                    xi = x + c * dt * ks[-1]
+                fi, Ai, Bi = linearize(model, xi, u)
+                ks.append(fi)
             kxs.append(Ai @ Sxi)
             kus.append(Ai @ Sui + Bi)
         x = x + dt / 6.0 * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])

@@ -260,18 +260,9 @@ class CondensedProgram:
         """The full QP's multipliers (one array per ``qp._rows`` entry) of a reduced
         solution; those of the eliminated continuity rows by the backward recursion."""
         qp, nx, nu, N = self.qp, self.qp.nx, self.qp.nu, self.qp.N
-        out, v = [], np.zeros(self._n_full)
-        for binding, kind, idx, red, *_ in self._rows:
-            if binding is qp.dynamics_binding:
-                out.append(None)
-                continue
-            lam = np.asarray(result.GetDualSolution(red))
-            out.append(lam)
-            A = qp._A.get(id(binding))
-            if kind == "box":
-                np.add.at(v, idx, lam)
-            else:
-                np.add.at(v, idx, (A[0] if kind == "cone" else A).T @ lam)
+        out = [None if binding is qp.dynamics_binding else
+               np.asarray(result.GetDualSolution(red)) for binding, _, _, red, *_ in self._rows]
+        v = qp.rows_transposed(out)[0]
         (Hs, _), (gs, _) = qp.hessian, qp.gradient
         ds = d_full[: qp.n_s].reshape(N + 1, nx)
         dq = d_full[qp.n_s: qp.n_s + qp.n_q].reshape(N, nu)

@@ -274,35 +274,56 @@ class QPSubproblem:
         bound its multiplier's sign says is active; lambda^T b for the cone.
         """
         gs, gN = self.gradient
+        at, comp = self.rows_transposed(duals)
+        grad = self._cost_gradient() - at
+        gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gN).max(initial=0.0), 1.0)
+        return float(np.abs(grad[: self.w.size]).max(initial=0.0)) / gnorm, abs(comp) / gnorm
+
+    def _cost_gradient(self) -> np.ndarray:
+        """The QP cost's gradient at d = 0 over the program's variables (the elastic
+        slacks' prices included)."""
+        gs, gN = self.gradient
         nx, n_s, n_q = self.nx, self.n_s, self.n_q
         grad = np.zeros(self.prog.num_vars())
         grad[: n_s - nx] = gs[:, :nx].reshape(-1)
         grad[n_s - nx: n_s] = gN
         grad[n_s: n_s + n_q] = gs[:, nx:].reshape(-1)
         grad[n_s + n_q: self.w.size] = self.ocp.soft_penalty
+        if self._elastic.stop > self._elastic.start:
+            grad[self._elastic] = np.concatenate(
+                [cost.evaluator().a() for *_, cost in self.terminal_rows])
+        return grad
+
+    def rows_transposed(self, duals) -> tuple[np.ndarray, float]:
+        """(Σ_i A_iᵀ λ_i over the program's variables, the complementarity Σ_i of
+        |λ_i| times the distance of row i (0 at d = 0) to the bound its sign says is
+        active, λᵀ b for a cone) over the rows whose entry of ``duals`` is not None."""
+        at = np.zeros(self.prog.num_vars())
         comp = 0.0
         for (binding, kind, _, idx), lam in zip(self._rows, duals):
+            if lam is None:
+                continue
             if kind == "cone":  # A w + b in K, lambda in the dual cone
                 A, b = self._A[id(binding)]
-                grad[idx] -= A.T @ lam
+                at[idx] += A.T @ lam
                 comp += abs(float(lam @ b))
                 continue
-            grad[idx] -= lam if kind == "box" else self._A[id(binding)].T @ lam
+            at[idx] += lam if kind == "box" else self._A[id(binding)].T @ lam
             if kind != "equality":  # Drake: lambda > 0 at the lower bound, < 0 at the upper
                 lo, up = self._bounds(binding)
                 pos, neg = lam > 0, lam < 0
                 comp -= float(lam[pos] @ lo[pos] + lam[neg] @ up[neg])
-        gnorm = max(np.abs(gs).max(initial=0.0), np.abs(gN).max(initial=0.0), 1.0)
-        return float(np.abs(grad[: self.w.size]).max(initial=0.0)) / gnorm, abs(comp) / gnorm
+        return at, comp
     # ------------------------------------------------------------------ coefficients
     def set_costs(self, Hs, gs, HNs, gNs):
         """The QP's Hessian blocks (N, m, m), (nx, nx) and gradients, scaled
         (`NonFiniteQPDataError` where one is not finite, the program left as it was)."""
         check_finite("cost (Hessian or gradient)", Hs, gs, HNs, gNs)
         self.revision += 1
-        for k, binding in enumerate(self._stage_costs):
-            binding.evaluator().UpdateCoefficients(Hs[k], gs[k], 0.0, True)
-        self._terminal_cost.evaluator().UpdateCoefficients(HNs, gNs, 0.0, True)
+        if self._condensed is None:  # (a condensed QP reads them from here)
+            for k, binding in enumerate(self._stage_costs):
+                binding.evaluator().UpdateCoefficients(Hs[k], gs[k], 0.0, True)
+            self._terminal_cost.evaluator().UpdateCoefficients(HNs, gNs, 0.0, True)
         self.hessian = (Hs, HNs)
         self.gradient = (gs, gNs)
         if self._condensed is not None and self._condensed.lifted:
@@ -322,8 +343,10 @@ class QPSubproblem:
         defect = (Phi - s[1:]) / Dx
         self.linearisation = (A * self._A_scale, B * self._B_scale, defect)
         """The scaled continuity Ã (N, nx, nx), B̃ (N, nx, nu) and defects (N, nx)."""
-        self.dynamics_binding.evaluator().UpdateCoefficients(
-            self._dyn_matrix(*self.linearisation[:2]), -defect.reshape(-1))
+        self._A[id(self.dynamics_binding)] = self._dyn_matrix(*self.linearisation[:2])
+        if self._condensed is None:  # (a condensed QP has its own block-end rows)
+            self.dynamics_binding.evaluator().UpdateCoefficients(
+                self._dyn_csc, -defect.reshape(-1))
         self.set_initial_state(x0, s[0])
         ib = o.input_bounds
         self.screened_rows = 0
@@ -482,6 +505,8 @@ class QPSubproblem:
         Drake's convention: L = f - lambda^T (A w (+ b)); at the QP's solution this
         equals -H d (used by the tests to check the reported KKT residual).
         """
+        if self._condensed is not None:  # the full QP's, from its rows and lifted duals
+            return self._cost_gradient() - self.rows_transposed(self.duals(result))[0]
         prog = self.prog
         grad = np.zeros(prog.num_vars())
         for cost in prog.GetAllCosts():

@@ -150,3 +150,20 @@ def test_a_block_longer_than_the_horizon_condenses_it_whole():
     assert np.allclose(cond.u, full.u, atol=1e-6)
     assert np.allclose(cond_duals[0], full_duals[0], atol=1e-5 * max(
         1.0, np.abs(full_duals[0]).max()))
+
+
+@pytest.mark.parametrize("block", [1, 3])
+def test_lagrangian_gradient_of_the_lifted_solution_is_minus_h_d(block):
+    """At the QP's solution grad J - Σ A_iᵀ λ_i = -H d over the full QP's variables (the
+    stage blocks (ds_k, dq_k) and ds_N), with the lifted step and multipliers."""
+    ocp = car_ocp(soft=True)
+    _, _, qp = one_qp(ocp, bound_screening=0.0, condensing=block)
+    grad = qp.stationarity_from_duals(qp.last_result)
+    d = qp.solution(qp.last_result)
+    (Hs, HN), N, nx = qp.hessian, qp.N, qp.nx
+    ds = d[: qp.n_s].reshape(N + 1, nx)
+    dq = d[qp.n_s: qp.n_s + qp.n_q].reshape(N, qp.nu)
+    Hz = np.einsum("kij,kj->ki", Hs, np.concatenate([ds[:-1], dq], axis=1))
+    Hd = np.concatenate([Hz[:, :nx].reshape(-1), HN @ ds[-1], Hz[:, nx:].reshape(-1)])
+    tol = 1e-6 * (1 + np.abs(Hd).max())
+    np.testing.assert_allclose(grad[: qp.n_s + qp.n_q], -Hd, atol=tol)

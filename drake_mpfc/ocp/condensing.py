@@ -143,6 +143,7 @@ class CondensedProgram:
             # A row set touches an eliminated state when one of its variables is one.
             self._rows.append([binding, kind, idx, red, bool(elim[idx].any()), None, None])
         self._T = self._c = None
+        self._Z_rows = {}  # patterns of row selections of Z (`_rows_of_Z`)
         self.lifted = 0
         """Counts `update`s (the map's revision)."""
         self.costs_lifted = -1
@@ -191,7 +192,7 @@ class CondensedProgram:
         full_A = self.qp._A.get(id(binding))
         if not bounds_only and (touches or A_red is None or full_A is not source):
             if kind == "box":
-                A_red = self.Z[idx].tocsc() if touches else _columns(
+                A_red = self._rows_of_Z(idx) if touches else _columns(
                     sp.identity(idx.size, format="coo"), self.red_of_full[idx], self.n_red)
             elif kind == "cone":
                 A, _ = full_A
@@ -219,6 +220,18 @@ class CondensedProgram:
             red.evaluator().set_bounds(lo, up)
         else:
             red.evaluator().UpdateCoefficients(A_red, lo, up)
+
+    def _rows_of_Z(self, idx):
+        """Z[idx] as CSC, its pattern found once and refilled from Z's data."""
+        cached = self._Z_rows.get(idx.tobytes())
+        if cached is None:
+            positions = self.Z.copy()
+            positions.data = np.arange(1, positions.nnz + 1, dtype=float)  # (none is 0)
+            sub = positions[idx].tocsc()
+            cached = self._Z_rows[idx.tobytes()] = (sub, sub.data.astype(int) - 1)
+        sub, where = cached
+        sub.data = self.Z.data[where]  # (Drake copies what it is given)
+        return sub
 
     def update_costs(self) -> None:
         """Each block's ½ z_bᵀ (Σ_j T̂_jᵀ H_j T̂_j) z_b + (Σ_j T̂_jᵀ (H_j o_j + g_j))ᵀ z_b with

@@ -76,6 +76,8 @@ class QPSubproblem:
         self.ocp = o = ocp
         self.screening, self.screening_floor = float(screening), float(screening_floor)
         self._radius = None  # per step component (ds, dq) after a solved QP
+        self.screening_suspended = False
+        """Every row kept until `resume_screening` (`suspend_screening`)."""
         self._full_bounds = {}  # the box bounds before screening, by id of the binding
         self.screened_rows = 0
         """Rows left out of the program as it stands."""
@@ -403,6 +405,18 @@ class QPSubproblem:
             self._condensed.update()  # (its costs: at `set_costs`, or before the solve)
         return terminal
 
+    def suspend_screening(self) -> bool:
+        """Keep every row from the next `set_constraints` on; False if nothing changes
+        (no screening, or suspended already)."""
+        if not self.screening or self.screening_suspended:
+            return False
+        self.screening_suspended, self._radius = True, None
+        return True
+
+    def resume_screening(self) -> None:
+        """Screen again after the next solved QP."""
+        self.screening_suspended = False
+
     def _set_box(self, binding, lo, up, radius, nodes) -> None:
         """The box bounds (lo, up) of ``binding``, those further from d = 0 than
         ``radius`` (per component, tiled over ``nodes``) left out."""
@@ -492,7 +506,7 @@ class QPSubproblem:
         scaled."""
         solution = self.solution(result)
         d = solution[: self.w.size]
-        if self.screening:  # the next QP's screening radius, per component
+        if self.screening and not self.screening_suspended:  # the next QP's radius
             ds = d[: self.n_s].reshape(self.N + 1, self.nx)
             dq = d[self.n_s: self.n_s + self.n_q].reshape(self.N, self.nu)
             self._radius = tuple(np.maximum(self.screening * np.abs(a).max(axis=0),

@@ -77,6 +77,10 @@ class Hessian(enum.Enum):
     problems whose constraint curvature matters (see tests/ocp/test_ocp_description.py)."""
 
 
+REAL_TIME_SCREENING = 3.0
+"""The default `SQPOptions.bound_screening` of a real-time iteration."""
+
+
 @dataclass
 class SQPOptions:
     """Settings of the SQP (all tolerances in the scaled variables)."""
@@ -105,12 +109,15 @@ class SQPOptions:
     diagonal (the failed QP solved once more; 0: no retry): a proximal term on the step,
     which vanishes at a solution, conditions the KKT system (e.g. a terminal equality next
     to active hard bounds)."""
-    bound_screening: float = 3.0
+    bound_screening: float | None = None
     """Rows of the input and state boxes whose bound is further from the linearisation
     point than this multiple of the last step (per component; at least
     ``bound_screening_floor``, scaled) are left out of the QP handed to Clarabel, and put
     back where a solution reaches them: the full QP's answer with fewer rows (see
-    `drake_mpfc.ocp.qp`). 0 keeps every row."""
+    `drake_mpfc.ocp.qp`). 0 keeps every row; None: 3 for a real-time iteration
+    (``max_iterations`` 1), 0 for longer solves, whose line search near a solution can
+    turn on the QP's inexactness (which the rows change): arm_cartesian's converged SQP
+    had two samples end in a failed line search with it."""
     bound_screening_floor: float = 0.1
     condensing: int = 1
     """Partial condensing: the states inside blocks of this many intervals are eliminated
@@ -146,6 +153,8 @@ class SQPOptions:
                              f"got {self.bound_screening_floor}")
         if int(self.condensing) != self.condensing or self.condensing < 1:
             raise ValueError(f"condensing must be a positive integer, got {self.condensing}")
+        if self.bound_screening is None:
+            self.bound_screening = REAL_TIME_SCREENING if self.max_iterations == 1 else 0.0
         for name in ("regularization", "retry_regularization", "bound_screening"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)}")
@@ -317,6 +326,7 @@ class SQPSolver:
         else:
             p_end = None
         limit = max_iterations or opts.max_iterations
+        self.qp.resume_screening()
         line_search = opts.line_search and not (limit == 1 and opts.real_time_full_step)
         return _Solve(
             x0=x0, s=s, q=q, params=params, p_end=p_end, h=h, limit=limit,
@@ -489,6 +499,11 @@ class SQPSolver:
             return False
         elif st.stat <= opts.tolerance:
             st.status = SQPStatus.INFEASIBLE  # stationary for the elastic problem
+        elif self.qp.suspend_screening():
+            # The same QP with every row: its inexact solution (to Clarabel's tolerance)
+            # differs from the screened one's, which near a solution can decide whether
+            # the merit decreases (arm_cartesian, t = 5.71 s).
+            return False
         elif opts.retry_regularization > st.boost:  # a better-conditioned step first
             st.boost = opts.retry_regularization
             return False

@@ -124,12 +124,37 @@ def test_screened_rows_a_solution_reaches_are_put_back():
     assert np.all(b.x[1:, 1:] <= np.array([1.2, 0.35]) + 1e-7)
 
 
-def test_screening_leaves_far_rows_out_of_the_program():
+def test_screening_is_on_by_default_in_a_real_time_iteration_only():
+    """A real-time iteration leaves far rows out from its second QP on (the first has no
+    step to measure the radius by); a longer solve keeps every row unless told."""
     ocp = car_ocp()
     x, u = guess(ocp.intervals)
-    solver = SQPSolver(ocp, SQPOptions(max_iterations=3))
+    rti = SQPSolver(ocp, SQPOptions(max_iterations=1))
+    first = rti.solve(X0, x, u)
+    assert rti.qp.screened_rows == 0
+    rti.solve(X0, first.x, first.u)
+    assert rti.qp.screened_rows > 0
+    sqp = SQPSolver(ocp, SQPOptions(max_iterations=3))
+    sqp.solve(X0, x, u)
+    assert sqp.options.bound_screening == 0.0 and sqp.qp.screened_rows == 0
+    told = SQPSolver(ocp, SQPOptions(max_iterations=3, bound_screening=3.0))
+    told.solve(X0, x, u)
+    assert told.qp.screened_rows > 0
+
+
+def test_a_suspended_screening_keeps_every_row_until_resumed():
+    """The line search's fallback: after a failed line search the solve goes on with the
+    full QP (`QPSubproblem.suspend_screening`), and the next solve screens again."""
+    ocp = car_ocp()
+    x, u = guess(ocp.intervals)
+    solver = SQPSolver(ocp, SQPOptions(max_iterations=2, bound_screening=3.0))
     solver.solve(X0, x, u)
     assert solver.qp.screened_rows > 0
+    assert solver.qp.suspend_screening() and not solver.qp.suspend_screening()
+    solver.solve(X0, x, u, max_iterations=1)  # resumed at the start, no radius yet
+    assert solver.qp.screened_rows == 0 and not solver.qp.screening_suspended
+    plain = SQPSolver(ocp, SQPOptions(max_iterations=2, bound_screening=0.0))
+    assert not plain.qp.suspend_screening()
 
 
 @pytest.mark.parametrize("kw", [

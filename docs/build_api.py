@@ -35,6 +35,8 @@ MODULES = (
     "drake_mpfc.plants",
     "drake_mpfc.ocp",
     "drake_mpfc.ocp.rti",
+    "drake_mpfc.ocp.qp",
+    "drake_mpfc.ocp.condensing",
     "drake_mpfc.problems",
     "drake_mpfc.design",
     "drake_mpfc.design.followability",

@@ -64,6 +64,11 @@ class PlantModel:
     exact_derivatives: bool = False
     """True where the Jacobians are generated from f and h (`SymbolicPlantModel`): the
     problems then skip their finite-difference check of them (`check_jacobians`)."""
+    batched_stages: bool = False
+    """True where one ``linearize`` call on many points costs much less than several on
+    fewer (a fixed cost per call, e.g. a compiled program's numpy operations) and ``f``
+    alone is cheap: the RK4 sensitivities then find the four stage points by ``f`` and
+    linearise at all of them in one call (`drake_mpfc.ocp.shooting`)."""
 
     nx: int
     nu: int

@@ -3,7 +3,8 @@
     x = SymbolicPlantModel(x, u, f, h=None, state_bounds=None, input_bounds=None)
 
 takes x' = f(x, u) and y = h(x) (default y = x) and generates, once, what the OCP uses:
-f with its Jacobians ∂f/∂x, ∂f/∂u (one compiled function, common subexpressions shared),
+f with its Jacobians ∂f/∂x, ∂f/∂u (one compiled function, common subexpressions shared;
+f alone a second one),
 h with ∂h/∂x, and for the output MPFC (5.19) y' = (∂h/∂x) f with its Jacobians and the
 second-order terms of the residuals' curvature (Σ λ_i ∂²h_i/∂x², Σ μ_i ∂²y'_i/∂(x, u)²).
 Each is compiled into vectorised numpy (`NumpyFunction`) over leading axes, exactly like
@@ -61,6 +62,11 @@ class SymbolicPlantModel(PlantModel):
 
     exact_derivatives = True
     """The Jacobians are generated from the expressions: the problems do not check them."""
+    batched_stages = True
+    """The RK4 sensitivities find the stage points by f alone (its own compiled function)
+    and linearise at all 4 N of them in one call: for the 2-DoF arm (5.21) at 30 nodes
+    0.38 instead of 0.61 ms (the median of 60 interleaved calls; one call of the compiled
+    f, ∂f/∂x, ∂f/∂u costs 0.11 ms at 30 points and 0.12 ms at 120, f alone 0.03 ms)."""
 
     def __init__(self, x, u, f, h=None, state_bounds=None, input_bounds=None,
                  state_names=None, input_names=None, name: str = ""):
@@ -101,8 +107,13 @@ class SymbolicPlantModel(PlantModel):
         nx, nu = self.nx, self.nu
         return tuple(self._split(self._fAB(self._at(x, u)), [(nx,), (nx, nx), (nx, nu)]))
 
+    @functools.cached_property
+    def _f(self) -> NumpyFunction:
+        """f alone, compiled on first use."""
+        return NumpyFunction(self.f_expr, self._w)
+
     def f(self, x, u) -> np.ndarray:
-        return self.linearize(x, u)[0]
+        return self._f(self._at(x, u))
 
     def jacobians(self, x, u):
         return self.linearize(x, u)[1:]

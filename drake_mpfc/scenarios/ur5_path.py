@@ -226,12 +226,10 @@ def build(config: Config, meshcat=None) -> RobotLoopHandles:
     return RobotLoopHandles(diagram, plant, loop, visualizer, meshcat)
 
 
-def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
-        meshcat=None) -> Result:
-    """One closed loop from ``config.q0`` at rest; with ``out_dir`` the figures, the block
-    diagram and, if recorded, OUT/meshcat.html."""
-    h, logs, error = simulate_robot_loop(build, config, np.r_[config.q0, np.zeros(NQ)],
-                                         out_dir, duration, progress, meshcat, "ur5_path")
+def loop_metrics(h: RobotLoopHandles, logs: dict, error=None) -> dict:
+    """The closed loop's metrics (`METRICS`) from its handles and `collect_logs` (which
+    gets the tool's error and speed as ``tool_error`` and ``tool_speed``); ``error``: the
+    one-line error that stopped the run, or None."""
     pb = h.loop.controller.problem
     metrics = path_following_metrics("ur5_path", h.loop.controller, logs, error)
     logs["tool_error"] = logs["path_error"]  # |h(x) - p(θ)| [m]
@@ -250,6 +248,17 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
                                                 axis=0).tolist()
     metrics["max_joint_speed"] = np.abs(logs["x"][:, NQ:]).max(axis=0).tolist()
     metrics["max_torque"] = np.abs(logs["sample_u"]).max(axis=0).tolist()
+    return metrics
+
+
+def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
+        meshcat=None) -> Result:
+    """One closed loop from ``config.q0`` at rest; with ``out_dir`` the figures, the block
+    diagram and, if recorded, OUT/meshcat.html."""
+    h, logs, error = simulate_robot_loop(build, config, np.r_[config.q0, np.zeros(NQ)],
+                                         out_dir, duration, progress, meshcat, "ur5_path")
+    metrics = loop_metrics(h, logs, error)
+    pb = h.loop.controller.problem
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

@@ -59,9 +59,12 @@ VARIANTS = (
     *((f"condensing {m}, screening", dict(condensing=m)) for m in (1, 2, 3, 4)),
     ("condensing 1, every row (no screening: the old baseline)",
      dict(condensing=1, screening=0.0)),
+    ("another grid: T_p = 0.3 s, N = 12, condensing 3, screening",
+     dict(condensing=3, horizon=0.3, intervals=12)),
 )
 """(name, settings): ``condensing``, ``screening`` (`SQPOptions.bound_screening`, default
-its default) and ``batched`` (the model's ``batched_stages``, default its own)."""
+its default), ``batched`` (the model's ``batched_stages``, default its own) and the grid
+``horizon``, ``intervals`` (default the scenario's)."""
 
 
 class GatedTimers(robot_rti.Timers):
@@ -166,8 +169,9 @@ def run(duration: float, period: float):
     timers = GatedTimers()
     variants = []
     for name, settings in VARIANTS:
+        grid = {k: settings[k] for k in ("horizon", "intervals") if k in settings}
         config = ur.Config(meshcat=False, duration=duration, period=period,
-                           condensing=settings["condensing"])
+                           condensing=settings["condensing"], **grid)
         is_default = (settings["condensing"] == default.condensing and set(settings)
                       == {"condensing"})
         variants.append(Variant(name, config, settings, timers if is_default else None))

@@ -141,10 +141,13 @@ class Config:
     """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 30
     """SQP iterations per sample at most (a real-time iteration takes one)."""
-    condensing: int = 1
+    condensing: int = 3
     """Partial condensing of each QP (`SQPOptions.condensing`): the states inside blocks
-    of this many intervals are eliminated before Clarabel (1: the sparse QP). See
-    `benchmarks/ur5_path.py` for its effect on the feedback."""
+    of this many intervals are eliminated before Clarabel (1: the sparse QP). 3 by
+    `benchmarks/ur5_path.py` (δ = 10 ms, bound screening on, the variants in lockstep):
+    the feedback's median 4.75 ms against 5.48 sparse, 4.97 with 2 and 4.72 with 4 (a
+    worse p99, 7.7 against 6.9 ms), the same failures (none) and tool error; the
+    preparation ~1 ms longer."""
     duration: float = 5.0
     """Simulated time [s]."""
     meshcat: bool = True

@@ -54,17 +54,18 @@ MODEL_PARTS = {
 }
 
 VARIANTS = (
-    ("condensing 1, screening, one linearize per RK4 stage (before batched_stages)",
-     dict(condensing=1, batched=False)),
+    ("the default, one linearize per RK4 stage (before batched_stages)",
+     dict(condensing=None, batched=False)),
     *((f"condensing {m}, screening", dict(condensing=m)) for m in (1, 2, 3, 4)),
     ("condensing 1, every row (no screening: the old baseline)",
      dict(condensing=1, screening=0.0)),
     ("another grid: T_p = 0.3 s, N = 12, condensing 3, screening",
      dict(condensing=3, horizon=0.3, intervals=12)),
 )
-"""(name, settings): ``condensing``, ``screening`` (`SQPOptions.bound_screening`, default
-its default), ``batched`` (the model's ``batched_stages``, default its own) and the grid
-``horizon``, ``intervals`` (default the scenario's)."""
+"""(name, settings): ``condensing`` (None: the scenario's default), ``screening``
+(`SQPOptions.bound_screening`, default its default), ``batched`` (the model's
+``batched_stages``, default its own) and the grid ``horizon``, ``intervals`` (default
+the scenario's)."""
 
 
 class GatedTimers(robot_rti.Timers):
@@ -169,6 +170,7 @@ def run(duration: float, period: float):
     timers = GatedTimers()
     variants = []
     for name, settings in VARIANTS:
+        settings = dict(settings, condensing=settings["condensing"] or default.condensing)
         grid = {k: settings[k] for k in ("horizon", "intervals") if k in settings}
         config = ur.Config(meshcat=False, duration=duration, period=period,
                            condensing=settings["condensing"], **grid)

@@ -68,7 +68,7 @@ class PlantModel:
     """True where one ``linearize`` call on many points costs much less than several on
     fewer (a fixed cost per call, e.g. a compiled program's numpy operations) and ``f``
     alone is cheap: the RK4 sensitivities then find the four stage points by ``f`` and
-    linearise at all of them in one call (`drake_mpfc.ocp.shooting`)."""
+    linearise at all of them in one call (the multiple shooting of the OCP)."""
 
     nx: int
     nu: int

@@ -11,8 +11,9 @@ here, so θ'_ref = s). A posture term (q - q_rest)^T W (q - q_rest) fixes the se
 The joint position, speed and effort limits of the URDF are hard at the nodes.
 
 Defaults: δ = 25 ms (the sampling period equals the OCP step: one RTI iteration, one
-linearisation of the 6-DoF dynamics at 4 x 16 RK4 stages, about 70-100 ms of computing,
-per sample), T_p = 0.4 s, 16 intervals, RK4 with one substep; a circle of radius 0.15 m
+linearisation of the 6-DoF dynamics at 4 x 16 RK4 stages, about 20 ms of computing on 2
+shared cores, per sample; `benchmarks/ur5_path.py`), T_p = 0.4 s, 16 intervals, RK4 with
+one substep, each QP condensed in blocks of 3 intervals; a circle of radius 0.15 m
 in a plane tilted by 30° towards the robot, about 0.6 m in front of the base; the home
 posture puts the flange 0.21 m off the path's start, at rest.
 """
@@ -145,9 +146,9 @@ class Config:
     """Partial condensing of each QP (`SQPOptions.condensing`): the states inside blocks
     of this many intervals are eliminated before Clarabel (1: the sparse QP). 3 by
     `benchmarks/ur5_path.py` (δ = 10 ms, bound screening on, the variants in lockstep):
-    the feedback's median 4.75 ms against 5.48 sparse, 4.97 with 2 and 4.72 with 4 (a
-    worse p99, 7.7 against 6.9 ms), the same failures (none) and tool error; the
-    preparation ~1 ms longer."""
+    the feedback's median 4.67 ms against 5.38 sparse and 5.00 with 2, the same failures
+    (none) and tool error, the preparation ~1 ms longer; 4 ties with 3 (4.65 ms; in a
+    2 s run 4.72 against 4.75 ms with a worse p99, 7.7 against 6.9 ms)."""
     duration: float = 5.0
     """Simulated time [s]."""
     meshcat: bool = True

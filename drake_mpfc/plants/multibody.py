@@ -47,10 +47,12 @@ scheme in the same run (in brackets); ``benchmarks/multibody_model.py`` prints t
 
 The previous scheme compiled M and τ (~2150 operations) with their 42 × 13 Jacobians,
 ∂M/∂q_k and ∂τ/∂x, one numpy call per operation and tangent, then ∂v'/∂q_k = -M⁻¹
-(∂τ/∂q_k + ∂M/∂q_k v'). The closed loop calls linearize with the 16 nodes of a horizon
+(∂τ/∂q_k + ∂M/∂q_k v'). The closed loop called linearize with the 16 nodes of a horizon
 once per RK4 stage: in the UR5's at δ = 10 ms (``benchmarks/ur5_path.py``) the model's
 linearize went from 45-69 to ~12 ms a sample and f (RK4 stages, predicted state) from
-6-11 to ~0.55 ms (two runs of each, 1 s, load 2.5-3). Step by step at 64 nodes, each
+6-11 to ~0.55 ms (two runs of each, 1 s, load 2.5-3). With ``batched_stages`` (the stage
+points by f, one linearize on all 4 x 16) linearize takes 7.7 ms a sample and f 1.4 ms,
+the preparation 14.4 instead of 17.2 ms (the same run, the loops in lockstep). Step by step at 64 nodes, each
 against the previous scheme in the same run: values from the plant and ∂ID/∂x by one
 numpy call per operation (m evaluated twice for the UR5's tool0) 8.3 against 17.0 ms;
 the massless bodies' share of their carrier's inertia 8.2 against 17.0 (no m); freeing

@@ -11,8 +11,9 @@ here, so θ'_ref = s). A posture term (q - q_rest)^T W (q - q_rest) fixes the se
 The joint position, speed and effort limits of the URDF are hard at the nodes.
 
 Defaults: δ = 25 ms (the sampling period equals the OCP step: one RTI iteration, one
-linearisation of the 6-DoF dynamics at 4 x 16 RK4 stages, about 70-100 ms of computing,
-per sample), T_p = 0.4 s, 16 intervals, RK4 with one substep; a circle of radius 0.15 m
+linearisation of the 6-DoF dynamics at 4 x 16 RK4 stages, about 20 ms of computing on 2
+shared cores, per sample; `benchmarks/ur5_path.py`), T_p = 0.4 s, 16 intervals, RK4 with
+one substep, each QP condensed in blocks of 3 intervals; a circle of radius 0.15 m
 in a plane tilted by 30° towards the robot, about 0.6 m in front of the base; the home
 posture puts the flange 0.21 m off the path's start, at rest.
 """
@@ -141,10 +142,13 @@ class Config:
     """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 30
     """SQP iterations per sample at most (a real-time iteration takes one)."""
-    condensing: int = 1
+    condensing: int = 3
     """Partial condensing of each QP (`SQPOptions.condensing`): the states inside blocks
-    of this many intervals are eliminated before Clarabel (1: the sparse QP). See
-    `benchmarks/ur5_path.py` for its effect on the feedback."""
+    of this many intervals are eliminated before Clarabel (1: the sparse QP). 3 by
+    `benchmarks/ur5_path.py` (δ = 10 ms, bound screening on, the variants in lockstep):
+    the feedback's median 4.67 ms against 5.38 sparse and 5.00 with 2, the same failures
+    (none) and tool error, the preparation ~1 ms longer; 4 ties with 3 (4.65 ms; in a
+    2 s run 4.72 against 4.75 ms with a worse p99, 7.7 against 6.9 ms)."""
     duration: float = 5.0
     """Simulated time [s]."""
     meshcat: bool = True
@@ -226,12 +230,10 @@ def build(config: Config, meshcat=None) -> RobotLoopHandles:
     return RobotLoopHandles(diagram, plant, loop, visualizer, meshcat)
 
 
-def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
-        meshcat=None) -> Result:
-    """One closed loop from ``config.q0`` at rest; with ``out_dir`` the figures, the block
-    diagram and, if recorded, OUT/meshcat.html."""
-    h, logs, error = simulate_robot_loop(build, config, np.r_[config.q0, np.zeros(NQ)],
-                                         out_dir, duration, progress, meshcat, "ur5_path")
+def loop_metrics(h: RobotLoopHandles, logs: dict, error=None) -> dict:
+    """The closed loop's metrics (`METRICS`) from its handles and `collect_logs` (which
+    gets the tool's error and speed as ``tool_error`` and ``tool_speed``); ``error``: the
+    one-line error that stopped the run, or None."""
     pb = h.loop.controller.problem
     metrics = path_following_metrics("ur5_path", h.loop.controller, logs, error)
     logs["tool_error"] = logs["path_error"]  # |h(x) - p(θ)| [m]
@@ -250,6 +252,17 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
                                                 axis=0).tolist()
     metrics["max_joint_speed"] = np.abs(logs["x"][:, NQ:]).max(axis=0).tolist()
     metrics["max_torque"] = np.abs(logs["sample_u"]).max(axis=0).tolist()
+    return metrics
+
+
+def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
+        meshcat=None) -> Result:
+    """One closed loop from ``config.q0`` at rest; with ``out_dir`` the figures, the block
+    diagram and, if recorded, OUT/meshcat.html."""
+    h, logs, error = simulate_robot_loop(build, config, np.r_[config.q0, np.zeros(NQ)],
+                                         out_dir, duration, progress, meshcat, "ur5_path")
+    metrics = loop_metrics(h, logs, error)
+    pb = h.loop.controller.problem
     result = Result(metrics, logs, h.diagram)
     if out_dir is not None:
         from drake_mpfc.viz.diagram import render_diagram

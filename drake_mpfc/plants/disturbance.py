@@ -52,6 +52,7 @@ class InputDisturbanceModel(PlantModel):
         self.state_names, self.input_names = model.state_names, model.input_names
         self.state_bounds, self.input_bounds = model.state_bounds, model.input_bounds
         self.exact_derivatives = model.exact_derivatives
+        self.batched_stages = model.batched_stages  # (its linearize is the model's)
         self.params = getattr(model, "params", None)
         self._d = np.zeros(model.nu)
 

@@ -64,11 +64,13 @@ class PlantModel:
     exact_derivatives: bool = False
     """True where the Jacobians are generated from f and h (`SymbolicPlantModel`): the
     problems then skip their finite-difference check of them (`check_jacobians`)."""
-    batched_stages: bool = False
-    """True where one ``linearize`` call on many points costs much less than several on
-    fewer (a fixed cost per call, e.g. a compiled program's numpy operations) and ``f``
-    alone is cheap: the RK4 sensitivities then find the four stage points by ``f`` and
-    linearise at all of them in one call (the multiple shooting of the OCP)."""
+    batched_stages: bool = True
+    """The RK4 sensitivities find the four stage points by ``f`` and linearise at all of
+    them in one call (the multiple shooting of the OCP), where one ``linearize`` call on
+    many points costs less than several on fewer. Measured (30 nodes, one RK4 step, least
+    of 5 x 100 calls): the 2-DoF arm 0.30 against 0.41 ms, the car 0.17 against 0.19, the
+    ship 0.20 against 0.23, the CSTR 0.19 against 0.23; the UR5's `MultibodyPlantModel`
+    6.9 against 11.2 ms. False for a model whose ``f`` costs nearly a linearisation."""
 
     nx: int
     nu: int

@@ -95,10 +95,16 @@ def test_reported_kkt_residual_equals_dual_stationarity():
     np.testing.assert_allclose(grad_l, -Hd, atol=1e-6 * (1 + np.abs(Hd).max()))
 
 
-def test_input_bounds_and_terminal_equality_hold():
+# The full QP, the condensed one (blocks of 4 and 7 intervals: the last block shorter)
+# and the screened one: the same answers.
+QP_FORMS = [{}, dict(condensing=4), dict(condensing=7, bound_screening=3.0)]
+
+
+@pytest.mark.parametrize("form", QP_FORMS)
+def test_input_bounds_and_terminal_equality_hold(form):
     ocp, *_ = lq_problem(bounds=(-1.0, 1.0), terminal_sets=[
         TerminalEquality(lambda x: (x, np.eye(2)), 2)])
-    sol = SQPSolver(ocp).solve(np.array([0.5, 0.0]))
+    sol = SQPSolver(ocp, SQPOptions(**form)).solve(np.array([0.5, 0.0]))
     assert sol.success
     assert np.all(np.abs(sol.u) <= 1.0 + 1e-9)
     np.testing.assert_allclose(sol.x[-1], 0.0, atol=1e-7)
@@ -106,11 +112,12 @@ def test_input_bounds_and_terminal_equality_hold():
     np.testing.assert_allclose(xs, sol.x, atol=1e-7)
 
 
-def test_infeasible_problem_is_reported():
+@pytest.mark.parametrize("form", QP_FORMS)
+def test_infeasible_problem_is_reported(form):
     # |u| <= 0.1 cannot bring the double integrator from 5 m to rest at 0 in 2 s.
     ocp, *_ = lq_problem(bounds=(-0.1, 0.1), terminal_sets=[
         TerminalEquality(lambda x: (x, np.eye(2)), 2)])
-    sol = SQPSolver(ocp).solve(np.array([5.0, 0.0]))
+    sol = SQPSolver(ocp, SQPOptions(**form)).solve(np.array([5.0, 0.0]))
     assert not sol.success
     assert sol.status is SQPStatus.INFEASIBLE
 

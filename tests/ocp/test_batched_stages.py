@@ -8,7 +8,7 @@ from importlib import metadata
 import numpy as np
 import pytest
 
-from drake_mpfc.ocp.shooting import rk4_with_sensitivities
+from drake_mpfc.ocp.shooting import rk4, rk4_with_sensitivities
 from drake_mpfc.thesis.robot import two_link_arm_symbolic_model
 
 
@@ -76,12 +76,5 @@ def test_batched_stages_give_the_per_stage_sensitivities_with_one_call_a_substep
     assert batched.calls == {"f": 3 * substeps, "linearize": substeps}
     assert plain.calls == {"f": 0, "linearize": 4 * substeps}
     # Phi is RK4's: the stage points found by f alone are those of the per-stage path
-    dt = h[:, None] / substeps
-    xs = x
-    for _ in range(substeps):
-        k1 = model.f(xs, u)
-        k2 = model.f(xs + 0.5 * dt * k1, u)
-        k3 = model.f(xs + 0.5 * dt * k2, u)
-        k4 = model.f(xs + dt * k3, u)
-        xs = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xs = rk4(model, x, u, h, substeps)
     np.testing.assert_allclose(ours[0], xs, rtol=1e-12, atol=1e-12 * np.abs(xs).max())

@@ -25,13 +25,13 @@ def residual(x, u, p):
     return r, rx, ru
 
 
-def speed_constraint(x, u):
-    """u1 cos x3 <= 1 (nonlinear in x and u)."""
-    c = (u[:, 0] * np.cos(x[:, 2]))[:, None]
+def lateral_speed(x, u):
+    """u1 sin x3, the speed across x1 (nonlinear in x and u), and its Jacobians."""
+    c = (u[:, 0] * np.sin(x[:, 2]))[:, None]
     cx = np.zeros((len(x), 1, 3))
-    cx[:, 0, 2] = -u[:, 0] * np.sin(x[:, 2])
+    cx[:, 0, 2] = u[:, 0] * np.cos(x[:, 2])
     cu = np.zeros((len(x), 1, 2))
-    cu[:, 0, 0] = np.cos(x[:, 2])
+    cu[:, 0, 0] = np.sin(x[:, 2])
     return c, cx, cu
 
 
@@ -50,7 +50,7 @@ def car_ocp(N=20, soft=False, ellipsoid=False):
                input_bounds=MODEL.input_bounds,
                state_bounds=Box([-np.inf, -0.2, -0.35], [np.inf, 1.2, 0.35]),
                soft_state_bounds=soft,
-               constraints=[NodeConstraint(speed_constraint, [-np.inf], [1.0])],
+               constraints=[NodeConstraint(lateral_speed, [-0.25], [0.25])],
                terminal_sets=sets)
 
 

@@ -236,8 +236,11 @@ def problem(config: Config) -> MPFCProblem:
         soft_penalty=config.soft_penalty)
 
 
-def controller(config: Config) -> MPFC:
-    return MPFC(problem(config), config.period, SQPOptions(max_iterations=config.max_iterations),
+def controller(config: Config, options: SQPOptions | None = None) -> MPFC:
+    """The MPFC of ``config``; ``options`` replace its SQP settings (default: the full SQP
+    with ``config.max_iterations``; ``max_iterations=1`` a real-time iteration)."""
+    options = SQPOptions(max_iterations=config.max_iterations) if options is None else options
+    return MPFC(problem(config), config.period, options,
                 first_iterations=config.first_iterations)
 
 
@@ -282,12 +285,13 @@ class Handles:
 
 
 @config_errors
-def build(config: Config) -> Handles:
-    """Ship + timing law + MPFC + loggers: the closed loop of (5.17)."""
+def build(config: Config, options: SQPOptions | None = None) -> Handles:
+    """Ship + timing law + MPFC + loggers: the closed loop of (5.17); ``options`` as in
+    `controller`."""
     builder = DiagramBuilder()
     params = plant_parameters(config.plant_params, ShipParameters())
     ship = builder.AddNamedSystem("ship", Ship(ShipModel(params), x0=config.x0))
-    ctrl = controller(config)
+    ctrl = controller(config, options)
     z0 = initial_path_state(config, ctrl.problem)
     loop = AddPathFollowingLoop(builder, ship.get_state_output_port(),
                                 ship.get_control_input_port(), ctrl, z0, config.log_period,
@@ -394,12 +398,11 @@ def convergence(logs: dict, config: Config, spf: ShipPathFollowing | None = None
     return out
 
 
-def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -> Result:
-    """One closed loop from ``config.x0``; with ``out_dir``: Figs. 5.9-5.11 and the diagram."""
+def simulator(config: Config, h: Handles, duration: float):
+    """The Simulator of a built loop with ``config``'s integrator, checked that θ stays
+    in the path's domain over ``duration`` and a horizon."""
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
-    h = build(config)
-    duration = config.duration if duration is None else float(duration)
     theta_reach = h.z0[0] + ShipModel().params.w * (duration + config.horizon)
     if theta_reach > config.path_end:
         # |p'| >= 1 for (4.48): on the path θ' <= w, so θ stays below θ(0) + w (t + T_p).
@@ -408,7 +411,29 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     sim = Simulator(h.diagram)
     ResetIntegratorFromFlags(sim, config.integrator, config.max_step)
     sim.get_mutable_integrator().set_target_accuracy(config.accuracy)
+    return sim
+
+
+def run(config: Config = Config(), out_dir=None, duration=None, progress=True,
+        options: SQPOptions | None = None) -> Result:
+    """One closed loop from ``config.x0``; with ``out_dir``: Figs. 5.9-5.11 and the diagram.
+    ``options`` as in `controller`."""
+    h = build(config, options)
+    duration = config.duration if duration is None else float(duration)
+    sim = simulator(config, h, duration)
     _, error = simulate_to_failure(h.diagram, sim, duration, progress, label="ship_mpfc")
+    result = loop_result(config, h, sim, error)
+    if out_dir is not None:
+        from drake_mpfc.viz.diagram import render_diagram
+
+        render_diagram(h.diagram, f"{out_dir}/diagram.svg")
+        result.figures = draw_figures({"x0": result.logs}, config, out_dir)
+    return result
+
+
+def loop_result(config: Config, h: Handles, sim, error=None) -> Result:
+    """The logs and metrics of a loop simulated by ``sim`` (``error``: the
+    `SimulationError` it stopped on, if any)."""
     logs = collect_logs(h.loop, sim.get_context())
     metrics = path_following_metrics("ship_mpfc", h.loop.controller, logs, error)
     metrics["theta0"], metrics["theta_dot0"] = float(h.z0[0]), float(h.z0[1])
@@ -416,13 +441,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
     metrics["max_applied_abs_v"] = float(np.max(np.abs(logs["v"])))
     metrics["faults"] = fault_metrics(h.loop.faults, config, logs)
     metrics |= convergence(logs, config)
-    result = Result(metrics, logs, h.diagram)
-    if out_dir is not None:
-        from drake_mpfc.viz.diagram import render_diagram
-
-        render_diagram(h.diagram, f"{out_dir}/diagram.svg")
-        result.figures = draw_figures({"x0": logs}, config, out_dir)
-    return result
+    return Result(metrics, logs, h.diagram)
 
 
 @dataclass

@@ -255,7 +255,10 @@ class SQPSolver:
                            "violation": st.viol, "step": st.step, "alpha": alpha,
                            "mu": st.mu, "rho_e": st.rho_e})
         st.s, st.q = st.s + alpha * ds, st.q + alpha * dq
-        st.full_step = alpha == 1.0 and st.step <= opts.step_tolerance
+        # (a KKT check at the new point certifies it: after a small step, or a step along a
+        # valley the QP barely curves, whose length its tolerance decides)
+        st.full_step = alpha == 1.0 and (st.step <= opts.step_tolerance
+                                         or st.stat <= opts.tolerance)
         if st.line_search:
             st.at_trial = trial
             if alpha <= opts.min_step_length:

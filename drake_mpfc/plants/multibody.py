@@ -52,20 +52,20 @@ once per RK4 stage: in the UR5's at δ = 10 ms (``benchmarks/ur5_path.py``) the 
 linearize went from 45-69 to ~12 ms a sample and f (RK4 stages, predicted state) from
 6-11 to ~0.55 ms (two runs of each, 1 s, load 2.5-3). With ``batched_stages`` (the stage
 points by f, one linearize on all 4 x 16) linearize takes 7.7 ms a sample and f 1.4 ms,
-the preparation 14.4 instead of 17.2 ms (the same run, the loops in lockstep). Step by step at 64 nodes, each
-against the previous scheme in the same run: values from the plant and ∂ID/∂x by one
-numpy call per operation (m evaluated twice for the UR5's tool0) 8.3 against 17.0 ms;
-the massless bodies' share of their carrier's inertia 8.2 against 17.0 (no m); freeing
-each tangent after its last use 6.4 against 17.7; batching by levels instead of that
-(the operations grouped by depth and kind, their arguments gathered) ∂ID/∂x in 2.5
-instead of 3.8 ms at 16 nodes, the same 4.7 ms at 64. For a small arm the per-node C++
-calls (~12 µs a node) dominate; M and τ from the ID program instead (nv + 2 rows a node)
-took 8 ms for the UR5. Measured and not taken: complex-step lanes (4x slower), CasADi's
-virtual machine on the same graph (6 ms against 4.7 at 64 nodes), a numpy Newton–Euler
-recursion on dual numbers over 3-vectors (numpy's batched 3 × 3 products and cross
-products cost ~50-190 µs each: 50 ms), a loop of AutoDiffXd inverse dynamics (44 ms).
-Symbolic differentiation (`drake_mpfc.symbolic.jacobian`) of the UR5's τ, whose trees
-print to ~0.7 MB each, had not finished after 10 minutes.
+the preparation 14.4 instead of 17.2 ms (the same run, the loops in lockstep). Step by
+step at 64 nodes, each against the previous scheme in the same run: values from the
+plant and ∂ID/∂x by one numpy call per operation (m evaluated twice for the UR5's tool0)
+8.3 against 17.0 ms; the massless bodies' share of their carrier's inertia 8.2 against
+17.0 (no m); freeing each tangent after its last use 6.4 against 17.7; batching by
+levels instead of that (the operations grouped by depth and kind, their arguments
+gathered) ∂ID/∂x in 2.5 instead of 3.8 ms at 16 nodes, the same 4.7 ms at 64. For a
+small arm the per-node C++ calls (~12 µs a node) dominate; M and τ from the ID program
+instead (nv + 2 rows a node) took 8 ms for the UR5. Measured and not taken: complex-step
+lanes (4x slower), CasADi's virtual machine on the same graph (6 ms against 4.7 at 64
+nodes), a numpy Newton–Euler recursion on dual numbers over 3-vectors (numpy's batched 3
+× 3 products and cross products cost ~50-190 µs each: 50 ms), a loop of AutoDiffXd
+inverse dynamics (44 ms). Symbolic differentiation (`drake_mpfc.symbolic.jacobian`) of
+the UR5's τ, whose trees print to ~0.7 MB each, had not finished after 10 minutes.
 
 Drake's symbolic plant divides by each body's mass (its centre of mass as first moment
 over mass), so a massless body (a ``tool0`` or ``base`` link) throws "Division by zero".

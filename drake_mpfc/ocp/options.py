@@ -92,7 +92,12 @@ class SQPOptions:
     condensing: int = 1
     """Partial condensing: the states inside blocks of this many intervals are eliminated
     from the program Clarabel solves (`drake_mpfc.ocp.condensing`); 1 solves the sparse
-    QP as it is. Same answer, a smaller KKT system."""
+    QP as it is. The same QP, a smaller KKT system: with bound screening, the robot's and
+    the UR5's real-time feedback is faster in blocks of 3; the CSTR's QPs and the full
+    SQPs measured are not (the extra coefficient updates outweigh Clarabel's saving).
+    The conditioning changes: to a loose tolerance (a real-time iteration's 1e-6) an
+    ill-conditioned QP, e.g. the ship's N = 100 without weights on u and v, is solved
+    less accurately than the sparse one."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
     qp_options: dict = field(default_factory=dict)

@@ -90,14 +90,17 @@ class SQPOptions:
     had two samples end in a failed line search with it."""
     bound_screening_floor: float = 0.1
     condensing: int = 1
-    """Partial condensing: the states inside blocks of this many intervals are eliminated
-    from the program Clarabel solves (`drake_mpfc.ocp.condensing`); 1 solves the sparse
-    QP as it is. The same QP, a smaller KKT system: with bound screening, the robot's and
-    the UR5's real-time feedback is faster in blocks of 3; the CSTR's QPs and the full
-    SQPs measured are not (the extra coefficient updates outweigh Clarabel's saving).
-    The conditioning changes: to a loose tolerance (a real-time iteration's 1e-6) an
-    ill-conditioned QP, e.g. the ship's N = 100 without weights on u and v, is solved
-    less accurately than the sparse one."""
+    """Partial condensing of a real-time iteration's QP (a one-iteration solve): the states
+    inside blocks of this many intervals are eliminated from the program Clarabel solves
+    (`drake_mpfc.ocp.condensing`); 1 solves the sparse QP as it is. The same QP, a smaller
+    KKT system: with bound screening the robot's and the UR5's feedback is faster in
+    blocks of 3, the CSTR's is not (the extra coefficient updates outweigh Clarabel's
+    saving). Longer solves (an SQP, a real-time MPFC's converged first sample) keep the
+    sparse QP: condensing squares the conditioning, and on the ship's N = 100, whose QP
+    is flat in its inputs, a condensed SQP took 11-32 iterations a sample against 5-6
+    and wandered along the valley to the iteration limit once. For the same reason the
+    ship's N = 100 real-time QP solved to 1e-6 moves the inputs by up to 6e-2 of their
+    range (1e-2 for the sparse QP from 1e-6 to 1e-9)."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
     qp_options: dict = field(default_factory=dict)

@@ -235,8 +235,12 @@ class QPSubproblem:
         if len(self._rows) != len(prog.GetAllConstraints()):
             raise AssertionError("a constraint of the QP is missing from its rows")
         self._row_index = {id(b): i for i, (b, *_) in enumerate(self._rows)}
-        self._condensed = (CondensedProgram(self, condensing) if condensing > 1 and N > 1
-                           else None)
+        self.condensed = (CondensedProgram(self, condensing) if condensing > 1 and N > 1
+                          else None)
+        """The `CondensedProgram` (None without condensing)."""
+        self.condensing_suspended = False
+        """The sparse QP until `resume` (a longer solve's, `SQPOptions.condensing`)."""
+        self._condensed = self.condensed  # the one in use for the current linearisation
 
     def _dyn_matrix(self, At, Bt):
         """The continuity rows [A_k B_k -I] in their fixed sparsity pattern."""
@@ -339,6 +343,7 @@ class QPSubproblem:
         (`NonFiniteQPDataError`); the first check covers the dynamics, the others fail after
         earlier rows were updated, and the next solve sets every row again."""
         self.revision += 1
+        self._condensed = None if self.condensing_suspended else self.condensed
         o, nx = self.ocp, self.nx
         Dx, Du = self.Dx, self.Du
         check_finite("linearisation of the dynamics", Phi, A, B, s, q)
@@ -413,9 +418,11 @@ class QPSubproblem:
         self.screening_suspended, self._radius = True, None
         return True
 
-    def resume_screening(self) -> None:
-        """Screen again after the next solved QP."""
+    def resume(self, condense: bool = True) -> None:
+        """Screening again after the next solved QP; from the next `set_constraints` on
+        the condensed program if there is one and ``condense``, else the sparse one."""
         self.screening_suspended = False
+        self.condensing_suspended = not condense
 
     def _set_box(self, binding, lo, up, radius, nodes) -> None:
         """The box bounds (lo, up) of ``binding``, those further from d = 0 than

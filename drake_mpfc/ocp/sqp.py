@@ -205,7 +205,7 @@ class SQPSolver:
         else:
             p_end = None
         limit = max_iterations or opts.max_iterations
-        self.qp.resume_screening()
+        self.qp.resume(condense=limit == 1)
         line_search = opts.line_search and not (limit == 1 and opts.real_time_full_step)
         return _Solve(
             x0=x0, s=s, q=q, params=params, p_end=p_end, h=h, limit=limit,

@@ -106,9 +106,10 @@ class Config:
     max_iterations: int = 50
     """SQP iterations per sample at most (a real-time iteration takes one)."""
     condensing: int = 1
-    """Partial condensing of each QP (`SQPOptions.condensing`): the states inside blocks
-    of this many intervals are eliminated before Clarabel (1: the sparse QP). 3 gives
-    the robot's real-time iteration its shortest feedback (`benchmarks/robot_rti.py`)."""
+    """Partial condensing of the real-time iteration's QPs (`SQPOptions.condensing`; a
+    full SQP keeps the sparse QP): the states inside blocks of this many intervals are
+    eliminated before Clarabel (1: none). 3 gives the robot's real-time iteration its
+    shortest feedback (`benchmarks/robot_rti.py`)."""
     duration: float = 4.0
     """Simulated time [s]."""
     meshcat: bool = True

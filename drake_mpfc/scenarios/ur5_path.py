@@ -143,8 +143,9 @@ class Config:
     max_iterations: int = 30
     """SQP iterations per sample at most (a real-time iteration takes one)."""
     condensing: int = 3
-    """Partial condensing of each QP (`SQPOptions.condensing`): the states inside blocks
-    of this many intervals are eliminated before Clarabel (1: the sparse QP). 3 by
+    """Partial condensing of the real-time iteration's QPs (`SQPOptions.condensing`; a
+    full SQP keeps the sparse QP): the states inside blocks of this many intervals are
+    eliminated before Clarabel (1: none). 3 by
     `benchmarks/ur5_path.py` (δ = 10 ms, bound screening on, the variants in lockstep):
     the feedback's median 4.67 ms against 5.38 sparse and 5.00 with 2, the same failures
     (none) and tool error, the preparation ~1 ms longer; 4 ties with 3 (4.65 ms; in a

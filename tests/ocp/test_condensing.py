@@ -7,7 +7,7 @@ import pytest
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.ocp.problem import OCP, NodeConstraint, ResidualCost, TerminalCost
-from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalPolytope
+from drake_mpfc.ocp.sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 from drake_mpfc.plants.car import CarModel
 
@@ -35,11 +35,13 @@ def lateral_speed(x, u):
     return c, cx, cu
 
 
-def car_ocp(N=20, soft=False, ellipsoid=False):
+def car_ocp(N=20, soft=False, ellipsoid=False, equality=False):
     """The car towards the origin with every kind of row: input box, state bounds (hard
     or soft), a nonlinear node constraint, a terminal polytope and (optionally) a
-    terminal ellipsoid."""
+    terminal ellipsoid or a terminal equality on the heading."""
     sets = [TerminalPolytope([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]], [-4.5, 5.0])]
+    if equality:
+        sets.append(TerminalEquality(lambda x: (x[2:] - 0.1, np.eye(3)[2:]), 1))
     if ellipsoid:
         center = np.array([-4.75, 0.0, 0.0])
         sets.append(TerminalEllipsoid(lambda x: (x - center, np.eye(3)),
@@ -71,13 +73,15 @@ def one_qp(ocp, **options):
     return sol, qp.duals(qp.last_result), qp
 
 
-@pytest.mark.parametrize("soft, ellipsoid", [(False, True), (True, False)])
+@pytest.mark.parametrize("soft, ellipsoid, equality", [(False, True, False),
+                                                    (True, False, True)])
 @pytest.mark.parametrize("block", [2, 3, 7])
-def test_condensed_qp_has_the_full_qps_step_and_multipliers(block, soft, ellipsoid):
-    ocp = car_ocp(soft=soft, ellipsoid=ellipsoid)
+def test_condensed_qp_has_the_full_qps_step_and_multipliers(block, soft, ellipsoid,
+                                                            equality):
+    ocp = car_ocp(soft=soft, ellipsoid=ellipsoid, equality=equality)
     full, full_duals, qp = one_qp(ocp, bound_screening=0.0)
     cond, cond_duals, cqp = one_qp(ocp, bound_screening=0.0, condensing=block)
-    assert cqp._condensed.prog.num_vars() < qp.prog.num_vars()
+    assert cqp.condensed.prog.num_vars() < qp.prog.num_vars()
     scale = np.concatenate([ocp.state_scale, ocp.input_scale])
     assert np.allclose(cond.x / scale[:3], full.x / scale[:3], atol=1e-6)
     assert np.allclose(cond.u / scale[3:], full.u / scale[3:], atol=1e-6)
@@ -89,19 +93,21 @@ def test_condensed_qp_has_the_full_qps_step_and_multipliers(block, soft, ellipso
     assert np.abs(full_duals[0]).max() > 1e-3
 
 
-def test_condensed_sqp_follows_the_full_sqp_with_the_exact_hessian():
-    """The exact Hessian takes the continuity multipliers into the next QP, so the
-    recovered ones shape every iterate: same iterations, same optimum."""
+def test_a_longer_solve_keeps_the_sparse_qp():
+    """Condensing is for one-iteration solves: an SQP with it set hands Clarabel the
+    sparse QP (the same iterates as without, the condensed program never set up), and
+    a real-time iteration after it the condensed one again."""
     ocp = car_ocp(soft=True)
     x, u = guess(ocp.intervals)
     opts = dict(max_iterations=100, hessian="exact", bound_screening=0.0)
     full = SQPSolver(ocp, SQPOptions(**opts)).solve(X0, x, u)
-    cond = SQPSolver(ocp, SQPOptions(condensing=4, **opts)).solve(X0, x, u)
-    assert full.success and cond.success
-    assert cond.iterations == full.iterations
-    assert abs(cond.objective - full.objective) <= 1e-7 * max(1.0, abs(full.objective))
-    assert np.allclose(cond.x, full.x, atol=1e-6) and np.allclose(cond.u, full.u, atol=1e-6)
-    assert cond.kkt_residual <= 1e-6
+    solver = SQPSolver(ocp, SQPOptions(condensing=4, **opts))
+    cond = solver.solve(X0, x, u)
+    assert full.success and cond.success and cond.iterations == full.iterations
+    np.testing.assert_array_equal(cond.u, full.u)
+    assert solver.qp.condensed.lifted == 0
+    solver.solve(X0, cond.x, cond.u, max_iterations=1)
+    assert solver.qp.condensed.lifted == 1
 
 
 def test_screened_rows_a_solution_reaches_are_put_back():
@@ -171,7 +177,7 @@ def test_a_block_longer_than_the_horizon_condenses_it_whole():
     ocp = car_ocp(N=6)
     full, full_duals, _ = one_qp(ocp, bound_screening=0.0)
     cond, cond_duals, cqp = one_qp(ocp, bound_screening=0.0, condensing=50)
-    assert cqp._condensed.starts.tolist() == [0]
+    assert cqp.condensed.starts.tolist() == [0]
     assert np.allclose(cond.u, full.u, atol=1e-6)
     assert np.allclose(cond_duals[0], full_duals[0], atol=1e-5 * max(
         1.0, np.abs(full_duals[0]).max()))

@@ -95,9 +95,8 @@ def test_reported_kkt_residual_equals_dual_stationarity():
     np.testing.assert_allclose(grad_l, -Hd, atol=1e-6 * (1 + np.abs(Hd).max()))
 
 
-# The full QP, the condensed one (blocks of 4 and 7 intervals: the last block shorter)
-# and the screened one: the same answers.
-QP_FORMS = [{}, dict(condensing=4), dict(condensing=7, bound_screening=3.0)]
+# The full QP and the screened one: the same answers.
+QP_FORMS = [{}, dict(bound_screening=3.0)]
 
 
 @pytest.mark.parametrize("form", QP_FORMS)

@@ -16,8 +16,9 @@ start) apart. Once with the SQP iterated to convergence, once as a real-time ite
 In the same run, from the first ``--lever-states`` initial states (default 2), the QP
 levers (`SQPOptions.condensing`, `SQPOptions.bound_screening`) in lockstep with the two
 modes (one sample of each variant in turn, the order rotated every sample, so a loaded
-machine slows them alike): the full SQP (every box row) against condensing 3 and against
-bound screening 3; the real-time iteration with every row and with the default screening,
+machine slows them alike): the full SQP (every box row) against bound screening 3
+(condensing is for real-time iterations: a longer solve keeps the sparse QP); the
+real-time iteration with every row and with the default screening,
 each with condensing 1 and 3, and with screening condensing 5 (N = 20 is short: blocks
 of 3 leave a last block of 2). Per variant: the call's and the SQP's median and p99,
 Clarabel's Solve and its interior-point iterations per QP, failures, the largest
@@ -101,7 +102,6 @@ def variants(config: ct.Config) -> dict[str, tuple[str, SQPOptions]]:
     sqp = config.max_iterations
     return {
         "SQP": ("SQP", SQPOptions(max_iterations=sqp)),
-        "SQP, condensing 3": ("SQP", SQPOptions(max_iterations=sqp, condensing=3)),
         "SQP, bound screening 3": ("SQP", SQPOptions(max_iterations=sqp, bound_screening=3.0)),
         "RTI, every row": ("RTI, every row", SQPOptions(max_iterations=1, bound_screening=0.0)),
         "RTI, every row, condensing 3": ("RTI, every row", SQPOptions(

@@ -16,7 +16,8 @@ N = 25, IC 2 on N = 100), the QP levers (`SQPOptions.condensing`,
 `SQPOptions.bound_screening`) on both grids, every variant its own Diagram and Simulator
 stepped in lockstep with the others (one sample of each in turn, the order rotated every
 sample, so a loaded machine slows them alike): the full SQP (the scenario's, every box
-row) against condensing 3 and against bound screening 3; the real-time iteration
+row) against bound screening 3 (condensing is for real-time iterations: a longer solve
+keeps the sparse QP, `SQPOptions.condensing`); the real-time iteration
 (`MPFC`'s prepared RTI, one QP per sample after a converged first sample) with every row
 and with the default screening, each with condensing 1 and 3 (and 5 on N = 100). The
 tables above are the full SQP's variant of this run (the other initial conditions run
@@ -63,7 +64,6 @@ def variants(config: ship.Config) -> list[tuple[str, str, SQPOptions]]:
     """(name, reference variant's name, options) of the levers on ``config``'s grid."""
     sqp = config.max_iterations
     rows = [(SQP, SQP, SQPOptions(max_iterations=sqp)),
-            ("SQP, condensing 3", SQP, SQPOptions(max_iterations=sqp, condensing=3)),
             ("SQP, bound screening 3", SQP, SQPOptions(max_iterations=sqp,
                                                        bound_screening=3.0))]
     blocks = (1, 3, 5) if config.intervals >= 100 else (1, 3)

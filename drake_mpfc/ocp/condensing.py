@@ -31,13 +31,15 @@ import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram
 
 
-def _pattern(rows, cols, shape):
-    """(an empty CSR matrix of that pattern, the permutation from the given entry order
-    to the matrix's data order)."""
-    order = np.lexsort((cols, rows))
-    m = sp.csr_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)), shape=shape)
+def fixed_pattern(rows, cols, shape, fmt: str = "csc"):
+    """(a sparse matrix (``fmt`` "csc" or "csr") with entries at (rows, cols), the
+    permutation from that entry order to the matrix's data order), so that its data can
+    be refilled in place, ``m.data[:] = values[order]``, each iteration."""
+    order = np.lexsort((rows, cols) if fmt == "csc" else (cols, rows))
+    make = sp.csc_matrix if fmt == "csc" else sp.csr_matrix
+    m = make((np.arange(1, rows.size + 1, dtype=float), (rows, cols)), shape=shape)
     if not np.array_equal(m.data.astype(int) - 1, order):
-        raise AssertionError("condensing pattern has duplicate entries")
+        raise AssertionError("sparsity pattern has duplicate entries")
     return m, order
 
 
@@ -93,7 +95,7 @@ class CondensedProgram:
                 z0_rows.append(rr)
                 z0_src.append(c_index[b, i])
         rows, cols, src = np.concatenate(rows), np.concatenate(cols), np.concatenate(src)
-        self.Z, order = _pattern(rows, cols, (n_full, self.n_red))
+        self.Z, order = fixed_pattern(rows, cols, (n_full, self.n_red), "csr")
         self._Z_src = src[order]
         self._z0_rows = np.concatenate(z0_rows) if z0_rows else np.zeros(0, int)
         self._z0_src = np.concatenate(z0_src) if z0_src else np.zeros(0, int)
@@ -106,7 +108,8 @@ class CondensedProgram:
             cols += [np.tile(cz, nx), self._red_state(k0 + L)]
             src += [T_index[b, L, :, : cz.size].reshape(-1), np.full(nx, -1)]
         rows, cols, src = np.concatenate(rows), np.concatenate(cols), np.concatenate(src)
-        self._dyn_A, self._dyn_src = _csc_pattern(rows, cols, src, (nb * nx, self.n_red))
+        self._dyn_A, order = fixed_pattern(rows, cols, (nb * nx, self.n_red))
+        self._dyn_src = src[order]
         self._end_c = c_index[np.arange(nb), self.lengths].reshape(-1)
 
         prog = self.prog = MathematicalProgram()
@@ -297,11 +300,3 @@ def _columns(A, cols, n):
     """The COO matrix ``A`` with its columns moved to ``cols`` among ``n``, as CSC."""
     return sp.csc_matrix((A.data, (A.row, np.asarray(cols)[A.col])), shape=(A.shape[0], n))
 
-
-def _csc_pattern(rows, cols, src, shape):
-    """(an empty CSC matrix of that pattern, ``src`` in its data order)."""
-    order = np.lexsort((rows, cols))
-    m = sp.csc_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)), shape=shape)
-    if not np.array_equal(m.data.astype(int) - 1, order):
-        raise AssertionError("condensing pattern has duplicate entries")
-    return m, src[order]

@@ -47,6 +47,23 @@ class Hessian(enum.Enum):
     problems whose constraint curvature matters (see tests/ocp/test_ocp_description.py)."""
 
 
+def check_condensing(condensing) -> int:
+    """``condensing`` if it is a positive integer (intervals per block), else a ValueError."""
+    if isinstance(condensing, bool) or int(condensing) != condensing or condensing < 1:
+        raise ValueError(f"condensing must be a positive integer (intervals per block), "
+                         f"got {condensing!r}")
+    return int(condensing)
+
+
+def check_screening(screening, floor) -> None:
+    """A ValueError unless the bound screening's factor is finite and >= 0 and its floor
+    finite and > 0 (`SQPOptions.bound_screening`)."""
+    if not (np.isfinite(floor) and floor > 0):
+        raise ValueError(f"bound_screening_floor must be finite and > 0, got {floor}")
+    if not (np.isfinite(screening) and screening >= 0):
+        raise ValueError(f"bound_screening must be finite and >= 0, got {screening}")
+
+
 REAL_TIME_SCREENING = 3.0
 """The default `SQPOptions.bound_screening` of a real-time iteration."""
 
@@ -126,13 +143,10 @@ class SQPOptions:
                                  f"got {self.hessian!r}") from None
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
-        if not (np.isfinite(self.bound_screening_floor) and self.bound_screening_floor > 0):
-            raise ValueError("bound_screening_floor must be finite and > 0, "
-                             f"got {self.bound_screening_floor}")
-        if int(self.condensing) != self.condensing or self.condensing < 1:
-            raise ValueError(f"condensing must be a positive integer, got {self.condensing}")
+        check_condensing(self.condensing)
         if self.bound_screening is None:
             self.bound_screening = REAL_TIME_SCREENING if self.max_iterations == 1 else 0.0
-        for name in ("regularization", "retry_regularization", "bound_screening"):
+        check_screening(self.bound_screening, self.bound_screening_floor)
+        for name in ("regularization", "retry_regularization"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {getattr(self, name)}")

@@ -32,7 +32,8 @@ from pydrake.solvers import (
     MathematicalProgram,
 )
 
-from .condensing import CondensedProgram
+from .condensing import CondensedProgram, fixed_pattern
+from .options import check_condensing, check_screening
 from .problem import OCP
 from .sets import TerminalEllipsoid, TerminalEquality, TerminalPolytope
 
@@ -68,11 +69,8 @@ class QPSubproblem:
         ``screening_floor`` (scaled units); 0 keeps every row. ``condensing``: blocks of
         that many intervals whose inner states Clarabel does not see
         (`drake_mpfc.ocp.condensing`); 1 hands it the full QP."""
-        if int(condensing) != condensing or condensing < 1:
-            raise ValueError(f"condensing must be a positive integer, got {condensing}")
-        if not (np.isfinite(screening) and screening >= 0
-                and np.isfinite(screening_floor) and screening_floor > 0):
-            raise ValueError("screening must be >= 0 and screening_floor > 0 (finite)")
+        condensing = check_condensing(condensing)
+        check_screening(screening, screening_floor)
         self.ocp = o = ocp
         self.screening, self.screening_floor = float(screening), float(screening_floor)
         self._radius = None  # per step component (ds, dq) after a solved QP
@@ -135,13 +133,9 @@ class QPSubproblem:
             cols.append(np.tile(self.n_s + k * nu + np.arange(nu), nx))
         rows.append(np.arange(N * nx))
         cols.append(nx + np.arange(N * nx))
-        rows, cols = np.concatenate(rows), np.concatenate(cols)
-        self._dyn_perm = np.lexsort((rows, cols))
-        pattern = sp.csc_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)),
-                                shape=(N * nx, self.n_s + self.n_q))
-        if not np.array_equal(pattern.data.astype(int) - 1, self._dyn_perm):
-            raise AssertionError("continuity pattern has duplicate entries")
-        self._dyn_csc = pattern  # refilled in place each iteration (Drake copies it)
+        # (refilled in place each iteration; Drake copies it)
+        self._dyn_csc, self._dyn_perm = fixed_pattern(
+            np.concatenate(rows), np.concatenate(cols), (N * nx, self.n_s + self.n_q))
         self.dynamics_binding = prog.AddLinearEqualityConstraint(
             self._dyn_matrix(np.zeros((N, nx, nx)), np.zeros((N, nx, nu))),
             np.zeros(N * nx), w[: self.n_s + self.n_q])
@@ -241,6 +235,7 @@ class QPSubproblem:
         self.condensing_suspended = False
         """The sparse QP until `resume` (a longer solve's, `SQPOptions.condensing`)."""
         self._condensed = self.condensed  # the one in use for the current linearisation
+        self._lifted = None  # (result, its lifted solution): `solution`
 
     def _dyn_matrix(self, At, Bt):
         """The continuity rows [A_k B_k -I] in their fixed sparsity pattern."""
@@ -264,10 +259,13 @@ class QPSubproblem:
         return duals[self._row_index[id(binding)]]
 
     def solution(self, result) -> np.ndarray:
-        """The values of the (full) program's variables in a solved QP."""
-        if self._condensed is not None:
-            return self._condensed.lift(result)
-        return result.get_x_val()
+        """The values of the (full) program's variables in a solved QP (a condensed
+        one's lifted once per result)."""
+        if self._condensed is None:
+            return result.get_x_val()
+        if self._lifted is None or self._lifted[0] is not result:
+            self._lifted = (result, self._condensed.lift(result))
+        return self._lifted[1]
 
     def kkt_with(self, duals) -> tuple[float, float]:
         """(stationarity, complementarity) of the OCP at the current linearisation point
@@ -354,7 +352,7 @@ class QPSubproblem:
         if self._condensed is None:  # (a condensed QP has its own block-end rows)
             self.dynamics_binding.evaluator().UpdateCoefficients(
                 self._dyn_csc, -defect.reshape(-1))
-        self.set_initial_state(x0, s[0])
+        self._set_initial_rows(x0, s[0])  # (mirrored by the condensed update below)
         ib = o.input_bounds
         self.screened_rows = 0
         radius = (None, None) if self._radius is None else self._radius
@@ -473,9 +471,12 @@ class QPSubproblem:
     def set_initial_state(self, x0, s0):
         """Only the measured initial state's constraint dx_0 = (x0 - s0) / D_x (the
         feedback phase of a real-time iteration; the rest stays as set up)."""
-        self._init.evaluator().UpdateCoefficients(self._eye_x, (x0 - s0) / self.Dx)
+        self._set_initial_rows(x0, s0)
         if self._condensed is not None and self._condensed.lifted:
             self._condensed.update_bounds(self._init)
+
+    def _set_initial_rows(self, x0, s0):
+        self._init.evaluator().UpdateCoefficients(self._eye_x, (x0 - s0) / self.Dx)
 
     # ------------------------------------------------------------------ solution
     def solve(self, solver, options):

@@ -53,14 +53,6 @@ def check_prediction_model(model: str) -> str:
     return model
 
 
-def check_condensing(condensing) -> int:
-    """``condensing`` if it is a positive integer (intervals per block), else a ValueError."""
-    if isinstance(condensing, bool) or int(condensing) != condensing or condensing < 1:
-        raise ValueError(f"condensing must be a positive integer (intervals per block), "
-                         f"got {condensing!r}")
-    return int(condensing)
-
-
 def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode, max_iterations: int,
                     hessian: str = "gauss_newton", condensing: int = 1) -> MPFC:
     """The MPFC of a scenario: full SQP or real-time iteration."""

@@ -15,6 +15,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.ocp.options import check_condensing
 from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.plants.two_link_arm import TOOL_TIP_OFFSET, AddTwoLinkArm, TwoLinkArmModel
 from drake_mpfc.problems import MPFCProblem, braking_speed_reference, tool_speed_reference
@@ -37,7 +38,6 @@ from .path_following import (
     Faults,
     Mode,
     RobotLoopHandles,
-    check_condensing,
     check_faults,
     check_prediction_model,
     check_sampling,

@@ -29,6 +29,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.ocp.options import check_condensing
 from drake_mpfc.paths import FunctionPath
 from drake_mpfc.plants.multibody import MultibodyPlantModel
 from drake_mpfc.plants.robots import AddUR5, ur5_plant
@@ -42,7 +43,6 @@ from .path_following import (
     AddPathFollowingLoop,
     Mode,
     RobotLoopHandles,
-    check_condensing,
     mpfc_controller,
     path_following_metrics,
     publish_robot_run,

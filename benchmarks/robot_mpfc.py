@@ -4,7 +4,8 @@ Three controllers run the same closed loop from the thesis's initial state
 x(0) = (-5.86, 2.43, 0, 0), z(0) = (-5.3, 0) (angles on the path's 2π-branch,
 docs/thesis_examples.md erratum ER9) with δ = 5 ms on the OCP grid N = 30, T_p = 0.75 s (h = 25 ms):
 
-- ``sqp``: our `MPFC`, SQP with Clarabel iterated to convergence each sample;
+- ``sqp``: our `MPFC`, SQP with Clarabel iterated to convergence each sample, its first
+  QP prepared before the measurement (and once unprepared, every QP after it);
 - ``rti``: our `MPFC` as a real-time iteration (one SQP iteration per sample; the
   first sample still converges);
 - ``ipopt``: the CasADi + Ipopt peer (benchmarks/peers/robot_ipopt.py), warm-started by
@@ -91,8 +92,10 @@ class Loop:
                     theta_final=float(self.xa[4]))
 
 
-def run_ours(name, rp, options, steps):
+def run_ours(name, rp, options, steps, prepare=True):
     ctrl = rp.controller(options, PERIOD)
+    if not prepare:
+        ctrl._rti = None  # every QP after the measurement (MPFC's prepare=False)
     x, z = rp.x0.copy(), rp.z0.copy()
     loop = Loop(name, ctrl.ocp.dynamics, np.r_[x, z], steps)
     previous = None
@@ -211,10 +214,11 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
                      f"| {s['first']:.0f} | {s['mean_iterations']:.2f} | {s['failures']} "
                      f"| {_fmt(s['theta_reached'], 3)} | {s['theta_final']:.4f} |")
     lines += ["", "Our controllers' solves in their phases (median and p99 over samples 2..): "
-              "the feedback is what a measurement waits for (the whole solve of the SQP; "
-              "the RTI's QP with the measured initial state), the preparation the RTI's "
-              "next QP set up after the input is applied (benchmarks/robot_rti.py splits "
-              "both further):", "",
+              "the feedback is what a measurement waits for (the RTI's QP with the "
+              "measured initial state; the SQP from that QP to convergence, or, unprepared, "
+              "its whole solve), the preparation the next sample's first QP set up after "
+              "the input is applied (benchmarks/robot_rti.py splits both further for the "
+              "RTI):", "",
               "| controller | feedback median [ms] | feedback p99 [ms] | preparation median [ms] |",
               "|---|---|---|---|"]
     for s in summaries:
@@ -282,6 +286,7 @@ def main(argv=None):
     loops = []
     for make in (
             lambda: run_ours("our SQP (Clarabel)", rp, sqp, steps),
+            lambda: run_ours("our SQP, unprepared", rp, sqp, steps, prepare=False),
             lambda: run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1),
                              steps),
             lambda: run_ours("our RTI, condensing 3", rp,

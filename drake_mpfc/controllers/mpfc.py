@@ -58,12 +58,13 @@ class MPFC(SampledDataController):
     instead asks each piece of v to do what two pieces did: at the end of the path a
     plan that stops exactly at θ = 0 has no successor with θ' >= 0, θ <= 0.
 
-    A real-time iteration is split into its two phases (`drake_mpfc.ocp.rti`): at the
-    end of a sample's update the QP of the next sample is prepared at the shifted
-    prediction, its first node the state predicted from the measurement under the
-    applied input; the next sample only puts its measurement into the initial-state
-    constraint and solves that QP (``status.solve_time``: the feedback time,
-    ``status.preparation_time``: the preparation's). ``rti_qp_tolerance`` is the
+    Each sample's solve is split into two phases (`drake_mpfc.ocp.rti`; ``prepare``,
+    default on): at the end of a sample's update the QP of the next sample is prepared
+    at the shifted prediction, its first node the state predicted from the measurement
+    under the applied input; the next sample only puts its measurement into the
+    initial-state constraint and solves that QP, and an SQP iterates on from there
+    (``status.solve_time``: the feedback time, ``status.preparation_time``: the
+    preparation's). ``rti_qp_tolerance`` is the
     Clarabel tolerance of those QPs (`RTI_QP_TOLERANCE`; None: ``options.qp_tolerance``),
     their other Clarabel settings `drake_mpfc.ocp.rti.RTI_QP_OPTIONS`; the converged first
     sample keeps ``options.qp_tolerance``.
@@ -97,7 +98,7 @@ class MPFC(SampledDataController):
 
     def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
                  first_iterations: int = 200, fixed_grid: bool | None = None,
-                 rti_qp_tolerance: float | None = RTI_QP_TOLERANCE):
+                 rti_qp_tolerance: float | None = RTI_QP_TOLERANCE, prepare: bool = True):
         pl = problem.plant
         super().__init__(period, pl.nx, pl.nu, nz=problem.nz, nv=1)
         if period > problem.horizon:
@@ -116,9 +117,10 @@ class MPFC(SampledDataController):
                              f"a multiple (> 1) of the period δ = {period:g}")
         self.fixed_grid = multiple if fixed_grid is None else bool(fixed_grid)
         self._rti = self._prepared = None
-        opts = self.solver.options
-        if opts.max_iterations == 1 and (opts.real_time_full_step or not opts.line_search):
-            self._rti = RealTimeIteration(self.solver, qp_tolerance=rti_qp_tolerance)
+        if prepare:
+            one = self.solver.options.max_iterations == 1
+            self._rti = RealTimeIteration(self.solver,
+                                          qp_tolerance=rti_qp_tolerance if one else None)
         self._disturbance = None
         if isinstance(pl, InputDisturbanceModel):
             self._disturbance = self.DeclareVectorInputPort("estimated_disturbance", pl.nu)

@@ -9,12 +9,18 @@ input is applied; `RealTimeIteration.feedback` then only updates the initial-sta
 constraint dx_0 = x_0 - s_0 with the measurement and solves the QP. The feedback time
 is what a measurement waits for.
 
+A solver with more iterations (an SQP iterated to convergence) is split the same way:
+its first QP is the prepared one, and the feedback goes on iterating from there. The
+measured initial state then enters the merit function too: the prepared point misses
+the initial-state rows by |x_0 - s_0|, a hard violation like a shooting defect, which
+the first full step removes (so the line search weighs it as it weighs the others).
+
 The QP is the solver's one `MathematicalProgram`: a preparation is valid until the
 solver sets its QP up again (any other solve), which `feedback` detects (it then
 linearises again, at the prepared point with the measured x_0 as its constraint).
-The feedback QP may be solved to its own tolerance (``qp_tolerance``): a real-time
-iteration's step is one Newton-type step, far less accurate than the converged
-solve's 1e-9.
+The feedback QP of a real-time iteration may be solved to its own tolerance
+(``qp_tolerance``): its step is one Newton-type step, far less accurate than the
+converged solve's 1e-9.
 """
 
 from __future__ import annotations
@@ -58,29 +64,25 @@ class PreparedIteration:
 
 
 class RealTimeIteration:
-    """Preparation and feedback phases of one-iteration solves of an `SQPSolver`.
+    """Preparation and feedback phases of the solves of an `SQPSolver`.
 
-    The solver's options must describe a full-step real-time iteration
-    (``max_iterations = 1`` and ``real_time_full_step``); a line search would weigh
-    the initial state's constraint, which the preparation does not know yet.
-    ``qp_tolerance`` (default: the solver's) and ``qp_options`` (over `RTI_QP_OPTIONS`
-    and the solver's) set Clarabel for the feedback QPs only; the solver's other solves
+    With ``max_iterations = 1`` these are real-time iterations; with more, SQPs whose
+    first QP is prepared (see the module's docstring). ``qp_tolerance`` (default: the
+    solver's) and ``qp_options`` (over the solver's, and for a real-time iteration over
+    `RTI_QP_OPTIONS`) set Clarabel for the feedback QPs only; the solver's other solves
     keep theirs.
     """
 
     def __init__(self, solver: SQPSolver, qp_tolerance: float | None = None,
                  qp_options: dict | None = None):
         opts = solver.options
-        if opts.max_iterations != 1 or (opts.line_search and not opts.real_time_full_step):
-            raise ValueError("a prepared real-time iteration needs max_iterations = 1 and "
-                             "the full step (real_time_full_step)")
         self.solver = solver
         tol = opts.qp_tolerance if qp_tolerance is None else float(qp_tolerance)
         if not tol > 0:
             raise ValueError(f"qp_tolerance must be positive, got {qp_tolerance}")
         self.qp_tolerance = tol
-        self.qp_options = {**CLARABEL_DEFAULTS, **RTI_QP_OPTIONS, **opts.qp_options,
-                           **(qp_options or {})}
+        rti = RTI_QP_OPTIONS if opts.max_iterations == 1 else {}
+        self.qp_options = {**CLARABEL_DEFAULTS, **rti, **opts.qp_options, **(qp_options or {})}
         self._options = _clarabel_options(solver, tol, opts.qp_max_iterations, self.qp_options)
 
     def prepare(self, x_guess, u_guess, params=None, steps=None,
@@ -89,13 +91,13 @@ class RealTimeIteration:
         state (the measurement replaces it in `feedback`)."""
         t0 = time.perf_counter()
         x_guess = np.asarray(x_guess, dtype=float)
-        st = self.solver._start(x_guess[0], x_guess, u_guess, params, 1, steps,
+        st = self.solver._start(x_guess[0], x_guess, u_guess, params, None, steps,
                                 terminal_params)
         st.point = self.solver._linearize(st, st.s, st.q)
         return PreparedIteration(st, self.solver.qp.revision, time.perf_counter() - t0)
 
     def feedback(self, prepared: PreparedIteration, x0) -> OCPSolution:
-        """The real-time iteration from the measured state x0 on a prepared QP."""
+        """The solve from the measured state x0 on a prepared QP."""
         if prepared.used:
             raise ValueError("a prepared iteration is fed back once")
         solver, st = self.solver, prepared.state
@@ -107,12 +109,14 @@ class RealTimeIteration:
         st.x0 = x0
         if prepared.revision == solver.qp.revision:
             solver.qp.set_initial_state(x0, st.s[0])
+            miss = np.abs(x0 - st.s[0]) / solver.Dx  # the initial-state rows at the point
+            J, soft, hard, viol = st.point
+            st.point = (J, soft, hard + float(miss.sum()), max(viol, float(miss.max())))
         else:  # the QP was set up for another solve since: again at the prepared point
             st.point = solver._linearize(st, st.s, st.q)
         kept, solver._solver_options = solver._solver_options, self._options
         try:
-            st.iterations = 1
-            solver._iterate(st)
+            solver._run(st)
         finally:
             solver._solver_options = kept
         return solver._finish(st, time.perf_counter() - t0)

@@ -116,6 +116,8 @@ class _Solve:
     last_alpha: float = 1.0
     full_step: bool = False
     """The last iteration took its whole, small QP step."""
+    unresolved: bool = False
+    """The last step was taken whole below the merit's resolution (`_line_search`)."""
     duals: list | None = None
     result: object = None
     status: SQPStatus = SQPStatus.MAX_ITERATIONS
@@ -170,6 +172,11 @@ class SQPSolver:
         """
         st = self._start(x0, x_guess, u_guess, params, max_iterations, steps, terminal_params)
         t_start = time.perf_counter()
+        self._run(st)
+        return self._finish(st, time.perf_counter() - t_start)
+
+    def _run(self, st: _Solve) -> None:
+        """Iterate until the solve ends: converged, failed or at its iteration limit."""
         while st.iterations < st.limit:
             st.iterations += 1
             try:
@@ -179,7 +186,6 @@ class SQPSolver:
                 st.status, st.message = SQPStatus.NON_FINITE, f"non_finite: {err}"
                 st.iterations -= 1  # no QP solved in this iteration
                 break
-        return self._finish(st, time.perf_counter() - t_start)
 
     def _start(self, x0, x_guess, u_guess, params, max_iterations, steps, p_end) -> _Solve:
         o, N, nx, nu, opts = self.ocp, self.N, self.nx, self.nu, self.options
@@ -238,6 +244,9 @@ class SQPSolver:
             return True
         qp, N = self.qp, self.N
         dss = d[: qp.n_s].reshape(N + 1, self.nx)
+        # The initial-state rows' solution, exactly (Clarabel meets them to its
+        # tolerance): a full step ends at the measured x0, which the merit weighs.
+        dss[0] = (st.x0 - st.s[0]) / self.Dx
         dqs = d[qp.n_s: qp.n_s + qp.n_q].reshape(N, self.nu)
         z = np.concatenate([dss[:-1], dqs], axis=1)
         st.stat = self._qp_stationarity(z, dss[-1])
@@ -338,6 +347,14 @@ class SQPSolver:
         dphi = min(grad_dir + self.ocp.soft_penalty * (float(np.sum(sig)) - soft)
                    + st.mu * (elastic - hard), 0.0)
         noise = 1e-13 * max(1.0, abs(phi0))  # merit changes below rounding
+        # A short step between points that hold the hard constraints to tolerance, the
+        # objective no worse within rounding: the merit's change is then mu times the
+        # QP's feasibility noise (at the path's end, J ~ 1e-12, arm_cartesian), which no
+        # step decreases. Taken whole, once in a row; the KKT check at the new point
+        # decides.
+        unresolved = (not st.unresolved and st.step <= opts.step_tolerance
+                      and st.viol <= opts.constraint_tolerance)
+        st.unresolved = False
         alpha, trial_point = 1.0, None
         while True:
             # The full step, after a full step: the next QP set up there, kept if taken
@@ -355,6 +372,10 @@ class SQPSolver:
                                                       st.mu)
             if trial <= phi0 + opts.armijo * alpha * dphi + noise or (
                     alpha <= opts.min_step_length):
+                break
+            if (unresolved and alpha == 1.0 and vmax_t <= opts.constraint_tolerance
+                    and J_t <= st.objective + noise):
+                st.unresolved = True
                 break
             # Filter acceptance (Wächter & Biegler 2006): progress in the objective or in
             # the violation against every stored pair, which avoids the short steps of
@@ -471,11 +492,13 @@ class SQPSolver:
         return float(scaled[k, j]), miss, f"{name} {side} by {miss:.3g} at node {k + 1}"
 
     def _violations(self, st: _Solve, s, q, Phi, terminal=None):
-        """(soft violation in scaled units, hard violation, max hard violation);
-        ``terminal``: the terminal sets' violations at s[-1] where already known."""
+        """(soft violation in scaled units, hard violation, max hard violation), the hard
+        one over every hard row of the QP, the initial state's included; ``terminal``:
+        the terminal sets' violations at s[-1] where already known."""
         o = self.ocp
         dyn = np.abs((Phi - s[1:]) / self.Dx)
-        hard = [dyn.reshape(-1)]
+        # (the initial-state rows: 0 unless the point was set up before the measurement)
+        hard = [np.abs(s[0] - st.x0) / self.Dx, dyn.reshape(-1)]
         ib = o.input_bounds
         hard.append((np.maximum(ib.lower - q, 0) + np.maximum(q - ib.upper, 0)).reshape(-1)
                     / self._Du_rows)

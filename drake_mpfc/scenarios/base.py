@@ -303,12 +303,14 @@ SOLVER_METRICS: dict[str, str] = {
     "solved": "converged samples whose prediction also kept every soft bound",
     "unconverged": "samples applied without converging (the iteration limit); every "
                    "real-time iteration, one SQP step per sample by design",
-    "solve_ms_median": "median solve time per sample [ms] (an RTI: its feedback phase)",
+    "solve_ms_median": "median solve time per sample [ms] (a prepared solve: its "
+                       "feedback phase)",
     "solve_ms_p99": "99th percentile of the solve time [ms]",
     "iterations_mean": "mean SQP iterations per sample",
     "feedback_ms_median": "median time a measurement waits for its input [ms]",
     "feedback_ms_p99": "99th percentile of that wait [ms]",
-    "preparation_ms_median": "median RTI preparation phase, between samples [ms] (0: SQP)",
+    "preparation_ms_median": "median preparation phase, between samples [ms] (the next "
+                             "sample's first QP; 0 where not prepared)",
     "preparation_ms_p99": "99th percentile of the preparation phase [ms]",
 }
 """The keys of `solver_summary` (metrics.json's ``solver`` record) and their meaning."""
@@ -369,10 +371,11 @@ def solver_summary(statuses) -> dict:
     to tolerance); solved (converged with every soft bound held: ``success``);
     unconverged (applied without converging: the iteration limit, as every real-time
     iteration by design); solve_ms_median, solve_ms_p99 and iterations_mean (NaN when
-    there are none). A record may also have ``preparation_time`` (s, default 0): a
-    real-time iteration's preparation phase, whose ``solve_time`` is then the feedback
-    phase; feedback_ms_median and feedback_ms_p99 (the same as solve_ms_*: what a
-    measurement waits for) and preparation_ms_median and preparation_ms_p99 report both.
+    there are none). A record may also have ``preparation_time`` (s, default 0): the
+    preparation phase of a prepared solve (`drake_mpfc.ocp.rti`), whose ``solve_time``
+    is then the feedback phase; feedback_ms_median and feedback_ms_p99 (the same as
+    solve_ms_*: what a measurement waits for) and preparation_ms_median and
+    preparation_ms_p99 report both.
     Records with a ``soft_violation`` (the applied prediction's largest
     soft-bound miss, in the state's units) add soft_bound_misses (converged samples,
     applied, that missed a soft bound: converged but not solved) and

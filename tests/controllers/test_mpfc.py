@@ -258,10 +258,12 @@ def same_decision(d, ours):
 
 def test_periodic_update_after_one_period(problems):
     """At t_1 = δ the periodic event solves again, warm-started from the decision of t_0:
-    the same as solve(x, z, δ, previous)."""
+    the same as solve(x, z, δ, previous) (unprepared: a prepared first QP is linearised
+    at the predicted state, and the converged solution then agrees only to the SQP's
+    tolerance, tests/controllers/test_rti_phases.py)."""
     pb = problems["car"]
     x, z, period = measurement("car")
-    ctrl = MPFC(pb, period, OPTIONS)
+    ctrl = MPFC(pb, period, OPTIONS, prepare=False)
     simulator = initialised(ctrl, x, z)
     first = ctrl.decision(simulator.get_context())
     # Drake handles the updates of t_1 at the start of the step after it: stop inside

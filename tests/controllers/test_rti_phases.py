@@ -3,7 +3,8 @@
 On the car of 5.1.4: a feedback on a QP prepared at the measured state is the one-iteration
 SQP itself; a prepared QP the solver has set up again since is set up anew; a
 preparation is fed back once; the MPFC prepares each next sample and its decisions are
-those of the unprepared real-time iteration up to the QP's tolerance.
+those of the unprepared real-time iteration up to the QP's tolerance; a converged SQP
+is split the same way and ends where the unprepared one does.
 """
 
 from dataclasses import replace
@@ -83,14 +84,47 @@ def test_a_stale_preparation_is_set_up_again_and_fed_back_once(car):
         rti.feedback(prepared, xg[0])
 
 
-def test_only_a_full_step_real_time_iteration_is_split(car):
-    problem, _, _, period = car
-    ctrl = MPFC(problem, period, SQPOptions(max_iterations=3))
-    assert ctrl._rti is None
-    with pytest.raises(ValueError, match="max_iterations = 1"):
-        RealTimeIteration(ctrl.solver)
+def test_a_converged_sqp_is_split_too(car):
+    """A prepared SQP fed back a measurement off the predicted state ends where the SQP
+    solved from that measurement ends; its merit counts the initial-state rows' miss."""
+    problem, x, z, period = car
+    sqp = SQPOptions(max_iterations=50, tolerance=1e-8)
+    ctrl = MPFC(problem, period, sqp)
+    assert ctrl._rti is not None and ctrl._rti.qp_tolerance == sqp.qp_tolerance
+    assert MPFC(problem, period, sqp, prepare=False)._rti is None
+    d = ctrl.solve(x, z, 0.0)
+    xg, ug, steps = guess_at(ctrl, d, period)
+    measured = xg[0] + 1e-2 * ctrl.ocp.state_scale
+    prepared = ctrl._rti.prepare(xg, ug, steps=steps)
+    ours = ctrl._rti.feedback(prepared, measured)
+    ref = ctrl.solver.solve(measured, np.r_[[measured], xg[1:]], ug, steps=steps)
+    assert ours.converged and ref.converged
+    assert ours.iterations > 1
+    np.testing.assert_allclose(ours.x[0], measured, rtol=0, atol=1e-9)
+    span = ctrl.ocp.input_bounds.upper - ctrl.ocp.input_bounds.lower
+    span = np.where(np.isfinite(span), span, 1.0)
+    assert np.max(np.abs(ours.u - ref.u) / span) < 1e-5
+    assert ours.objective == pytest.approx(ref.objective, rel=1e-7)
     with pytest.raises(ValueError, match="qp_tolerance"):
         RealTimeIteration(MPFC(problem, period, RTI).solver, qp_tolerance=0.0)
+
+
+def test_the_merit_counts_the_initial_state_miss(car):
+    problem, x, z, period = car
+    ctrl, d = warm(problem, period, x, z)
+    xg, ug, steps = guess_at(ctrl, d, period)
+    rti = RealTimeIteration(ctrl.solver)
+    prepared = rti.prepare(xg, ug, steps=steps)
+    J, soft, hard, viol = prepared.state.point
+    shift = 1e-3 * ctrl.ocp.state_scale
+    sol = rti.feedback(prepared, xg[0] + shift)
+    miss = np.abs(shift / ctrl.solver.Dx)
+    # the full-step real-time iteration reports its linearisation point's violation
+    assert sol.constraint_violation == pytest.approx(max(viol, miss.max()), rel=1e-12)
+    # and the line search's merit at that point with the measurement
+    st = prepared.state
+    assert ctrl.solver._merit(st, xg, ug, 1.0)[2] == pytest.approx(hard + miss.sum(),
+                                                                   rel=1e-12)
 
 
 def test_mpfc_prepares_each_next_sample(car):

@@ -65,8 +65,8 @@ def test_the_users_figures_hold_the_logged_signals(car):
     np.testing.assert_allclose(steps[1].get_ydata(), logs["sample_u"][:, 1])
     assert sorted(b.get_ydata()[0] for b in bounds) == [-0.63, 0.0, 0.63, 6.0]
     assert len(ax_v.get_lines()) == 1  # no bounds given for v
-    (ax,) = figures["solver"].axes  # full SQP: no preparation phase
-    assert [line.get_label() for line in ax.get_lines()] == ["solve"]
+    (ax,) = figures["solver"].axes  # the SQP's first QP prepared: both phases
+    assert [line.get_label() for line in ax.get_lines()] == ["feedback", "preparation"]
 
 
 def test_the_users_car_page_renders_car_path_and_trace(car, screenshot, colour_pixels):

@@ -8,7 +8,10 @@ Hessian (`Hessian`): Gauss–Newton 2h J^T W J of the residuals plus their curva
 projected onto the PSD cone; optionally also the curvature of the shooting and node
 constraints with the last multipliers. Globalisation: backtracking line search on the
 exact L1 merit function phi = J + rho * soft violation + mu * hard violation, with mu
-raised above the QP multipliers (Nocedal & Wright, 18.3), and a filter acceptance.
+raised above the QP multipliers (Nocedal & Wright, 18.3), and a filter acceptance. A
+short full step between points feasible to tolerance that leaves J no worse within
+rounding is taken (once in a row) where the merit cannot resolve it: mu times the
+QP's feasibility noise then outweighs J's change.
 
 Termination: at the linearisation point w_k with the QP multipliers lambda_k,
 the Lagrangian gradient is g - sum A_i^T lambda_i = -H d (the QP's stationarity);

@@ -52,12 +52,17 @@ def test_feedback_at_the_predicted_state_is_the_one_iteration_sqp(car):
     np.testing.assert_allclose(ours.x, ref.x, rtol=0, atol=1e-9 * np.abs(ref.x).max())
 
 
-def test_feedback_puts_the_measurement_into_the_initial_state(car):
+def prepared_next_sample(car):
+    """(controller, guess, steps, its real-time iteration, the next sample prepared)."""
     problem, x, z, period = car
     ctrl, d = warm(problem, period, x, z)
     xg, ug, steps = guess_at(ctrl, d, period)
     rti = RealTimeIteration(ctrl.solver)
-    prepared = rti.prepare(xg, ug, steps=steps)
+    return ctrl, xg, ug, steps, rti, rti.prepare(xg, ug, steps=steps)
+
+
+def test_feedback_puts_the_measurement_into_the_initial_state(car):
+    ctrl, xg, ug, steps, rti, prepared = prepared_next_sample(car)
     measured = xg[0] + 1e-3 * ctrl.ocp.state_scale
     sol = rti.feedback(prepared, measured)
     np.testing.assert_allclose(sol.x[0], measured, rtol=0, atol=1e-7 * np.abs(measured).max())
@@ -110,11 +115,7 @@ def test_a_converged_sqp_is_split_too(car):
 
 
 def test_the_merit_counts_the_initial_state_miss(car):
-    problem, x, z, period = car
-    ctrl, d = warm(problem, period, x, z)
-    xg, ug, steps = guess_at(ctrl, d, period)
-    rti = RealTimeIteration(ctrl.solver)
-    prepared = rti.prepare(xg, ug, steps=steps)
+    ctrl, xg, ug, _, rti, prepared = prepared_next_sample(car)
     J, soft, hard, viol = prepared.state.point
     shift = 1e-3 * ctrl.ocp.state_scale
     sol = rti.feedback(prepared, xg[0] + shift)

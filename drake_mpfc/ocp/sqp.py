@@ -603,7 +603,11 @@ class SQPSolver:
 def _project_psd(H, floor: float = 0.0):
     """Symmetrise a stack of matrices and clip their eigenvalues at ``floor``."""
     H = 0.5 * (H + np.swapaxes(H, -1, -2))
-    lam, V = np.linalg.eigh(H)
-    if lam.min(initial=0.0) >= floor:
+    # (the eigenvalues alone first: half the time of eigh, and most blocks need nothing)
+    low = np.linalg.eigvalsh(H).min(axis=-1) < floor
+    if not low.any():
         return H
-    return (V * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(V, -1, -2)
+    lam, V = np.linalg.eigh(H[low])
+    H = H.copy()
+    H[low] = (V * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(V, -1, -2)
+    return H

@@ -220,8 +220,13 @@ class MPFC(SampledDataController):
         first = h - (t - origin) % h if self.fixed_grid else h
         if first < 1e-6 * h:  # on an instant, up to rounding
             first = h
-        steps = np.r_[first, np.full(N - 1, h)]
-        return steps, np.r_[0.0, np.cumsum(steps)]
+        # (to 1e-9 h: the grids of a cycle repeat to the bit, so do their cached RK4 maps)
+        first = h * round(first / h, 9)
+        steps = np.full(N, h)
+        steps[0] = first
+        nodes = np.zeros(N + 1)
+        np.cumsum(steps, out=nodes[1:])
+        return steps, nodes
 
     def _solve(self, t, x, z, previous):
         memory = previous.memory if previous is not None else self._initial_memory(x, z)

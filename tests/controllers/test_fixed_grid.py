@@ -54,6 +54,18 @@ def test_grid_instants_stay_fixed_while_the_samples_move(robot):
         np.testing.assert_allclose(nodes / h, np.round(nodes / h), atol=1e-9)
 
 
+def test_the_grids_of_each_cycle_repeat_to_the_bit(robot):
+    """The samples k δ of one interval h and those of later ones give the same first
+    intervals, bit for bit (t mod h differs in its last bits from cycle to cycle), so
+    the RK4 maps of the linear timing law are computed once per grid, not per sample."""
+    ctrl = robot.controller(SQPOptions(max_iterations=1), period=0.005)
+    first = {k: ctrl.grid(k * 0.005, origin=0.0)[0][0] for k in range(60)}
+    for k in range(5, 60):
+        assert first[k] == first[k % 5], (k, first[k] - first[k % 5])
+    assert sorted({first[k] for k in range(5)}) == pytest.approx([0.005, 0.01, 0.015,
+                                                                  0.02, 0.025], abs=1e-12)
+
+
 def test_fixed_grid_needs_an_interval_that_is_a_multiple_of_the_period(robot):
     with pytest.raises(ValueError, match="multiple"):
         MPFC(robot.problem, 0.01, SQPOptions(), fixed_grid=True)  # h = 2.5 δ

@@ -109,7 +109,7 @@ class RealTimeIteration:
         st.x0 = x0
         if prepared.revision == solver.qp.revision:
             solver.qp.set_initial_state(x0, st.s[0])
-            miss = np.abs(x0 - st.s[0]) / solver.Dx  # the initial-state rows at the point
+            miss = solver.initial_state_miss(st, st.s[0])
             J, soft, hard, viol = st.point
             st.point = (J, soft, hard + float(miss.sum()), max(viol, float(miss.max())))
         else:  # the QP was set up for another solve since: again at the prepared point

@@ -500,8 +500,7 @@ class SQPSolver:
         the terminal sets' violations at s[-1] where already known."""
         o = self.ocp
         dyn = np.abs((Phi - s[1:]) / self.Dx)
-        # (the initial-state rows: 0 unless the point was set up before the measurement)
-        hard = [np.abs(s[0] - st.x0) / self.Dx, dyn.reshape(-1)]
+        hard = [self.initial_state_miss(st, s[0]), dyn.reshape(-1)]
         ib = o.input_bounds
         hard.append((np.maximum(ib.lower - q, 0) + np.maximum(q - ib.upper, 0)).reshape(-1)
                     / self._Du_rows)
@@ -517,6 +516,11 @@ class SQPSolver:
                         for ts, *_ in self.qp.terminal_rows]
         hard = np.concatenate(hard + list(terminal))
         return soft, float(np.sum(hard)), float(np.max(hard, initial=0.0))
+
+    def initial_state_miss(self, st: _Solve, s0) -> np.ndarray:
+        """|s_0 - x_0| / D_x: the initial-state rows' violation at a point whose first node
+        is s0 (0 unless the point was set up before the measurement, `drake_mpfc.ocp.rti`)."""
+        return np.abs(s0 - st.x0) / self.Dx
 
     def _merit(self, st: _Solve, s, q, mu):
         """(phi = J + rho soft + mu hard, J + rho soft, hard violation, its largest entry)."""

@@ -19,6 +19,8 @@ feedback phase (the measurement put into the initial-state constraint, the QP so
    other Clarabel settings. Reported: feedback median and p99, preparation median, the
    whole call, Clarabel's interior-point iterations, the largest input difference to the
    prepared RTI at 1e-9 relative to the input range, and the loop's θ-arrival time.
+3. The converged SQP with its first QP prepared before the measurement and without, in
+   lockstep the same way.
 
 The tables go into benchmarks/RESULTS.md between ``<!-- robot_rti:start -->`` and
 ``<!-- robot_rti:end -->``.
@@ -329,8 +331,30 @@ def profile(rp, steps, tol):
     return timers.samples[1:], run, stream.getvalue()
 
 
+SQP_TOLERANCE = 1e-8  # robot_mpfc.py's: the one that keeps the Ipopt agreement
+SQP_VARIANTS = (("SQP, prepared (the default)", True),
+                ("SQP, unprepared (every QP after the measurement)", False))
+
+
+def sqp_runs(rp, steps):
+    """The converged SQP with and without its first QP prepared, in lockstep."""
+    runs = []
+    for name, prepared in SQP_VARIANTS:
+        ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=SQP_TOLERANCE),
+                             rb.PERIOD)
+        if not prepared:
+            ctrl._rti = None
+        runs.append(Run(name, ctrl, rp))
+    return lockstep(runs, steps)
+
+
 def lever_runs(rp, steps, names):
     runs = [Run(name, make_controller(rp, **kw), rp) for name, kw in LEVERS if name in names]
+    return lockstep(runs, steps)
+
+
+def lockstep(runs, steps):
+    """Step the runs one sample each in turn."""
     for _ in range(steps):
         for r in runs:
             if not r.dead:  # a variant whose loop left the path's domain stops there
@@ -341,7 +365,7 @@ def lever_runs(rp, steps, names):
     return runs
 
 
-def markdown(args, info, samples, run, top, direct, lever_stats):
+def markdown(args, info, samples, run, top, direct, lever_stats, sqp_stats):
     med = lambda key: median_ms(samples, key)  # noqa: E731
     call = med("controller call")
     lin = med("linearize (all)")
@@ -444,6 +468,17 @@ def markdown(args, info, samples, run, top, direct, lever_stats):
             f"| {s['call_p99']:.2f} | {s['ipm']:.2f} | {s['du']:.1e} "
             f"| {rb._fmt(s['theta'], 3)} | {s['fallbacks']}"
             f"{' (loop left the path domain)' if s['dead'] else ''} |")
+    lines += ["", f"The full SQP (relative stationarity {SQP_TOLERANCE:g}, as in robot_mpfc.py) "
+              "with its first QP prepared before the measurement and without, the two in "
+              "lockstep over the same closed loop; |Δu| against the prepared one:", "",
+              "| variant | feedback median [ms] | feedback p99 [ms] | preparation median [ms] "
+              "| call median [ms] | QPs per sample | IPM iterations per sample "
+              "| max |Δu| (relative) | failed samples |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for s in sqp_stats:
+        lines.append(f"| {s['name']} | {s['feedback']:.2f} | {s['feedback_p99']:.2f} "
+                     f"| {s['prep']:.2f} | {s['call']:.2f} | {s['qps']:.2f} | {s['ipm']:.1f} "
+                     f"| {s['du']:.1e} | {s['fallbacks']} |")
     lines += ["", END]
     return "\n".join(lines)
 
@@ -476,7 +511,10 @@ def main(argv=None):
     box = runs[0].ctrl.ocp.input_bounds
     span = box.upper - box.lower
     stats = [r.stats(reference, span) for r in runs]
-    text = markdown(args, info, samples, run, top, direct, stats)
+    sqp = sqp_runs(rp, steps)
+    sqp_stats = [r.stats(sqp[0], span) | {"qps": float(np.mean(r.loop.iterations[1:]))}
+                 for r in sqp]
+    text = markdown(args, info, samples, run, top, direct, stats, sqp_stats)
     print(text)
     if not args.no_write:
         common.write_section("robot_rti", text)

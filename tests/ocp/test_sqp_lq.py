@@ -129,3 +129,50 @@ def test_terminal_ellipsoid_holds():
     assert sol.success
     xN = sol.x[-1]
     assert xN @ P @ xN <= 0.1**2 * (1 + 1e-6)
+
+
+def _line_search_below_resolution(objective_change):
+    """Line searches at a converged LQ solution, its hard violation taken as 1e-9 (the
+    QP's feasibility noise), whose full step's trial point has a violation of 2e-9 (below
+    the constraint tolerance, above the merit's rounding once weighted by mu) and the
+    objective changed by ``objective_change``."""
+    ocp, *_ = lq_problem()
+    solver = SQPSolver(ocp, SQPOptions(tolerance=1e-10))
+    x0 = np.array([0.5, 0.0])
+    sol = solver.solve(x0)
+    st = solver._start(x0, sol.x, sol.u, None, None, None, None)
+    st.point = solver._linearize(st, st.s, st.q)
+    J, soft, hard, viol = st.point
+    d, elastic = solver._solve_qp(st)
+    qp, N = solver.qp, solver.N
+    dss = d[: qp.n_s].reshape(N + 1, solver.nx)
+    dqs = d[qp.n_s: qp.n_s + qp.n_q].reshape(N, solver.nu)
+    z = np.concatenate([dss[:-1], dqs], axis=1)
+    hard, viol = hard + 1e-9, viol + 1e-9
+    st.objective, st.viol = J, viol
+    st.step = float(np.abs(d[: qp.n_s + qp.n_q]).max())
+    st.mu = 1e4
+    trial = (J + objective_change, soft, hard + 1e-9, viol + 1e-9)
+    solver._linearize = lambda *args: trial
+    solver._merit = lambda st_, s, q, mu: (trial[0] + mu * trial[2], trial[0], trial[2],
+                                           trial[3])
+    results = []
+    for _ in range(2):  # twice in a row
+        alpha, _ = solver._line_search(st, d, z, dss, dss * solver.Dx, dqs * solver.Du,
+                                       soft, hard, elastic)
+        results.append((alpha, st.unresolved))
+        st.last_alpha = 1.0
+    return st, results
+
+
+def test_a_step_below_the_merits_resolution_is_taken_whole_once():
+    """At a feasible point a short step whose merit rises only by mu times a violation
+    below tolerance (the QP's feasibility noise) is taken whole once; the KKT check at
+    the new point then decides. Not twice in a row, and not when J rises."""
+    st, results = _line_search_below_resolution(0.0)
+    assert st.step <= SQPOptions().step_tolerance and st.viol <= 1e-7
+    assert results[0] == (1.0, True)
+    alpha, unresolved = results[1]
+    assert alpha < 1e-3 and not unresolved
+    _, results = _line_search_below_resolution(1e-6)  # J worse: a real ascent, cut back
+    assert results[0][0] < 1e-3 and not results[0][1]

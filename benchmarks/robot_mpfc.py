@@ -93,9 +93,7 @@ class Loop:
 
 
 def run_ours(name, rp, options, steps, prepare=True):
-    ctrl = rp.controller(options, PERIOD)
-    if not prepare:
-        ctrl._rti = None  # every QP after the measurement (MPFC's prepare=False)
+    ctrl = rp.controller(options, PERIOD, prepare=prepare)
     x, z = rp.x0.copy(), rp.z0.copy()
     loop = Loop(name, ctrl.ocp.dynamics, np.r_[x, z], steps)
     previous = None

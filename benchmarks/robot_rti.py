@@ -341,9 +341,7 @@ def sqp_runs(rp, steps):
     runs = []
     for name, prepared in SQP_VARIANTS:
         ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=SQP_TOLERANCE),
-                             rb.PERIOD)
-        if not prepared:
-            ctrl._rti = None
+                             rb.PERIOD, prepare=prepared)
         runs.append(Run(name, ctrl, rp))
     return lockstep(runs, steps)
 

@@ -64,8 +64,9 @@ class RobotProblem:
     x0: np.ndarray
     z0: np.ndarray
 
-    def controller(self, options: SQPOptions | None = None, period: float = 0.005) -> MPFC:
-        return MPFC(self.problem, period, options)
+    def controller(self, options: SQPOptions | None = None, period: float = 0.005,
+                   prepare: bool = True) -> MPFC:
+        return MPFC(self.problem, period, options, prepare=prepare)
 
 
 def robot_problem(intervals: int = 30, horizon: float = 0.75, region=None) -> RobotProblem:

@@ -35,8 +35,8 @@ def closed_loop(rp, steps, qp_options):
     if qp_options:
         rti._rti = RealTimeIteration(rti.solver, qp_tolerance=rti._rti.qp_tolerance,
                                      qp_options=qp_options)
-    sqp = rp.controller(SQPOptions(max_iterations=200, tolerance=1e-8), rb.PERIOD)
-    sqp._rti = None
+    sqp = rp.controller(SQPOptions(max_iterations=200, tolerance=1e-8), rb.PERIOD,
+                        prepare=False)
     xa, previous, gaps, feedback = np.r_[rp.x0, rp.z0], None, [], []
     for k in range(steps):
         t = k * rb.PERIOD

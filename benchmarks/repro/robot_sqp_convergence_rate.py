@@ -51,8 +51,9 @@ def main(argv=None):
     ap.add_argument("--tolerance", type=float, default=1e-8)
     args = ap.parse_args(argv)
     rp = rb.load_peer().robot_problem()
-    ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=args.tolerance), rb.PERIOD)
-    ctrl._rti = None  # each sample from its measurement: the same start for every Hessian
+    # each sample from its measurement (unprepared): the same start for every Hessian
+    ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=args.tolerance), rb.PERIOD,
+                         prepare=False)
     xa, previous = np.r_[rp.x0, rp.z0], None
     for k in range(args.sample):
         previous = ctrl.solve(xa[:4], xa[4:], k * rb.PERIOD, previous)

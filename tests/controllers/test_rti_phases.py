@@ -131,8 +131,7 @@ def test_the_merit_counts_the_initial_state_miss(car):
 def test_mpfc_prepares_each_next_sample(car):
     problem, x, z, period = car
     prepared = MPFC(problem, period, RTI, rti_qp_tolerance=1e-9)
-    unprepared = MPFC(problem, period, RTI)
-    unprepared._rti = None  # one SQP iteration after each measurement
+    unprepared = MPFC(problem, period, RTI, prepare=False)  # one SQP iteration after each
     model = prepared.ocp.dynamics
     xa = np.r_[x, z]
     previous = {id(prepared): None, id(unprepared): None}

@@ -5,7 +5,8 @@ x(0) = (-5.86, 2.43, 0, 0), z(0) = (-5.3, 0) (angles on the path's 2π-branch,
 docs/thesis_examples.md erratum ER9) with δ = 5 ms on the OCP grid N = 30, T_p = 0.75 s (h = 25 ms):
 
 - ``sqp``: our `MPFC`, SQP with Clarabel iterated to convergence each sample, its first
-  QP prepared before the measurement (and once unprepared, every QP after it);
+  QP prepared before the measurement (once unprepared, every QP after it, and once
+  with bound screening, `SQPOptions.bound_screening`, which an SQP leaves off by default);
 - ``rti``: our `MPFC` as a real-time iteration (one SQP iteration per sample; the
   first sample still converges);
 - ``ipopt``: the CasADi + Ipopt peer (benchmarks/peers/robot_ipopt.py), warm-started by
@@ -18,7 +19,8 @@ interval ending at the next one).
 The plant is the augmented model (5.21) + θ'' = v integrated by RK4 with 5 substeps
 per sample. Reported: per-sample compute time (median, p99, max; the first sample
 apart), iterations, the time θ first exceeds -0.01, for our SQP the split between
-Clarabel's Solve and the rest, and the per-iteration time for N = 15, 30, 60, 120, 240
+Clarabel's Solve and the rest (and Clarabel's time per sample against the peer's over 15,
+the bound a 15-fold speed-up sets), and the per-iteration time for N = 15, 30, 60, 120, 240
 (T_p fixed). The numbers go into benchmarks/RESULTS.md between the markers
 ``<!-- robot_mpfc:start -->`` and ``<!-- robot_mpfc:end -->``; other sections are kept.
 
@@ -33,6 +35,7 @@ import importlib.util
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import common
@@ -47,6 +50,7 @@ START, END = common.markers("robot_mpfc")
 PERIOD = 0.005
 PLANT_SUBSTEPS = 5
 THETA_END = -0.01
+SQP, PEER = "our SQP (Clarabel)", "Ipopt, primal shift"
 
 
 def load_peer():
@@ -66,6 +70,7 @@ class Loop:
         self.times, self.iterations, self.failures = [], [], 0
         self.feedback, self.preparation = [], []  # our controllers' two phases
         self.qp_time = self.sqp_time = 0.0
+        self.qp_times = []  # Clarabel Solve (inside Drake) per sample, our controllers
         self.theta_reached = None
 
     def advance(self, k, ua, elapsed, iterations, ok):
@@ -89,6 +94,8 @@ class Loop:
                                   if self.feedback else None),
                     preparation=(float(np.median(1e3 * np.array(self.preparation[1:])))
                                  if self.feedback else None),
+                    clarabel=(float(np.median(1e3 * np.array(self.qp_times[1:])))
+                              if self.qp_times else None),
                     theta_final=float(self.xa[4]))
 
 
@@ -106,6 +113,7 @@ def run_ours(name, rp, options, steps, prepare=True):
         if d.solution is not None:
             loop.qp_time += d.solution.qp_time
             loop.sqp_time += d.solution.solve_time
+        loop.qp_times.append(d.solution.qp_time if d.solution is not None else 0.0)
         loop.advance(k, np.r_[d.u, d.v], elapsed, d.status.iterations, not d.status.fallback)
         previous = d
     return loop
@@ -217,12 +225,20 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
               "its whole solve), the preparation the next sample's first QP set up after "
               "the input is applied (benchmarks/robot_rti.py splits both further for the "
               "RTI):", "",
-              "| controller | feedback median [ms] | feedback p99 [ms] | preparation median [ms] |",
-              "|---|---|---|---|"]
+              "| controller | feedback median [ms] | feedback p99 [ms] | preparation median [ms] "
+              "| of the feedback: Clarabel Solve median [ms] |",
+              "|---|---|---|---|---|"]
     for s in summaries:
         if s["feedback"] is not None:
             lines.append(f"| {s['name']} | {s['feedback']:.1f} | {s['feedback_p99']:.1f} "
-                         f"| {s['preparation']:.1f} |")
+                         f"| {s['preparation']:.1f} | {s['clarabel']:.1f} |")
+    peer = next((s for s in summaries if s["name"] == PEER), None)
+    ours = next((s for s in summaries if s["name"] == SQP), None)
+    if peer is not None and ours is not None:
+        lines += ["", f"The SQP's Clarabel Solves alone take {ours['clarabel']:.1f} ms a "
+                  f"sample (median): {ours['clarabel'] / (peer['median'] / 15):.2f} times "
+                  f"the peer's median over 15 ({peer['median'] / 15:.1f} ms), which a "
+                  "15-fold speed-up over it allows the whole solve."]
     lines += ["", "Where our SQP's time goes (closed loop, summed over all samples):", "",
               "| controller | Clarabel Solve | rest (linearisation, QP update, line search) |",
               "|---|---|---|"]
@@ -283,14 +299,15 @@ def main(argv=None):
     sqp = SQPOptions(max_iterations=200, tolerance=args.sqp_tolerance)
     loops = []
     for make in (
-            lambda: run_ours("our SQP (Clarabel)", rp, sqp, steps),
+            lambda: run_ours(SQP, rp, sqp, steps),
             lambda: run_ours("our SQP, unprepared", rp, sqp, steps, prepare=False),
+            lambda: run_ours("our SQP, bound screening 3", rp,
+                             replace(sqp, bound_screening=3.0), steps),
             lambda: run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1),
                              steps),
             lambda: run_ours("our RTI, condensing 3", rp,
                              SQPOptions(max_iterations=1, condensing=3), steps),
-            lambda: run_ipopt("Ipopt, primal shift", rp, peer, steps, args.ipopt_tolerance,
-                              False),
+            lambda: run_ipopt(PEER, rp, peer, steps, args.ipopt_tolerance, False),
             lambda: run_ipopt("Ipopt, primal + dual warm start", rp, peer, steps,
                               args.ipopt_tolerance, True)):
         t0 = time.perf_counter()

@@ -16,9 +16,11 @@ feedback phase (the measurement put into the initial-state constraint, the QP so
 2. Levers: variants of the controller run the same closed loop in lockstep (one sample
    of each in turn, so a loaded machine slows them alike): the unprepared RTI (linearised
    after the measurement, as before), the prepared one, the feedback QP's tolerance and
-   other Clarabel settings. Reported: feedback median and p99, preparation median, the
-   whole call, Clarabel's interior-point iterations, the largest input difference to the
-   prepared RTI at 1e-9 relative to the input range, and the loop's θ-arrival time.
+   other Clarabel settings, bound screening, condensing, and two levers of the
+   linearisation undone one at a time (`LINEARISATION_LEVERS`). Reported: feedback
+   median and p99, preparation median, the whole call, Clarabel's interior-point
+   iterations, the largest input difference to the prepared RTI at 1e-9 relative to the
+   input range, and the loop's θ-arrival time.
 3. The converged SQP with its first QP prepared before the measurement and without, in
    lockstep the same way.
 
@@ -48,7 +50,7 @@ from pydrake.solvers import BoundingBoxConstraint, LorentzConeConstraint
 
 import drake_mpfc.ocp.sqp as sqp_module
 from drake_mpfc.ocp.rti import RTI_QP_TOLERANCE, RealTimeIteration
-from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.ocp.sqp import SQPOptions, _project_psd
 
 START, END = common.markers("robot_rti")
 
@@ -235,14 +237,31 @@ def _captured_stdout(fn) -> str:
         return tmp.read().decode("utf-8", "replace")
 
 
-def make_controller(rp, rti_tol=None, qp_options=None, prepared=True, sqp=None):
+def make_controller(rp, rti_tol=None, qp_options=None, prepared=True, sqp=None, without=()):
     ctrl = rp.controller(SQPOptions(max_iterations=1, **(sqp or {})), rb.PERIOD)
     # (the MPFC's default feedback tolerance is RTI_QP_TOLERANCE; a variant names its own)
     ctrl._rti = RealTimeIteration(ctrl.solver, qp_tolerance=rti_tol or 1e-9,
                                   qp_options=qp_options)
     if not prepared:
         ctrl._rti = None  # one SQP iteration after the measurement, as before the split
+    for lever in without:  # a linearisation lever undone (`LINEARISATION_LEVERS`)
+        LINEARISATION_LEVERS[lever](ctrl.solver)
     return ctrl
+
+
+def _terminal_row_alone(solver):
+    cost = solver.ocp.stage_cost
+    cost.terminal_input = cost.terminal_row = None
+
+
+LINEARISATION_LEVERS = {
+    "terminal row": _terminal_row_alone,
+    "eigh on all": lambda solver: setattr(
+        solver, "_project_nodes", lambda H, floor=0.0: _project_psd(H, floor)),
+}
+"""How to undo each lever of the linearisation: the terminal error evaluated in the
+stage's call (`ResidualCost.terminal_input`), eigh on every node block while the last
+linearisation clipped them all (`_NodeProjection`)."""
 
 
 class Run:
@@ -304,6 +323,10 @@ LEVERS = (
     ("prepared, tol_feas 1e-6, gap tolerances 1e-4, bound screening, condensing 3",
      dict(rti_tol=1e-6, sqp=dict(condensing=3),
           qp_options={"tol_gap_abs": 1e-4, "tol_gap_rel": 1e-4})),
+    ("prepared, tol 1e-6, bound screening, condensing 3, terminal error in a call of its "
+     "own", dict(rti_tol=1e-6, sqp=dict(condensing=3), without=("terminal row",))),
+    ("prepared, tol 1e-6, bound screening, condensing 3, eigenvalues first at every "
+     "linearisation", dict(rti_tol=1e-6, sqp=dict(condensing=3), without=("eigh on all",))),
 )
 """Drake's Clarabel takes no ``direct_solve_method`` (QDLDL only) and wants integers for
 its boolean settings."""
@@ -451,7 +474,10 @@ def markdown(args, info, samples, run, top, direct, lever_stats, sqp_stats):
         "whole solve); call: the whole controller call (feedback, the next sample's "
         "preparation and the controller's bookkeeping); |Δu|: largest input difference to "
         "the prepared RTI at 1e-9 over the loop, relative to the input range; "
-        "ratio: feedback median against the unprepared RTI's.",
+        "ratio: feedback median against the unprepared RTI's. The last two rows undo a "
+        "lever of the linearisation each (the preparation's column): the terminal "
+        "error evaluated in the stage's batched call, and eigh on every node block while "
+        "the last linearisation clipped them all (the robot's: all 30).",
         "",
         "| variant | feedback median [ms] | feedback p99 [ms] | ratio | preparation median "
         "[ms] | call median [ms] | call p99 [ms] | IPM iterations per QP | max |Δu| "

@@ -60,20 +60,20 @@ def main(argv=None):
         xa = rk4(ctrl.ocp.dynamics, xa, np.r_[previous.u, previous.v], rb.PERIOD, 5)
     t = args.sample * rb.PERIOD
     cost = ctrl.solver.ocp.stage_cost
-    curvature, project = cost.curvature, sqp._project_psd
+    curvature, project = cost.curvature, ctrl.solver._project_nodes
     lowest = []
 
     def watched(H, floor=0.0):
         lowest.append(float(np.linalg.eigvalsh(_symmetric(H)).min()))
         return project(H, floor)
 
-    variants = {"projected": (curvature, watched), "gauss-newton": (None, project),
+    variants = {"projected": (curvature, watched), "gauss-newton": (None, sqp._project_psd),
                 "unprojected": (curvature, _symmetric)}
     first = None
     try:
         for name, (curv, proj) in variants.items():
             object.__setattr__(cost, "curvature", curv)
-            sqp._project_psd = proj
+            ctrl.solver._project_nodes = proj
             d = ctrl.solve(xa[:4], xa[4:], t, previous)
             s = d.solution
             steps = [h["step"] for h in s.history]
@@ -86,7 +86,7 @@ def main(argv=None):
             print(f"{'':>15}rates {' '.join(f'{x:.2f}' for x in rates[1:])}")
     finally:
         object.__setattr__(cost, "curvature", curvature)
-        sqp._project_psd = project
+        ctrl.solver._project_nodes = project
     print(f"most negative eigenvalue of a node block before projection: {min(lowest):.3g} "
           f"(θ weight 5: 2h·5 = {2 * ctrl.ocp.step * 5:.3g})")
 

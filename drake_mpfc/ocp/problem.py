@@ -38,6 +38,12 @@ class ResidualCost:
     (N, nx, nu), (N, nu, nu); the SQP adds it (projected to PSD) to Gauss–Newton.
     ``value(x, u, p)``, optional, returns r alone: the merit function of the line
     search needs no Jacobians.
+
+    ``terminal_input()`` and ``terminal_row(x_N, r_N, r_x,N)``, optional together, for a
+    description whose terminal sets read the same residual at x_N (the MPFC's terminal
+    error): the SQP then evaluates the residual at the nodes and at (x_N, terminal_input())
+    in one batched call and hands the last row over, instead of a second call on one node
+    (where the per-call overhead is the whole cost). Not used with node parameters.
     """
 
     residual: Callable
@@ -45,11 +51,15 @@ class ResidualCost:
     weights: np.ndarray
     curvature: Callable | None = None
     value: Callable | None = None
+    terminal_input: Callable | None = None
+    terminal_row: Callable | None = None
 
     def __post_init__(self):
         self.weights = check_psd(self.weights, "stage cost weights", self.size)
         if self.value is None:
             self.value = lambda x, u, p: self.residual(x, u, p)[0]
+        if (self.terminal_input is None) != (self.terminal_row is None):
+            raise ValueError("terminal_input and terminal_row go together")
 
 
 @dataclass

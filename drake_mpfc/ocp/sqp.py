@@ -161,6 +161,7 @@ class SQPSolver:
         self._D = np.concatenate([self.Dx, self.Du])
         self._DD = self._D[:, None] * self._D[None, :]
         self._Du_rows = np.tile(self.Du, self.N)
+        self._project_nodes = _NodeProjection()
 
     # ------------------------------------------------------------------ solve
     def solve(self, x0, x_guess=None, u_guess=None, params=None,
@@ -447,12 +448,21 @@ class SQPSolver:
             history=st.history, tolerance=opts.constraint_tolerance, soft_miss=miss)
 
     # ------------------------------------------------------------------ evaluation
-    def _stage(self, st: _Solve, x, u, derivatives: bool):
+    def _stage(self, st: _Solve, x, u, derivatives: bool, x_end=None):
+        """(cost, gradient (N, m), Hessian (N, m, m)) of the nodes (x, u); with
+        ``x_end`` the residual's terminal row evaluated in the same call where the
+        description asks for it (`ResidualCost.terminal_input`)."""
         c, h = self.ocp.stage_cost, st.h
         if not derivatives:
             r = c.value(x, u, st.params)
             return float(np.sum(h[:, None] * r * (r @ c.weights.T))), None, None
-        r, rx, ru = c.residual(x, u, st.params)
+        if x_end is not None and c.terminal_input is not None and st.params is None:
+            r, rx, ru = c.residual(np.vstack([x, x_end]), np.vstack([u, c.terminal_input()]),
+                                   None)
+            c.terminal_row(x_end, r[-1], rx[-1])
+            r, rx, ru = r[:-1], rx[:-1], ru[:-1]
+        else:
+            r, rx, ru = c.residual(x, u, st.params)
         Wr = r @ c.weights.T
         value = float(np.sum(h[:, None] * r * Wr))
         h3 = h[:, None, None]
@@ -463,7 +473,7 @@ class SQPSolver:
             Hxx, Hxu, Huu = c.curvature(x, u, st.params, Wr)
             C = np.concatenate([np.concatenate([Hxx, Hxu], 2),
                                 np.concatenate([np.swapaxes(Hxu, 1, 2), Huu], 2)], 1)
-            H = _project_psd(H + 2.0 * h3 * C)
+            H = self._project_nodes(H + 2.0 * h3 * C)
         return value, g, H
 
     def _terminal_value(self, st: _Solve, xN):
@@ -543,7 +553,7 @@ class SQPSolver:
             Phi, A, B = rk4_with_sensitivities(o.dynamics, s[:-1], q, st.h, o.substeps)
             check_finite("linearisation of the dynamics", Phi, A, B)
             try:
-                J, g, H = self._stage(st, s[:-1], q, True)
+                J, g, H = self._stage(st, s[:-1], q, True, s[-1])
                 JN, gN, HN = self._terminal_value(st, s[-1])
                 check_finite("cost", J, g, H, JN, gN, HN)
                 if self.options.hessian is Hessian.EXACT and np.any(st.lam_dyn):
@@ -604,14 +614,42 @@ class SQPSolver:
         return H
 
 
-def _project_psd(H, floor: float = 0.0):
-    """Symmetrise a stack of matrices and clip their eigenvalues at ``floor``."""
-    H = 0.5 * (H + np.swapaxes(H, -1, -2))
-    # (the eigenvalues alone first: half the time of eigh, and most blocks need nothing)
-    low = np.linalg.eigvalsh(H).min(axis=-1) < floor
-    if not low.any():
-        return H
-    lam, V = np.linalg.eigh(H[low])
+def _project_psd(H, floor: float = 0.0, every: bool = False):
+    """Symmetrise a stack of matrices and clip their eigenvalues at ``floor``.
+
+    The eigenvalues alone first (half the time of eigh), so that the blocks that need
+    nothing keep their values; ``every``: the caller expects every block to need it,
+    and eigh runs on all at once (the same result)."""
+    return _clip_eigenvalues(0.5 * (H + np.swapaxes(H, -1, -2)), floor, every)[0]
+
+
+def _clip_eigenvalues(H, floor: float, every: bool):
+    """(`_project_psd` of a symmetric stack H, whether every block was clipped)."""
+    if every:
+        lam, V = np.linalg.eigh(H)
+        low = lam[..., 0] < floor
+        if low.all():
+            return (V * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(V, -1, -2), True
+        lam, V = lam[low], V[low]
+    else:
+        low = np.linalg.eigvalsh(H).min(axis=-1) < floor
+        if not low.any():
+            return H, False
+        lam, V = np.linalg.eigh(H[low])
     H = H.copy()
     H[low] = (V * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(V, -1, -2)
-    return H
+    return H, bool(low.all())
+
+
+class _NodeProjection:
+    """`_project_psd` of the stage's node blocks, eigh on all of them at once while the
+    last stack had every block clipped (the robot's MPFC along the path: all 30, where
+    the eigenvalues first would cost 0.1 ms a linearisation for nothing)."""
+
+    def __init__(self):
+        self.every = False
+
+    def __call__(self, H, floor: float = 0.0):
+        H, self.every = _clip_eigenvalues(0.5 * (H + np.swapaxes(H, -1, -2)), floor,
+                                          self.every)
+        return H

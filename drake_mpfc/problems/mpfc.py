@@ -280,6 +280,8 @@ class PathErrorResidual:
         self.size = (self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu
                      + 1 + (0 if self.posture is None else self.posture.size))
         self.extension = 3 if problem.error_derivative else 2
+        self._terminal_size = self.ny * (2 if problem.error_derivative else 1)
+        self._terminal = None  # (x_N, (ũ, 0), ξ, ∂ξ/∂(x, z)): `remember_terminal`
         """Degree of the path's Taylor extension beyond its domain: the highest derivative
         the residual and its curvature use."""
         lo, hi = problem.path.domain
@@ -423,10 +425,25 @@ class PathErrorResidual:
 
     def terminal_error(self, xa):
         """(ξ, ∂ξ/∂(x, z)) at the end of the horizon: ξ = e, or (e, e') with e' in the cost,
-        with the input held at ũ (v = 0)."""
-        m = self.ny * (2 if self.pb.error_derivative else 1)
-        r, rx, _ = self(xa[None, :], self._u_hold, None)
-        return r[0, :m], rx[0, :m]
+        with the input held at ũ (v = 0); the row the SQP's stage evaluation left
+        (`remember_terminal`) where it is that of xa and the current ũ, read once (the
+        linearisation's own, not one of a model changed since, e.g. by its d)."""
+        memo, u = self._terminal, self._u_hold
+        self._terminal = None
+        if memo is not None and np.array_equal(memo[0], xa) and np.array_equal(memo[1], u):
+            return memo[2], memo[3]
+        r, rx, _ = self(xa[None, :], u, None)
+        return r[0, :self._terminal_size], rx[0, :self._terminal_size]
+
+    def terminal_input(self):
+        """(ũ, v = 0) as the input of the terminal node (`ResidualCost.terminal_input`)."""
+        return self._u_hold[0]
+
+    def remember_terminal(self, xa, r, rx):
+        """Keep the residual's row at (xa, ũ, v = 0) for `terminal_error`
+        (`ResidualCost.terminal_row`)."""
+        m = self._terminal_size
+        self._terminal = (xa.copy(), self._u_hold, r[:m].copy(), rx[:m].copy())
 
     def terminal_error_value(self, xa):
         """ξ alone (the merit function)."""
@@ -484,8 +501,6 @@ def mpfc_ocp(pb: MPFCProblem, at_end: bool = False) -> tuple[OCP, PathErrorResid
     W[:nq, :nq], W[nq:nr, nq:nr] = pb.Q, pb.R
     if pb.posture is not None:
         W[nr:, nr:] = pb.posture_weight
-    cost = ResidualCost(residual, residual.size, W, curvature=residual.curvature,
-                        value=residual.value)
     nx, nz = pb.nx, pb.nz
     sets = []
     m = residual.ny * (2 if pb.error_derivative else 1)
@@ -499,6 +514,12 @@ def mpfc_ocp(pb: MPFCProblem, at_end: bool = False) -> tuple[OCP, PathErrorResid
             A = np.zeros((len(pb.terminal.b_z), nx + nz))
             A[:, nx:] = pb.terminal.A_z
             sets.append(TerminalPolytope(A, pb.terminal.b_z))
+    # (the terminal error from the stage's call where a set reads it)
+    reads = any(isinstance(ts, (TerminalEquality, TerminalEllipsoid)) for ts in sets)
+    fused = {"terminal_input": residual.terminal_input,
+             "terminal_row": residual.remember_terminal} if reads else {}
+    cost = ResidualCost(residual, residual.size, W, curvature=residual.curvature,
+                        value=residual.value, **fused)
     terminal_cost = None
     if pb.end_penalty is not None:
         terminal_cost = pb.end_penalty.as_terminal_cost(nx, nx + nz)  # E(θ(T_p)), θ = z1

@@ -5,8 +5,7 @@ x(0) = (-5.86, 2.43, 0, 0), z(0) = (-5.3, 0) (angles on the path's 2π-branch,
 docs/thesis_examples.md erratum ER9) with δ = 5 ms on the OCP grid N = 30, T_p = 0.75 s (h = 25 ms):
 
 - ``sqp``: our `MPFC`, SQP with Clarabel iterated to convergence each sample, its first
-  QP prepared before the measurement (once unprepared, every QP after it, and once
-  with bound screening, `SQPOptions.bound_screening`, which an SQP leaves off by default);
+  QP prepared before the measurement (and once unprepared, every QP after it);
 - ``rti``: our `MPFC` as a real-time iteration (one SQP iteration per sample; the
   first sample still converges);
 - ``ipopt``: the CasADi + Ipopt peer (benchmarks/peers/robot_ipopt.py), warm-started by
@@ -35,7 +34,6 @@ import importlib.util
 import os
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import common
@@ -301,8 +299,6 @@ def main(argv=None):
     for make in (
             lambda: run_ours(SQP, rp, sqp, steps),
             lambda: run_ours("our SQP, unprepared", rp, sqp, steps, prepare=False),
-            lambda: run_ours("our SQP, bound screening 3", rp,
-                             replace(sqp, bound_screening=3.0), steps),
             lambda: run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1),
                              steps),
             lambda: run_ours("our RTI, condensing 3", rp,

@@ -21,8 +21,8 @@ feedback phase (the measurement put into the initial-state constraint, the QP so
    median and p99, preparation median, the whole call, Clarabel's interior-point
    iterations, the largest input difference to the prepared RTI at 1e-9 relative to the
    input range, and the loop's θ-arrival time.
-3. The converged SQP with its first QP prepared before the measurement and without, in
-   lockstep the same way.
+3. The converged SQP with its first QP prepared before the measurement and without, and
+   prepared with bound screening, in lockstep the same way.
 
 The tables go into benchmarks/RESULTS.md between ``<!-- robot_rti:start -->`` and
 ``<!-- robot_rti:end -->``.
@@ -272,6 +272,7 @@ class Run:
         self.loop = rb.Loop(name, ctrl.ocp.dynamics, np.r_[rp.x0, rp.z0], 0)
         self.previous, self.k = None, 0
         self.call, self.feedback, self.prep, self.ipm, self.u = [], [], [], [], []
+        self.clarabel = []  # Clarabel's Solves (inside Drake) per sample
         self.fallbacks, self.dead = 0, False
 
     def step(self):
@@ -282,6 +283,7 @@ class Run:
         self.feedback.append(d.status.solve_time)
         self.prep.append(d.status.preparation_time)
         self.ipm.append(d.solution.qp_iterations if d.solution is not None else np.nan)
+        self.clarabel.append(d.solution.qp_time if d.solution is not None else np.nan)
         self.fallbacks += d.status.fallback
         ua = np.r_[d.u, d.v]
         self.u.append(ua)
@@ -298,6 +300,7 @@ class Run:
                     prep=float(np.median(ms(self.prep))), call=float(np.median(call)),
                     call_p99=float(np.percentile(call, 99)),
                     ipm=float(np.nanmean(self.ipm[1:])), du=float(du),
+                    clarabel=float(np.nanmedian(ms(self.clarabel))),
                     theta=self.loop.theta_reached, fallbacks=self.fallbacks,
                     dead=self.dead)
 
@@ -355,16 +358,19 @@ def profile(rp, steps, tol):
 
 
 SQP_TOLERANCE = 1e-8  # robot_mpfc.py's: the one that keeps the Ipopt agreement
-SQP_VARIANTS = (("SQP, prepared (the default)", True),
-                ("SQP, unprepared (every QP after the measurement)", False))
+SQP_VARIANTS = (("SQP, prepared (the default)", True, {}),
+                ("SQP, unprepared (every QP after the measurement)", False, {}),
+                ("SQP, prepared, bound screening 3 (an SQP's default keeps every row)",
+                 True, {"bound_screening": 3.0}))
 
 
 def sqp_runs(rp, steps):
-    """The converged SQP with and without its first QP prepared, in lockstep."""
+    """The converged SQP with and without its first QP prepared, and screened, in
+    lockstep."""
     runs = []
-    for name, prepared in SQP_VARIANTS:
-        ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=SQP_TOLERANCE),
-                             rb.PERIOD, prepare=prepared)
+    for name, prepared, options in SQP_VARIANTS:
+        ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=SQP_TOLERANCE,
+                                        **options), rb.PERIOD, prepare=prepared)
         runs.append(Run(name, ctrl, rp))
     return lockstep(runs, steps)
 
@@ -493,16 +499,17 @@ def markdown(args, info, samples, run, top, direct, lever_stats, sqp_stats):
             f"| {rb._fmt(s['theta'], 3)} | {s['fallbacks']}"
             f"{' (loop left the path domain)' if s['dead'] else ''} |")
     lines += ["", f"The full SQP (relative stationarity {SQP_TOLERANCE:g}, as in robot_mpfc.py) "
-              "with its first QP prepared before the measurement and without, the two in "
-              "lockstep over the same closed loop; |Δu| against the prepared one:", "",
+              "with its first QP prepared before the measurement and without, and prepared "
+              "with bound screening, in lockstep over the same closed loop; |Δu| against "
+              "the prepared one; Clarabel: its Solves (inside Drake) per sample:", "",
               "| variant | feedback median [ms] | feedback p99 [ms] | preparation median [ms] "
-              "| call median [ms] | QPs per sample | IPM iterations per sample "
-              "| max |Δu| (relative) | failed samples |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| call median [ms] | Clarabel median [ms] | QPs per sample "
+              "| IPM iterations per sample | max |Δu| (relative) | failed samples |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for s in sqp_stats:
         lines.append(f"| {s['name']} | {s['feedback']:.2f} | {s['feedback_p99']:.2f} "
-                     f"| {s['prep']:.2f} | {s['call']:.2f} | {s['qps']:.2f} | {s['ipm']:.1f} "
-                     f"| {s['du']:.1e} | {s['fallbacks']} |")
+                     f"| {s['prep']:.2f} | {s['call']:.2f} | {s['clarabel']:.2f} "
+                     f"| {s['qps']:.2f} | {s['ipm']:.1f} | {s['du']:.1e} | {s['fallbacks']} |")
     lines += ["", END]
     return "\n".join(lines)
 

@@ -92,7 +92,7 @@ class Loop:
                                   if self.feedback else None),
                     preparation=(float(np.median(1e3 * np.array(self.preparation[1:])))
                                  if self.feedback else None),
-                    clarabel=(float(np.median(1e3 * np.array(self.qp_times[1:])))
+                    clarabel=(float(np.nanmedian(1e3 * np.array(self.qp_times[1:])))
                               if self.qp_times else None),
                     theta_final=float(self.xa[4]))
 
@@ -111,7 +111,7 @@ def run_ours(name, rp, options, steps, prepare=True):
         if d.solution is not None:
             loop.qp_time += d.solution.qp_time
             loop.sqp_time += d.solution.solve_time
-        loop.qp_times.append(d.solution.qp_time if d.solution is not None else 0.0)
+        loop.qp_times.append(d.solution.qp_time if d.solution is not None else np.nan)
         loop.advance(k, np.r_[d.u, d.v], elapsed, d.status.iterations, not d.status.fallback)
         previous = d
     return loop
@@ -235,8 +235,8 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
     if peer is not None and ours is not None:
         lines += ["", f"The SQP's Clarabel Solves alone take {ours['clarabel']:.1f} ms a "
                   f"sample (median): {ours['clarabel'] / (peer['median'] / 15):.2f} times "
-                  f"the peer's median over 15 ({peer['median'] / 15:.1f} ms), which a "
-                  "15-fold speed-up over it allows the whole solve."]
+                  f"the {peer['median'] / 15:.1f} ms (the peer's median over 15) that a "
+                  "15-fold speed-up over the peer leaves for the whole solve."]
     lines += ["", "Where our SQP's time goes (closed loop, summed over all samples):", "",
               "| controller | Clarabel Solve | rest (linearisation, QP update, line search) |",
               "|---|---|---|"]

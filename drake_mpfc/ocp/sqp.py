@@ -614,17 +614,16 @@ class SQPSolver:
         return H
 
 
-def _project_psd(H, floor: float = 0.0, every: bool = False):
-    """Symmetrise a stack of matrices and clip their eigenvalues at ``floor``.
-
-    The eigenvalues alone first (half the time of eigh), so that the blocks that need
-    nothing keep their values; ``every``: the caller expects every block to need it,
-    and eigh runs on all at once (the same result)."""
-    return _clip_eigenvalues(0.5 * (H + np.swapaxes(H, -1, -2)), floor, every)[0]
+def _project_psd(H, floor: float = 0.0):
+    """Symmetrise a stack of matrices and clip their eigenvalues at ``floor``."""
+    return _clip_eigenvalues(0.5 * (H + np.swapaxes(H, -1, -2)), floor, False)[0]
 
 
 def _clip_eigenvalues(H, floor: float, every: bool):
-    """(`_project_psd` of a symmetric stack H, whether every block was clipped)."""
+    """(the eigenvalues of each block of a symmetric stack H clipped at ``floor``,
+    whether every block needed it). The eigenvalues alone first (half the time of eigh),
+    and eigh on the blocks that need it, the others kept as they are; ``every``: eigh on
+    all at once (the same result where every block needs it)."""
     if every:
         lam, V = np.linalg.eigh(H)
         low = lam[..., 0] < floor

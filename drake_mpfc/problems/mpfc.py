@@ -280,10 +280,10 @@ class PathErrorResidual:
         self.size = (self.ny * (2 if problem.error_derivative else 1) + 1 + problem.plant.nu
                      + 1 + (0 if self.posture is None else self.posture.size))
         self.extension = 3 if problem.error_derivative else 2
-        self._terminal_size = self.ny * (2 if problem.error_derivative else 1)
-        self._terminal = None  # (x_N, (ũ, 0), ξ, ∂ξ/∂(x, z)): `remember_terminal`
         """Degree of the path's Taylor extension beyond its domain: the highest derivative
         the residual and its curvature use."""
+        self._terminal_size = self.ny * (2 if problem.error_derivative else 1)  # ξ's
+        self._terminal = None  # (x_N, (ũ, 0), ξ, ∂ξ/∂(x, z)): `remember_terminal`
         lo, hi = problem.path.domain
         self._ends = problem.path.derivatives(np.array([lo, hi]), self.extension)
 
@@ -503,7 +503,7 @@ def mpfc_ocp(pb: MPFCProblem, at_end: bool = False) -> tuple[OCP, PathErrorResid
         W[nr:, nr:] = pb.posture_weight
     nx, nz = pb.nx, pb.nz
     sets = []
-    m = residual.ny * (2 if pb.error_derivative else 1)
+    m = residual._terminal_size
     if isinstance(pb.terminal, ZeroTerminalConstraint):
         if not at_end:
             sets.append(TerminalEquality(residual.terminal_error, m))

@@ -38,7 +38,10 @@ def test_clipping_is_the_nearest_psd_matrix_and_keeps_psd_blocks(floor):
 @pytest.mark.parametrize("n_indefinite, n_psd", [(5, 0), (3, 2), (0, 4)])
 def test_eigh_on_every_block_gives_the_same_projection(n_indefinite, n_psd):
     H = _stack(n_indefinite, n_psd, seed=n_indefinite + 10 * n_psd)
-    np.testing.assert_array_equal(_project_psd(H, every=True), _project_psd(H))
+    project = _NodeProjection()
+    project.every = True  # as after a stack whose blocks all needed it
+    np.testing.assert_array_equal(project(H), _project_psd(H))
+    assert project.every == (n_psd == 0)
 
 
 def test_the_node_projection_follows_what_the_last_stack_needed():

@@ -616,28 +616,30 @@ class SQPSolver:
 
 def _project_psd(H, floor: float = 0.0):
     """Symmetrise a stack of matrices and clip their eigenvalues at ``floor``."""
-    return _clip_eigenvalues(0.5 * (H + np.swapaxes(H, -1, -2)), floor, False)[0]
+    return _clip_eigenvalues(H, floor, False)[0]
 
 
 def _clip_eigenvalues(H, floor: float, every: bool):
-    """(the eigenvalues of each block of a symmetric stack H clipped at ``floor``,
+    """(the stack H symmetrised, the eigenvalues of each block clipped at ``floor``,
     whether every block needed it). The eigenvalues alone first (half the time of eigh),
     and eigh on the blocks that need it, the others kept as they are; ``every``: eigh on
     all at once (the same result where every block needs it)."""
+    H = 0.5 * (H + np.swapaxes(H, -1, -2))
     if every:
         lam, V = np.linalg.eigh(H)
         low = lam[..., 0] < floor
-        if low.all():
-            return (V * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(V, -1, -2), True
-        lam, V = lam[low], V[low]
+        if not low.all():
+            lam, V = lam[low], V[low]
     else:
         low = np.linalg.eigvalsh(H).min(axis=-1) < floor
         if not low.any():
             return H, False
         lam, V = np.linalg.eigh(H[low])
-    H = H.copy()
-    H[low] = (V * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(V, -1, -2)
-    return H, bool(low.all())
+    clipped = (V * np.maximum(lam, floor)[..., None, :]) @ np.swapaxes(V, -1, -2)
+    if low.all():
+        return clipped, True
+    H[low] = clipped
+    return H, False
 
 
 class _NodeProjection:
@@ -649,6 +651,5 @@ class _NodeProjection:
         self.every = False
 
     def __call__(self, H, floor: float = 0.0):
-        H, self.every = _clip_eigenvalues(0.5 * (H + np.swapaxes(H, -1, -2)), floor,
-                                          self.every)
+        H, self.every = _clip_eigenvalues(H, floor, self.every)
         return H

@@ -134,7 +134,9 @@ def run_ipopt(name, rp, peer_module, steps, tol, dual_warm_start):
         if x_pred is None:
             xg, ug = ctrl._cold_start(xa, h)
         else:
-            xg, ug = shift_prediction(x_pred, u_pred, grid, PERIOD + new_grid, ctrl.ocp.step)
+            xg, ug = shift_prediction(x_pred, u_pred, grid, PERIOD + new_grid, ctrl.ocp.step,
+                                      ctrl.ocp.dynamics, ctrl.ocp.substeps,
+                                      (ctrl.ocp.state_bounds.lower, ctrl.ocp.state_bounds.upper))
             xg[0] = xa
         d = peer.solve(xa, xg, ug, steps=h)
         grid = new_grid

@@ -25,6 +25,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from drake_mpfc.bounds import check_scalar, check_vector
+from drake_mpfc.ocp.shooting import rk4
 from drake_mpfc.ocp.sqp import OCPSolution, SQPStatus
 
 from .status import SolverStatus
@@ -39,14 +40,38 @@ def interval_index(grid, tau, step: float) -> np.ndarray:
     return np.clip(k, 0, len(grid) - 2)
 
 
-def shift_prediction(x_pred, u_pred, grid, tau, step: float):
+def shift_prediction(x_pred, u_pred, grid, tau, step: float, dynamics=None,
+                     substeps: int = 1, bounds=None):
     """The prediction with nodes at ``grid`` read at the times ``tau`` (same origin):
-    states interpolated linearly, inputs piecewise constant, both held beyond the end."""
+    states interpolated linearly, inputs piecewise constant, the last input held beyond
+    the end.
+
+    Beyond the end the states are held too, or with ``dynamics`` (the OCP's model)
+    integrated under the held input (RK4, ``substeps`` per interval of length ``step``):
+    the appended tail then has no shooting defects, which a real-time iteration would
+    otherwise spend its one step on (the ship's δ = 60 s appends three 20 s intervals a
+    sample, benchmarks/repro/ship_rti_contraction.py). A tail whose integration is not
+    finite, or leaves the state ``bounds`` (lower, upper; e.g. θ past the path's end,
+    where the plan comes to rest and its held input need not hold it), stays held."""
     tau = np.asarray(tau, dtype=float)
     k = interval_index(grid, tau, step)
     w = np.clip((tau - grid[k]) / (grid[k + 1] - grid[k]), 0.0, 1.0)[:, None]
     x = (1.0 - w) * x_pred[k] + w * x_pred[k + 1]
-    return x, u_pred[k[:-1]]
+    u = u_pred[k[:-1]]
+    beyond = np.flatnonzero(tau > grid[-1] + 1e-9 * step)
+    if dynamics is not None and beyond.size and beyond[0] > 0:
+        tail, start, t0 = [], x_pred[-1], grid[-1]
+        for j in beyond:  # (at most a few nodes a shift)
+            dt = tau[j] - max(t0, tau[j - 1])
+            n = max(1, int(np.ceil(substeps * dt / step - 1e-9)))
+            start = rk4(dynamics, start, u[j - 1], dt, n)
+            tail.append(start)
+            t0 = tau[j]
+        tail = np.asarray(tail)
+        inside = bounds is None or bool(np.all((tail >= bounds[0]) & (tail <= bounds[1])))
+        if inside and np.all(np.isfinite(tail)):
+            x[beyond] = tail
+    return x, u
 
 
 @dataclass(frozen=True)
@@ -79,17 +104,20 @@ class Decision:
             return self.offsets
         return self.step * np.arange(self.u_pred.shape[0] + 1)
 
-    def shifted(self, t: float, offsets=None) -> tuple[np.ndarray, np.ndarray]:
+    def shifted(self, t: float, offsets=None, dynamics=None, substeps: int = 1,
+                bounds=None) -> tuple[np.ndarray, np.ndarray]:
         """Warm start at time t on the grid t + ``offsets`` (default: this grid's
         spacing): the prediction shifted by t - self.t.
 
         States are interpolated on the grid, inputs taken piecewise constant; beyond
-        the horizon the last state and input are held (DESIGN: shift by δ, not by
-        one interval, when δ is shorter than the OCP's interval).
+        the horizon the last input is held and the last state too, or with ``dynamics``
+        integrated under that input (`shift_prediction`; DESIGN: shift by δ, not by one
+        interval, when δ is shorter than the OCP's interval).
         """
         grid = self.grid
         tau = (t - self.t) + (grid if offsets is None else np.asarray(offsets, dtype=float))
-        return shift_prediction(self.x_pred, self.u_pred, grid, tau, self.step)
+        return shift_prediction(self.x_pred, self.u_pred, grid, tau, self.step, dynamics,
+                                substeps, bounds)
 
     def input_at(self, t: float) -> np.ndarray:
         """The predicted (real and virtual) input at time t (held after the horizon)."""
@@ -265,6 +293,14 @@ class SampledDataController(LeafSystem):
         [t_k, t_k + δ), as the sampled-data scheme assumes, not its first piece for δ."""
         if 0 < h < self.period * (1 - 1e-9):
             self.DeclarePeriodicDiscreteUpdateEvent(h, h, self._latch)
+
+    def _warm_start(self, previous: Decision, t: float, offsets=None):
+        """``previous`` shifted to t (`Decision.shifted`), the tail beyond its horizon
+        integrated by the model of the subclass's OCP (``self.ocp``) where it stays
+        within the OCP's state bounds."""
+        o = self.ocp
+        b = o.state_bounds
+        return previous.shifted(t, offsets, o.dynamics, o.substeps, (b.lower, b.upper))
 
     # hooks -------------------------------------------------------------------
     def _solve(self, t, x, z, previous) -> Decision:  # pragma: no cover - abstract

@@ -245,7 +245,7 @@ class MPFC(SampledDataController):
             preparation = prepared.preparation_time
         else:
             if previous is not None:
-                xg, ug = previous.shifted(t, offsets)
+                xg, ug = self._warm_start(previous, t, offsets)
                 xg[0] = xa0
                 iterations = None
             else:
@@ -297,7 +297,7 @@ class MPFC(SampledDataController):
         xa0 under the inputs this decision applies."""
         t_next = decision.t + self.period
         steps, offsets = self.grid(t_next, decision.memory["grid_origin"])
-        xg, ug = decision.shifted(t_next, offsets)
+        xg, ug = self._warm_start(decision, t_next, offsets)
         xg[0] = self._predicted_state(decision, xa0, self.period)
         self._prepared = (decision, t_next, self._rti.prepare(xg, ug, steps=steps))
 

@@ -28,7 +28,7 @@ class SetPointNMPC(SampledDataController):
 
     def _solve(self, t, x, z, previous):
         if previous is not None:
-            xg, ug = previous.shifted(t)
+            xg, ug = self._warm_start(previous, t)
             xg[0] = x
         else:
             xg, ug = None, np.tile(self.problem.u_s, (self.ocp.intervals, 1))

@@ -98,7 +98,7 @@ class TrackingNMPC(SampledDataController):
     def _solve(self, t, x, z, previous):
         params, p_end = self.parameters(t)
         if previous is not None:
-            xg, ug = previous.shifted(t)
+            xg, ug = self._warm_start(previous, t)
             xg[0] = x
             iterations = None
         else:

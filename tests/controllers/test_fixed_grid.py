@@ -18,6 +18,7 @@ from drake_mpfc.controllers.status import SolverStatus
 from drake_mpfc.ocp.sets import TerminalPolytope
 from drake_mpfc.ocp.shooting import rk4, rk4_with_sensitivities, simulate
 from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.scenarios import ship_mpfc as ship
 
 PEER = Path(__file__).resolve().parents[2] / "benchmarks" / "peers" / "robot_ipopt.py"
 
@@ -84,6 +85,81 @@ def test_shift_onto_the_fixed_grid_keeps_nodes_and_inputs():
     np.testing.assert_array_equal(u[:, 0], [1, 2, 3, 3])
     assert x[-1, 0] == pytest.approx(0.09)
     assert [d.input_at(t)[0] for t in (0.0, 0.0149, 0.015, 0.05, 1.0)] == [0, 0, 1, 2, 3]
+
+
+class _Drift:
+    """x' = (x_2, u) (a double integrator): its RK4 steps are exact."""
+
+    nx, nu = 2, 1
+
+    def f(self, x, u):
+        return np.stack([x[..., 1], u[..., 0]], axis=-1)
+
+
+class _Blowup(_Drift):
+    def f(self, x, u):
+        return np.full(np.shape(x), np.inf)
+
+
+def test_the_tail_beyond_the_horizon_is_integrated_under_the_held_input():
+    d = decision([0.0, 0.025, 0.05, 0.075, 0.1])
+    offsets = [0.0, 0.025, 0.05, 0.075, 0.1]
+    held, _ = d.shifted(0.06, offsets)
+    x, u = d.shifted(0.06, offsets, _Drift(), substeps=2)
+    np.testing.assert_array_equal(u[:, 0], [2, 3, 3, 3])  # the last input held
+    np.testing.assert_array_equal(x[:2], held[:2])  # inside the old horizon: as before
+    # beyond it (τ = 0.11, 0.135, 0.16): from x_N = (0.1, 1) under u = 3 (exact for RK4)
+    for j, tau in ((2, 0.11), (3, 0.135), (4, 0.16)):
+        dt = tau - 0.1
+        np.testing.assert_allclose(x[j], [0.1 + dt + 1.5 * dt**2, 1.0 + 3.0 * dt], rtol=1e-12)
+    assert np.all(held[2:] == d.x_pred[-1])  # (held: the defect the integration removes)
+    # a model that is not finite there leaves the tail held, and so does a tail that
+    # leaves the state bounds (the first state's upper bound 0.12 < 0.16)
+    np.testing.assert_array_equal(d.shifted(0.06, offsets, _Blowup())[0], held)
+    bounds = (np.array([-np.inf, -np.inf]), np.array([0.12, np.inf]))
+    np.testing.assert_array_equal(d.shifted(0.06, offsets, _Drift(), 2, bounds)[0], held)
+    wide = (bounds[0], np.array([0.2, np.inf]))
+    np.testing.assert_array_equal(d.shifted(0.06, offsets, _Drift(), 2, wide)[0], x)
+
+
+def test_the_ships_warm_start_continues_the_plan_with_its_model():
+    """δ = 60 s appends three 20 s intervals a sample: the warm start's tail follows the
+    OCP's model under the held input, without the shooting defects of a held state."""
+    config = ship.Config()
+    ctrl = ship.controller(config)
+    d = ctrl.solve(np.array(config.x0), ship.initial_path_state(config, ctrl.problem), 0.0)
+    o, t = ctrl.ocp, config.period
+    steps, offsets = ctrl.grid(t, d.memory["grid_origin"])
+    x, u = ctrl._warm_start(d, t, offsets)
+    held, _ = d.shifted(t, offsets)
+    tau = t + offsets
+    beyond = np.flatnonzero(tau > d.grid[-1] + 1e-9)
+    assert beyond.size == 3
+    np.testing.assert_array_equal(x[: beyond[0]], held[: beyond[0]])
+    xe, t0 = d.x_pred[-1], d.grid[-1]
+    for j in beyond:  # from x_N, node by node
+        xe = rk4(o.dynamics, xe, u[j - 1], tau[j] - t0, o.substeps)
+        np.testing.assert_allclose(x[j], xe, rtol=1e-12)
+        t0 = tau[j]
+
+    def defects(xs):
+        return np.abs(rk4(o.dynamics, xs[:-1], u, steps, o.substeps) - xs[1:])[beyond - 1]
+
+    assert defects(x).max() < 1e-9 * np.abs(x).max()
+    assert defects(held)[:, :2].max() > 100.0  # metres of the ship's position, per node
+
+
+def test_a_tail_that_leaves_the_state_bounds_stays_held(robot):
+    """The robot's short plan (T_p = 0.15 s) slows θ' towards its terminal set: its held
+    input integrated over the appended interval would take θ' below 0."""
+    ctrl = robot.controller(SQPOptions(), period=0.005)
+    d = ctrl.solve(robot.x0, robot.z0, 0.0)
+    o, t = ctrl.ocp, 0.025  # the grid shift: one interval appended
+    steps, offsets = ctrl.grid(t, d.memory["grid_origin"])
+    x, u = ctrl._warm_start(d, t, offsets)
+    free = rk4(o.dynamics, d.x_pred[-1], u[-1], t + offsets[-1] - d.grid[-1], o.substeps)
+    assert free[5] < o.state_bounds.lower[5] == 0.0
+    np.testing.assert_array_equal(x, d.shifted(t, offsets)[0])
 
 
 def test_shooting_with_one_step_per_interval_equals_separate_calls(robot):

@@ -35,7 +35,7 @@ def warm(problem, period, x, z):
 
 def guess_at(ctrl, d, t):
     steps, offsets = ctrl.grid(t, d.memory["grid_origin"])
-    xg, ug = d.shifted(t, offsets)
+    xg, ug = ctrl._warm_start(d, t, offsets)
     return xg, ug, steps
 
 

@@ -60,18 +60,30 @@ def shift_prediction(x_pred, u_pred, grid, tau, step: float, dynamics=None,
     u = u_pred[k[:-1]]
     beyond = np.flatnonzero(tau > grid[-1] + 1e-9 * step)
     if dynamics is not None and beyond.size and beyond[0] > 0:
-        tail, start, t0 = [], x_pred[-1], grid[-1]
-        for j in beyond:  # (at most a few nodes a shift)
-            dt = tau[j] - max(t0, tau[j - 1])
-            n = max(1, int(np.ceil(substeps * dt / step - 1e-9)))
-            start = rk4(dynamics, start, u[j - 1], dt, n)
-            tail.append(start)
-            t0 = tau[j]
-        tail = np.asarray(tail)
-        inside = bounds is None or bool(np.all((tail >= bounds[0]) & (tail <= bounds[1])))
-        if inside and np.all(np.isfinite(tail)):
+        tail = _integrated_tail(dynamics, x_pred[-1], grid[-1], tau, beyond, u,
+                                step, substeps)
+        if tail is not None and (bounds is None or bool(
+                np.all((tail >= bounds[0]) & (tail <= bounds[1])))):
             x[beyond] = tail
     return x, u
+
+
+def _integrated_tail(dynamics, x_end, t_end, tau, beyond, u, step, substeps):
+    """The states at the times ``tau[beyond]`` past t_end, integrated from x_end under
+    the inputs ``u`` (RK4); None where the model fails or gives a non-finite state."""
+    tail, start, t0 = [], x_end, t_end
+    try:
+        with np.errstate(all="ignore"):
+            for j in beyond:  # (at most a few nodes a shift)
+                dt = tau[j] - max(t0, tau[j - 1])
+                n = max(1, int(np.ceil(substeps * dt / step - 1e-9)))
+                start = rk4(dynamics, start, u[j - 1], dt, n)
+                tail.append(start)
+                t0 = tau[j]
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return None
+    tail = np.asarray(tail, dtype=float)
+    return tail if np.all(np.isfinite(tail)) else None
 
 
 @dataclass(frozen=True)

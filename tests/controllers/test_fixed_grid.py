@@ -101,6 +101,11 @@ class _Blowup(_Drift):
         return np.full(np.shape(x), np.inf)
 
 
+class _Refuses(_Drift):
+    def f(self, x, u):
+        raise ValueError("outside the model's domain")
+
+
 def test_the_tail_beyond_the_horizon_is_integrated_under_the_held_input():
     d = decision([0.0, 0.025, 0.05, 0.075, 0.1])
     offsets = [0.0, 0.025, 0.05, 0.075, 0.1]
@@ -113,9 +118,10 @@ def test_the_tail_beyond_the_horizon_is_integrated_under_the_held_input():
         dt = tau - 0.1
         np.testing.assert_allclose(x[j], [0.1 + dt + 1.5 * dt**2, 1.0 + 3.0 * dt], rtol=1e-12)
     assert np.all(held[2:] == d.x_pred[-1])  # (held: the defect the integration removes)
-    # a model that is not finite there leaves the tail held, and so does a tail that
-    # leaves the state bounds (the first state's upper bound 0.12 < 0.16)
+    # a model that is not finite there, or refuses the state, leaves the tail held, and
+    # so does a tail that leaves the state bounds (the first state's upper bound 0.12)
     np.testing.assert_array_equal(d.shifted(0.06, offsets, _Blowup())[0], held)
+    np.testing.assert_array_equal(d.shifted(0.06, offsets, _Refuses())[0], held)
     bounds = (np.array([-np.inf, -np.inf]), np.array([0.12, np.inf]))
     np.testing.assert_array_equal(d.shifted(0.06, offsets, _Drift(), 2, bounds)[0], held)
     wide = (bounds[0], np.array([0.2, np.inf]))

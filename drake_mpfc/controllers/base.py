@@ -25,7 +25,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from drake_mpfc.bounds import check_scalar, check_vector
-from drake_mpfc.ocp.shooting import rk4
+from drake_mpfc.ocp.shooting import rk4_over
 from drake_mpfc.ocp.sqp import OCPSolution, SQPStatus
 
 from .status import SolverStatus
@@ -75,9 +75,8 @@ def _integrated_tail(dynamics, x_end, t_end, tau, beyond, u, step, substeps):
     try:
         with np.errstate(all="ignore"):
             for j in beyond:  # (at most a few nodes a shift)
-                dt = tau[j] - max(t0, tau[j - 1])
-                n = max(1, int(np.ceil(substeps * dt / step - 1e-9)))
-                start = rk4(dynamics, start, u[j - 1], dt, n)
+                start = rk4_over(dynamics, start, u[j - 1], tau[j] - max(t0, tau[j - 1]),
+                                 step, substeps)
                 tail.append(start)
                 t0 = tau[j]
     except (ValueError, ArithmeticError, np.linalg.LinAlgError):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from drake_mpfc.ocp.rti import RTI_QP_TOLERANCE, RealTimeIteration
-from drake_mpfc.ocp.shooting import rk4, simulate
+from drake_mpfc.ocp.shooting import rk4_over, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.problems.mpfc import MPFCProblem, mpfc_ocp
@@ -320,8 +320,8 @@ class MPFC(SampledDataController):
         N, h = self.ocp.intervals, self.ocp.step
         while t < tau * (1 - 1e-12):
             end = min(grid[k + 1], tau) if k < N else tau
-            n = max(1, int(np.ceil(self.ocp.substeps * (end - t) / h - 1e-9)))
-            x = rk4(self.ocp.dynamics, x, decision.u_pred[min(k, N - 1)], end - t, n)
+            x = rk4_over(self.ocp.dynamics, x, decision.u_pred[min(k, N - 1)], end - t, h,
+                         self.ocp.substeps)
             t, k = end, k + 1
         return x
 

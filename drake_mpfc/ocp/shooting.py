@@ -125,6 +125,18 @@ def rk4(model, x, u, h, substeps: int = 1) -> np.ndarray:
     return x
 
 
+def substeps_over(span: float, h: float, substeps: int = 1) -> int:
+    """RK4 steps over a time ``span`` at the density of ``substeps`` per interval h (at
+    least one)."""
+    return max(1, int(np.ceil(substeps * span / h - 1e-9)))
+
+
+def rk4_over(model, x, u, span: float, h: float, substeps: int = 1) -> np.ndarray:
+    """Phi over a time ``span`` other than the interval h, u constant: RK4 at the step
+    density of the OCP (`substeps_over`), e.g. over δ or a part of an interval."""
+    return rk4(model, x, u, span, substeps_over(span, h, substeps))
+
+
 def rk4_with_sensitivities(model, x, u, h, substeps: int = 1):
     """Phi(x, u) and its Jacobians (A, B), vectorised over the leading axis.
 

@@ -24,6 +24,7 @@ from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.estimator import DisturbanceEstimator
 from drake_mpfc.controllers.loop_log import LogLoop, LoopLog
 from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.ocp.shooting import substeps_over
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.problems import MPFCProblem
 from drake_mpfc.timing import TimingLawSystem
@@ -320,7 +321,7 @@ def offset_free_estimator(controller: MPFC, measurement_std, process_std,
     interval, RK4 with the OCP's substeps per interval h."""
     plant = controller.problem.plant
     h = hold_interval(controller)
-    substeps = max(1, int(np.ceil(controller.ocp.substeps * h / controller.ocp.step - 1e-9)))
+    substeps = substeps_over(h, controller.ocp.step, controller.ocp.substeps)
     return DisturbanceEstimator(plant.model, h, measurement_std, process_std, disturbance_std,
                                 substeps=substeps, gain=plant.gain)
 

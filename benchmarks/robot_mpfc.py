@@ -136,7 +136,7 @@ def run_ipopt(name, rp, peer_module, steps, tol, dual_warm_start):
         else:
             xg, ug = shift_prediction(x_pred, u_pred, grid, PERIOD + new_grid, ctrl.ocp.step,
                                       ctrl.ocp.dynamics, ctrl.ocp.substeps,
-                                      (ctrl.ocp.state_bounds.lower, ctrl.ocp.state_bounds.upper))
+                                      ctrl.ocp.state_bounds)
             xg[0] = xa
         d = peer.solve(xa, xg, ug, steps=h)
         grid = new_grid

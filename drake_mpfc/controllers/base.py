@@ -51,7 +51,7 @@ def shift_prediction(x_pred, u_pred, grid, tau, step: float, dynamics=None,
     the appended tail then has no shooting defects, which a real-time iteration would
     otherwise spend its one step on (the ship's δ = 60 s appends three 20 s intervals a
     sample, benchmarks/repro/ship_rti_contraction.py). A tail whose integration is not
-    finite, or leaves the state ``bounds`` (lower, upper; e.g. θ past the path's end,
+    finite, or leaves the state ``bounds`` (a `Box`; e.g. θ past the path's end,
     where the plan comes to rest and its held input need not hold it), stays held."""
     tau = np.asarray(tau, dtype=float)
     k = interval_index(grid, tau, step)
@@ -62,8 +62,7 @@ def shift_prediction(x_pred, u_pred, grid, tau, step: float, dynamics=None,
     if dynamics is not None and beyond.size and beyond[0] > 0:
         tail = _integrated_tail(dynamics, x_pred[-1], grid[-1], tau, beyond, u,
                                 step, substeps)
-        if tail is not None and (bounds is None or bool(
-                np.all((tail >= bounds[0]) & (tail <= bounds[1])))):
+        if tail is not None and (bounds is None or not np.any(bounds.violation(tail))):
             x[beyond] = tail
     return x, u
 
@@ -310,8 +309,7 @@ class SampledDataController(LeafSystem):
         integrated by the model of the subclass's OCP (``self.ocp``) where it stays
         within the OCP's state bounds."""
         o = self.ocp
-        b = o.state_bounds
-        return previous.shifted(t, offsets, o.dynamics, o.substeps, (b.lower, b.upper))
+        return previous.shifted(t, offsets, o.dynamics, o.substeps, o.state_bounds)
 
     # hooks -------------------------------------------------------------------
     def _solve(self, t, x, z, previous) -> Decision:  # pragma: no cover - abstract

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.base import Decision
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.controllers.status import SolverStatus
@@ -122,9 +123,9 @@ def test_the_tail_beyond_the_horizon_is_integrated_under_the_held_input():
     # so does a tail that leaves the state bounds (the first state's upper bound 0.12)
     np.testing.assert_array_equal(d.shifted(0.06, offsets, _Blowup())[0], held)
     np.testing.assert_array_equal(d.shifted(0.06, offsets, _Refuses())[0], held)
-    bounds = (np.array([-np.inf, -np.inf]), np.array([0.12, np.inf]))
+    bounds = Box([-np.inf, -np.inf], [0.12, np.inf])
     np.testing.assert_array_equal(d.shifted(0.06, offsets, _Drift(), 2, bounds)[0], held)
-    wide = (bounds[0], np.array([0.2, np.inf]))
+    wide = Box([-np.inf, -np.inf], [0.2, np.inf])
     np.testing.assert_array_equal(d.shifted(0.06, offsets, _Drift(), 2, wide)[0], x)
 
 

@@ -21,8 +21,9 @@ feedback phase (the measurement put into the initial-state constraint, the QP so
    median and p99, preparation median, the whole call, Clarabel's interior-point
    iterations, the largest input difference to the prepared RTI at 1e-9 relative to the
    input range, and the loop's θ-arrival time.
-3. The converged SQP with its first QP prepared before the measurement and without, and
-   prepared with bound screening, in lockstep the same way.
+3. The converged SQP with its first QP prepared before the measurement and without,
+   prepared with bound screening, and prepared under time limits of 2δ, δ and δ/2 for
+   its feedback (`SQPOptions.time_limit`), in lockstep the same way.
 
 The tables go into benchmarks/RESULTS.md between ``<!-- robot_rti:start -->`` and
 ``<!-- robot_rti:end -->``.
@@ -274,6 +275,7 @@ class Run:
         self.call, self.feedback, self.prep, self.ipm, self.u = [], [], [], [], []
         self.clarabel = []  # Clarabel's Solves (inside Drake) per sample
         self.fallbacks, self.dead = 0, False
+        self.limited = 0  # samples whose SQP stopped at its time limit
 
     def step(self):
         t0 = time.perf_counter()
@@ -285,6 +287,7 @@ class Run:
         self.ipm.append(d.solution.qp_iterations if d.solution is not None else np.nan)
         self.clarabel.append(d.solution.qp_time if d.solution is not None else np.nan)
         self.fallbacks += d.status.fallback
+        self.limited += d.status.time_limited
         ua = np.r_[d.u, d.v]
         self.u.append(ua)
         self.loop.advance(self.k, ua, 0.0, d.status.iterations, not d.status.fallback)
@@ -302,7 +305,7 @@ class Run:
                     ipm=float(np.nanmean(self.ipm[1:])), du=float(du),
                     clarabel=float(np.nanmedian(ms(self.clarabel))),
                     theta=self.loop.theta_reached, fallbacks=self.fallbacks,
-                    dead=self.dead)
+                    dead=self.dead, limited=self.limited)
 
 
 PLAIN = dict(bound_screening=0.0)  # every row handed to Clarabel, no condensing
@@ -361,7 +364,10 @@ SQP_TOLERANCE = 1e-8  # robot_mpfc.py's: the one that keeps the Ipopt agreement
 SQP_VARIANTS = (("SQP, prepared (the default)", True, {}),
                 ("SQP, unprepared (every QP after the measurement)", False, {}),
                 ("SQP, prepared, bound screening 3 (an SQP's default keeps every row)",
-                 True, {"bound_screening": 3.0}))
+                 True, {"bound_screening": 3.0}),
+                *((f"SQP, prepared, time limit {name}", True, {"time_limit": budget})
+                  for name, budget in (("2δ", 2 * rb.PERIOD), ("δ", rb.PERIOD),
+                                       ("δ/2", rb.PERIOD / 2))))
 
 
 def sqp_runs(rp, steps):
@@ -499,17 +505,23 @@ def markdown(args, info, samples, run, top, direct, lever_stats, sqp_stats):
             f"| {rb._fmt(s['theta'], 3)} | {s['fallbacks']}"
             f"{' (loop left the path domain)' if s['dead'] else ''} |")
     lines += ["", f"The full SQP (relative stationarity {SQP_TOLERANCE:g}, as in robot_mpfc.py) "
-              "with its first QP prepared before the measurement and without, and prepared "
-              "with bound screening, in lockstep over the same closed loop; |Δu| against "
-              "the prepared one; Clarabel: its Solves (inside Drake) per sample:", "",
+              "with its first QP prepared before the measurement and without, prepared "
+              "with bound screening, and prepared with a wall-time budget for its feedback "
+              "(`SQPOptions.time_limit`: no iteration is started that the time spent plus "
+              "the longest one so far would take past it; the first always runs), in "
+              "lockstep over the same closed loop; |Δu| against the prepared one; Clarabel: "
+              "its Solves (inside Drake) per sample; time-limited: samples stopped by the "
+              "budget:", "",
               "| variant | feedback median [ms] | feedback p99 [ms] | preparation median [ms] "
               "| call median [ms] | Clarabel median [ms] | QPs per sample "
-              "| IPM iterations per sample | max |Δu| (relative) | failed samples |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| IPM iterations per sample | max |Δu| (relative) | time-limited samples "
+              "| θ > -0.01 at [s] | failed samples |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in sqp_stats:
         lines.append(f"| {s['name']} | {s['feedback']:.2f} | {s['feedback_p99']:.2f} "
                      f"| {s['prep']:.2f} | {s['call']:.2f} | {s['clarabel']:.2f} "
-                     f"| {s['qps']:.2f} | {s['ipm']:.1f} | {s['du']:.1e} | {s['fallbacks']} |")
+                     f"| {s['qps']:.2f} | {s['ipm']:.1f} | {s['du']:.1e} | {s['limited']} "
+                     f"| {rb._fmt(s['theta'], 3)} | {s['fallbacks']} |")
     lines += ["", END]
     return "\n".join(lines)
 

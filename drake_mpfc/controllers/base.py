@@ -141,12 +141,13 @@ def _one_line(err: BaseException) -> str:
 
 def usable(sol: OCPSolution | None) -> bool:
     """A solution whose first input may be applied: converged, stopped at the
-    iteration limit (a real-time iteration) after QPs that solved, or with no merit
+    iteration or time limit (a real-time iteration) after QPs that solved, or with no merit
     decrease left at a feasible point. The SQP status, KKT residual and constraint
     violation say how good it is; only failed QPs and infeasibility are failures."""
     if sol is None:
         return False
-    return sol.status in (SQPStatus.CONVERGED, SQPStatus.MAX_ITERATIONS) or (
+    return sol.status in (SQPStatus.CONVERGED, SQPStatus.MAX_ITERATIONS,
+                          SQPStatus.TIME_LIMIT) or (
         sol.status is SQPStatus.LINE_SEARCH_FAILED and sol.constraint_violation <= 1e-6)
 
 

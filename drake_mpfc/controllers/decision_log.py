@@ -57,7 +57,7 @@ class DecisionLogger(LeafSystem):
     ``u`` and ``v``, the (augmented) state ``x0`` at the sample and ``x_end`` at the
     horizon's end of the prediction, ``solve_time`` and ``preparation_time`` [s],
     ``iterations``, ``kkt``, ``objective`` (NaN for a fallback), ``soft_violation``
-    (`SolverStatus`), ``success``, ``converged`` and ``fallback``; with
+    (`SolverStatus`), ``success``, ``converged``, ``fallback`` and ``time_limited``; with
     ``predictions`` also the whole predictions ``x_pred`` (N+1, n) and ``u_pred`` (N, m);
     and one column per entry of ``reducers`` ({name: decision -> array of a fixed
     shape}). Only the latest decision is kept whole (``last``, with its OCP solution),
@@ -140,7 +140,8 @@ class DecisionLogger(LeafSystem):
 
 
 _ROW_FIELDS = ("t", "u", "v", "x0", "x_end", "solve_time", "preparation_time", "iterations",
-               "kkt", "objective", "soft_violation", "success", "converged", "fallback")
+               "kkt", "objective", "soft_violation", "success", "converged", "fallback",
+               "time_limited")
 
 
 def _row(d: Decision) -> dict:
@@ -150,11 +151,12 @@ def _row(d: Decision) -> dict:
             "iterations": s.iterations, "kkt": s.kkt_residual,
             "objective": d.solution.objective if d.solution is not None else np.nan,
             "soft_violation": s.soft_violation,
-            "success": s.success, "converged": s.converged, "fallback": s.fallback}
+            "success": s.success, "converged": s.converged, "fallback": s.fallback,
+            "time_limited": s.time_limited}
 
 
 def _dtype(name: str, value):
-    if name in ("success", "converged", "fallback"):
+    if name in ("success", "converged", "fallback", "time_limited"):
         return bool
     if name == "iterations":
         return np.int64

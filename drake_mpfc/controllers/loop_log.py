@@ -78,6 +78,7 @@ class LoopLog:
             "success": log.column("success"),
             "converged": log.column("converged"),
             "fallback": log.column("fallback"),
+            "time_limited": log.column("time_limited"),
             "branch_offset": offset,
         }
 

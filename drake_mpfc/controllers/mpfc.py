@@ -48,7 +48,9 @@ class MPFC(SampledDataController):
     next: d̂ moves little between samples.
 
     ``options.max_iterations = 1`` gives a real-time iteration; the first sample then
-    still runs ``first_iterations`` SQP iterations.
+    still runs ``first_iterations`` SQP iterations. ``options.time_limit`` (an SQP that
+    must answer within its sample, `SQPOptions.time_limit`) bounds every later sample's
+    solve, from the measurement; the first sample's is not limited.
 
     ``fixed_grid`` (default: when the OCP's interval h is a multiple k > 1 of δ):
     the OCP's nodes stay at the instants t_0 + j h while the samples move by δ, so the
@@ -247,14 +249,16 @@ class MPFC(SampledDataController):
             if previous is not None:
                 xg, ug = self._warm_start(previous, t, offsets)
                 xg[0] = xa0
-                iterations = None
+                iterations = time_limit = None
             else:
                 xg, ug = self._cold_start(xa0, steps)
                 iterations = max(self.first_iterations, self.solver.options.max_iterations)
+                time_limit = np.inf  # the converged first sample
             if at_end:
                 xa0[self.nx] = min(xa0[self.nx], self.problem.path.domain[1])
                 xg[0] = xa0
-                sol = self.end_solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
+                sol = self.end_solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps,
+                                            time_limit=time_limit)
             elif previous is not None and self._rti is not None:
                 # both phases now: the measurement waits for both
                 prepared = self._rti.prepare(xg, ug, steps=steps)
@@ -262,7 +266,8 @@ class MPFC(SampledDataController):
                 preparation = prepared.preparation_time
                 sol.solve_time += preparation
             else:
-                sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps)
+                sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps,
+                                        time_limit=time_limit)
         # Locally infeasible (e.g. far from the path, the terminal set out of reach in
         # T_p): apply the least-violation (elastic) solution, flagged as a fallback.
         relaxed = sol.status is SQPStatus.INFEASIBLE

@@ -30,9 +30,11 @@ class SetPointNMPC(SampledDataController):
         if previous is not None:
             xg, ug = self._warm_start(previous, t)
             xg[0] = x
+            time_limit = None
         else:
             xg, ug = None, np.tile(self.problem.u_s, (self.ocp.intervals, 1))
-        sol = self.solver.solve(x, xg, ug)
+            time_limit = np.inf  # the first sample's solve is not limited
+        sol = self.solver.solve(x, xg, ug, time_limit=time_limit)
         return Decision(t=t, u=sol.u[0].copy(), v=np.zeros(0), x_pred=sol.x, u_pred=sol.u,
                         step=self.ocp.step, status=SolverStatus.of(sol), solution=sol)
 

@@ -45,6 +45,11 @@ class SolverStatus:
     state's units (a KKT point of the penalised OCP may miss an unreachable soft bound:
     converged, not success; ``message`` names the state)."""
 
+    @property
+    def time_limited(self) -> bool:
+        """The SQP stopped at its time limit (`SQPOptions.time_limit`)."""
+        return self.outcome is SQPStatus.TIME_LIMIT
+
     @classmethod
     def of(cls, sol: OCPSolution, fallback: bool = False, message: str | None = None,
            preparation_time: float = 0.0):

@@ -100,12 +100,13 @@ class TrackingNMPC(SampledDataController):
         if previous is not None:
             xg, ug = self._warm_start(previous, t)
             xg[0] = x
-            iterations = None
+            iterations = time_limit = None
         else:
             xg, ug = self._cold_start(t, x)
             iterations = max(self.first_iterations, self.solver.options.max_iterations)
+            time_limit = np.inf  # the converged start
         sol = self.solver.solve(x, xg, ug, params=params, max_iterations=iterations,
-                                terminal_params=p_end)
+                                terminal_params=p_end, time_limit=time_limit)
         # The terminal set out of reach: the least-violation solution, flagged.
         relaxed = sol.status is SQPStatus.INFEASIBLE
         status = SolverStatus.of(sol, fallback=relaxed, message=(

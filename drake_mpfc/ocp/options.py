@@ -26,6 +26,9 @@ class SQPStatus(enum.Enum):
     least-violation solution (far from the path, the terminal set out of reach)."""
     LINE_SEARCH_FAILED = "line_search_failed"
     """No decrease of the merit function along the QP step (within rounding)."""
+    TIME_LIMIT = "time_limit"
+    """The solve's wall-time budget (`SQPOptions.time_limit`) would not have held another
+    iteration: the point is the last iterate, its QPs solved, as at the iteration limit."""
     QP_INFEASIBLE = "qp_infeasible"
     """A QP had inconsistent hard constraints (e.g. a state bound out of reach)."""
     QP_FAILED = "qp_failed"
@@ -62,6 +65,18 @@ def check_screening(screening, floor) -> None:
         raise ValueError(f"bound_screening_floor must be finite and > 0, got {floor}")
     if not (np.isfinite(screening) and screening >= 0):
         raise ValueError(f"bound_screening must be finite and >= 0, got {screening}")
+
+
+def check_time_limit(time_limit) -> float | None:
+    """``time_limit`` [s] as a float if it is positive (inf: none), None if None, else a
+    ValueError (`SQPOptions.time_limit`)."""
+    if time_limit is None:
+        return None
+    if isinstance(time_limit, bool) or not isinstance(time_limit, (int, float, np.number)):
+        raise ValueError(f"time_limit must be a number of seconds or None, got {time_limit!r}")
+    if not time_limit > 0:  # (NaN too)
+        raise ValueError(f"time_limit must be positive [s], got {time_limit}")
+    return float(time_limit)
 
 
 REAL_TIME_SCREENING = 3.0
@@ -118,6 +133,16 @@ class SQPOptions:
     and wandered along the valley to the iteration limit once. For the same reason the
     ship's N = 100 real-time QP solved to 1e-6 moves the inputs by up to 6e-2 of their
     range (1e-2 for the sparse QP from 1e-6 to 1e-9)."""
+    time_limit: float | None = None
+    """Wall-time budget of a solve [s] (None: none), for an SQP that must answer within
+    its sample: before each iteration after the first, the solve stops with
+    `SQPStatus.TIME_LIMIT` if the time spent plus its longest iteration so far exceeds the
+    budget, and returns its last iterate (at least one QP step, as a real-time
+    iteration). A prepared solve (`drake_mpfc.ocp.rti`) counts from the measurement. The
+    controllers' converged first sample (``first_iterations``) is not limited. Clarabel's
+    own Solve is not interrupted: the budget bounds the number of iterations, and a
+    budget below one iteration's time gives a real-time iteration with the SQP's line
+    search."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
     qp_options: dict = field(default_factory=dict)
@@ -144,6 +169,7 @@ class SQPOptions:
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
         check_condensing(self.condensing)
+        self.time_limit = check_time_limit(self.time_limit)
         if self.bound_screening is None:
             self.bound_screening = REAL_TIME_SCREENING if self.max_iterations == 1 else 0.0
         check_screening(self.bound_screening, self.bound_screening_floor)

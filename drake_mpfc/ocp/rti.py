@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.solvers import SolverOptions
 
+from . import sqp as sqp_module
 from .sqp import CLARABEL_DEFAULTS, OCPSolution, SQPSolver, _Solve
 
 RTI_QP_TOLERANCE = 1e-6
@@ -96,12 +97,14 @@ class RealTimeIteration:
         st.point = self.solver._linearize(st, st.s, st.q)
         return PreparedIteration(st, self.solver.qp.revision, time.perf_counter() - t0)
 
-    def feedback(self, prepared: PreparedIteration, x0) -> OCPSolution:
-        """The solve from the measured state x0 on a prepared QP."""
+    def feedback(self, prepared: PreparedIteration, x0,
+                 time_limit: float | None = None) -> OCPSolution:
+        """The solve from the measured state x0 on a prepared QP (``time_limit`` [s]
+        from now, inf: none; default the solver's `SQPOptions.time_limit`)."""
         if prepared.used:
             raise ValueError("a prepared iteration is fed back once")
         solver, st = self.solver, prepared.state
-        t0 = time.perf_counter()
+        t0 = sqp_module._now()
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.size != solver.nx or not np.all(np.isfinite(x0)):
             raise ValueError(f"x0 must be {solver.nx} finite numbers, got {x0}")
@@ -116,10 +119,10 @@ class RealTimeIteration:
             st.point = solver._linearize(st, st.s, st.q)
         kept, solver._solver_options = solver._solver_options, self._options
         try:
-            solver._run(st)
+            solver._run(st, t0, time_limit)
         finally:
             solver._solver_options = kept
-        return solver._finish(st, time.perf_counter() - t0)
+        return solver._finish(st, sqp_module._now() - t0)
 
 
 def _clarabel_options(solver: SQPSolver, tol: float, max_iter: int, extra: dict):

@@ -35,11 +35,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.solvers import ClarabelSolver, SolutionResult, SolverOptions
 
-from .options import CLARABEL_DEFAULTS, Hessian, SQPOptions, SQPStatus
+from .options import CLARABEL_DEFAULTS, Hessian, SQPOptions, SQPStatus, check_time_limit
 from .problem import OCP
 from .qp import NonFiniteQPDataError, QPSubproblem, check_finite
 from .sets import TerminalEquality
 from .shooting import rk4, rk4_with_sensitivities
+
+_now = time.perf_counter
+"""The clock of the solves' times and time limits."""
 
 
 @dataclass
@@ -166,22 +169,35 @@ class SQPSolver:
     # ------------------------------------------------------------------ solve
     def solve(self, x0, x_guess=None, u_guess=None, params=None,
               max_iterations: int | None = None, steps=None,
-              terminal_params=None) -> OCPSolution:
+              terminal_params=None, time_limit: float | None = None) -> OCPSolution:
         """Solve from the measured state x0, warm-started at (x_guess, u_guess).
 
         ``params``: the node parameters (N, n_params); ``terminal_params``: those of the
         terminal sets and cost (n_terminal_params,). ``steps``: the N interval lengths
         (default all h = T_p / N), e.g. a grid fixed in time whose first interval ends
-        at the next grid instant.
+        at the next grid instant. ``max_iterations`` and ``time_limit`` [s] (inf: none)
+        replace the options' for this solve.
         """
         st = self._start(x0, x_guess, u_guess, params, max_iterations, steps, terminal_params)
-        t_start = time.perf_counter()
-        self._run(st)
-        return self._finish(st, time.perf_counter() - t_start)
+        t_start = _now()
+        self._run(st, t_start, time_limit)
+        return self._finish(st, _now() - t_start)
 
-    def _run(self, st: _Solve) -> None:
-        """Iterate until the solve ends: converged, failed or at its iteration limit."""
+    def _run(self, st: _Solve, started: float, time_limit: float | None = None) -> None:
+        """Iterate until the solve ends: converged, failed, at its iteration limit or out
+        of its time (``time_limit`` [s] from ``started``, default the options')."""
+        budget = check_time_limit(self.options.time_limit if time_limit is None
+                                  else time_limit)
+        longest = 0.0
         while st.iterations < st.limit:
+            if budget is not None and st.result is not None:
+                spent = _now() - started
+                if spent + longest > budget:
+                    st.status = SQPStatus.TIME_LIMIT
+                    st.message = (f"time_limit ({1e3 * spent:.3g} ms of {1e3 * budget:.3g} "
+                                  f"spent after {st.iterations} iterations)")
+                    break
+            t_iteration = _now()
             st.iterations += 1
             try:
                 if self._iterate(st):
@@ -190,6 +206,7 @@ class SQPSolver:
                 st.status, st.message = SQPStatus.NON_FINITE, f"non_finite: {err}"
                 st.iterations -= 1  # no QP solved in this iteration
                 break
+            longest = max(longest, _now() - t_iteration)
 
     def _start(self, x0, x_guess, u_guess, params, max_iterations, steps, p_end) -> _Solve:
         o, N, nx, nu, opts = self.ocp, self.N, self.nx, self.nu, self.options
@@ -421,8 +438,9 @@ class SQPSolver:
     def _finish(self, st: _Solve, elapsed: float) -> OCPSolution:
         opts = self.options
         objective, viol = st.objective, st.viol
-        if (st.result is not None and st.iterations == st.limit
-                and st.status is SQPStatus.MAX_ITERATIONS):
+        stopped = st.status is SQPStatus.TIME_LIMIT or (
+            st.status is SQPStatus.MAX_ITERATIONS and st.iterations == st.limit)
+        if st.result is not None and stopped:
             # Objective and violation at the returned point: the line search's last trial,
             # else evaluated here; a full-step real-time iteration keeps those of its
             # linearisation point (as its stationarity).

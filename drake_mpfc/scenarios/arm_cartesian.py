@@ -27,6 +27,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.ocp.options import check_time_limit
 from drake_mpfc.paths import FunctionPath
 from drake_mpfc.plants.multibody import MultibodyPlantModel
 from drake_mpfc.plants.two_link_arm import (
@@ -208,12 +209,16 @@ class Config:
     """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 50
     """SQP iterations per sample at most (a real-time iteration takes one)."""
+    time_limit: float | None = None
+    """Wall-time budget of each sample's SQP after the first [s] (`SQPOptions.time_limit`;
+    None: none)."""
     duration: float = 7.0
     """Simulated time [s]."""
     meshcat: bool = True
     """Record the run in MeshCat and export OUT/meshcat.html."""
 
     def __post_init__(self):
+        check_time_limit(self.time_limit)
         for name, kind in (("figure", Figure), ("model", PredictionModel), ("mode", Mode)):
             try:
                 object.__setattr__(self, name, kind(getattr(self, name)))
@@ -262,7 +267,8 @@ def problem(config: Config) -> MPFCProblem:
 
 
 def controller(config: Config) -> MPFC:
-    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations)
+    return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
+                           time_limit=config.time_limit)
 
 
 @config_errors

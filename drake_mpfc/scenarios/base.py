@@ -301,8 +301,10 @@ SOLVER_METRICS: dict[str, str] = {
     "fallbacks": "the same count as failures",
     "converged": "samples whose SQP met its KKT tolerance",
     "solved": "converged samples whose prediction also kept every soft bound",
-    "unconverged": "samples applied without converging (the iteration limit); every "
-                   "real-time iteration, one SQP step per sample by design",
+    "unconverged": "samples applied without converging (the iteration or time limit); "
+                   "every real-time iteration, one SQP step per sample by design",
+    "time_limited": "unconverged samples whose SQP stopped at its time limit "
+                    "(`SQPOptions.time_limit`)",
     "solve_ms_median": "median solve time per sample [ms] (a prepared solve: its "
                        "feedback phase)",
     "solve_ms_p99": "99th percentile of the solve time [ms]",
@@ -370,8 +372,9 @@ def solver_summary(statuses) -> dict:
     failed, so the controller fell back; also ``fallbacks``); converged (KKT conditions
     to tolerance); solved (converged with every soft bound held: ``success``);
     unconverged (applied without converging: the iteration limit, as every real-time
-    iteration by design); solve_ms_median, solve_ms_p99 and iterations_mean (NaN when
-    there are none). A record may also have ``preparation_time`` (s, default 0): the
+    iteration by design, or the time limit: time_limited counts the records whose
+    ``time_limited`` is true); solve_ms_median, solve_ms_p99 and iterations_mean (NaN
+    when there are none). A record may also have ``preparation_time`` (s, default 0): the
     preparation phase of a prepared solve (`drake_mpfc.ocp.rti`), whose ``solve_time``
     is then the feedback phase; feedback_ms_median and feedback_ms_p99 (the same as
     solve_ms_*: what a measurement waits for) and preparation_ms_median and
@@ -405,6 +408,7 @@ def solver_summary(statuses) -> dict:
         "converged": int(converged.sum()),
         "solved": int(success.sum()),
         "unconverged": int(np.sum(~converged & ~fallback)),
+        "time_limited": int(_optional_column(statuses, "time_limited").sum()),
         "solve_ms_median": float(np.median(solve_ms)) if n else math.nan,
         "solve_ms_p99": float(np.percentile(solve_ms, 99)) if n else math.nan,
         "iterations_mean": float(iterations.mean()) if n else math.nan,

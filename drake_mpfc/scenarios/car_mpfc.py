@@ -15,6 +15,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.ocp.options import check_time_limit
 from drake_mpfc.plants.car import Car, CarModel
 from drake_mpfc.problems import (
     EndPenalty,
@@ -116,6 +117,9 @@ class Config:
     """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 50
     """SQP iterations per sample at most (a real-time iteration takes one)."""
+    time_limit: float | None = None
+    """Wall-time budget of each sample's SQP after the first [s] (`SQPOptions.time_limit`;
+    None: none)."""
     duration: float = 20.0
     """Simulated time [s]."""
     model: str = "hand_written"
@@ -132,6 +136,7 @@ class Config:
     """Seed of the measurement noise."""
 
     def __post_init__(self):
+        check_time_limit(self.time_limit)
         check_prediction_model(self.model)
         check_faults(self, 3, 2)
         check_sampling(self.period, self.horizon, self.intervals)
@@ -176,7 +181,7 @@ def controller(config: Config) -> MPFC:
     # The Newton-type Hessian: far from the path (heading off by 1 rad) the curvature of
     # the car's kinematics decides whether the first samples converge.
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
-                           hessian="exact")
+                           hessian="exact", time_limit=config.time_limit)
 
 
 @dataclass

@@ -26,6 +26,7 @@ from drake_mpfc.controllers.decision_log import DecisionLogger
 from drake_mpfc.controllers.tracking import TrackingNMPC, TwoDofController, TwoDofLaw
 from drake_mpfc.design.level_sets import compare_with_constant_level, design_level_sets
 from drake_mpfc.design.riccati import design_riccati
+from drake_mpfc.ocp.options import check_time_limit
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.cstr import Cstr, CstrModel
 from drake_mpfc.problems import TrackingProblem, ZeroTerminalConstraint
@@ -135,6 +136,9 @@ class Config:
     """η of (3.50); 0 drops the end penalty (Lemma 3.5)."""
     max_iterations: int = 50
     """SQP iterations per sample at most."""
+    time_limit: float | None = None
+    """Wall-time budget of each sample's SQP after the first [s] (`SQPOptions.time_limit`;
+    None: none)."""
     two_dof_period: float | None = None
     """Sampling period of the 2-DoF feedback [min]; None: continuous in time."""
     band: float = 0.01
@@ -143,6 +147,7 @@ class Config:
     """Simulated time [min] (past the reference's end at 18 min)."""
 
     def __post_init__(self):
+        check_time_limit(self.time_limit)
         states = np.asarray(self.initial_states, dtype=float)
         if states.ndim != 2 or states.shape[1] != 2 or states.shape[0] < 1 \
                 or not np.all(np.isfinite(states)):
@@ -258,7 +263,8 @@ def terminal_set(config: Config, d: Design):
 
 def controller(config: Config, d: Design | None = None) -> TrackingNMPC:
     return TrackingNMPC(problem(config, d), config.period,
-                        SQPOptions(max_iterations=config.max_iterations))
+                        SQPOptions(max_iterations=config.max_iterations,
+                                   time_limit=config.time_limit))
 
 
 # --------------------------------------------------------------------------- closed loops
@@ -322,6 +328,7 @@ def simulate_loop(config: Config, x0, kind: Controller, duration: float,
             sample_t=log.column("t"), solve_ms=1e3 * log.column("solve_time"),
             iterations=log.column("iterations"), success=log.column("success"),
             fallback=log.column("fallback"), converged=log.column("converged"),
+            time_limited=log.column("time_limited"),
             terminal_violation=log.column("terminal_violation"),
             sample_u=log.column("u"), x_end=log.column("x_end"),
             prediction_state_violation=log.column("prediction_state_violation"))
@@ -366,9 +373,10 @@ def loop_metrics(config: Config, loop: dict) -> dict:
 def solver_metrics(loop: dict) -> dict:
     """`solver_summary` of the NMPC's per-sample records."""
     statuses = [{"success": bool(s), "converged": bool(c), "fallback": bool(f),
-                 "solve_time": 1e-3 * ms, "iterations": int(i)} for s, c, f, ms, i in zip(
-                     loop["success"], loop["converged"], loop["fallback"], loop["solve_ms"],
-                     loop["iterations"])]
+                 "solve_time": 1e-3 * ms, "iterations": int(i), "time_limited": bool(tl)}
+                for s, c, f, ms, i, tl in zip(
+                    loop["success"], loop["converged"], loop["fallback"], loop["solve_ms"],
+                    loop["iterations"], loop["time_limited"])]
     return solver_summary(statuses)
 
 
@@ -420,7 +428,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
         comparison.append(entry)
     nm = [c["nmpc"] for c in comparison]
     all_nmpc = {k: np.concatenate([lp[k] for lp in loops[Controller.NMPC]])
-                for k in ("success", "fallback", "solve_ms", "iterations", "converged")}
+                for k in ("success", "fallback", "solve_ms", "iterations", "converged",
+                          "time_limited")}
     metrics = {
         "scenario": "cstr_tracking",
         "sim_time": duration,

@@ -55,11 +55,12 @@ def check_prediction_model(model: str) -> str:
 
 
 def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode, max_iterations: int,
-                    hessian: str = "gauss_newton", condensing: int = 1) -> MPFC:
+                    hessian: str = "gauss_newton", condensing: int = 1,
+                    time_limit: float | None = None) -> MPFC:
     """The MPFC of a scenario: full SQP or real-time iteration."""
     iterations = 1 if mode is Mode.RTI else max_iterations
     return MPFC(problem, period, SQPOptions(max_iterations=iterations, hessian=hessian,
-                                            condensing=condensing))
+                                            condensing=condensing, time_limit=time_limit))
 
 
 @dataclass(frozen=True)
@@ -418,12 +419,13 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
         float(np.max(pb.plant.input_bounds.violation(u), initial=0.0)),
         float(np.max(np.maximum(pb.v_bounds[0] - v, v - pb.v_bounds[1]), initial=0.0)))
     preparation = logs.get("preparation_ms", np.zeros(len(logs["solve_ms"])))
+    limited = logs.get("time_limited", np.zeros(len(logs["solve_ms"]), dtype=bool))
     statuses = [{"success": bool(s), "converged": bool(c), "fallback": bool(f),
                  "solve_time": 1e-3 * ms, "iterations": int(i), "preparation_time": 1e-3 * pm,
-                 "soft_violation": float(w)}
-                for s, c, f, ms, i, pm, w in zip(
+                 "soft_violation": float(w), "time_limited": bool(tl)}
+                for s, c, f, ms, i, pm, w, tl in zip(
                     logs["success"], logs["converged"], logs["fallback"], logs["solve_ms"],
-                    logs["iterations"], preparation, logs["soft_violation"])]
+                    logs["iterations"], preparation, logs["soft_violation"], limited)]
     metrics = {
         "scenario": name,
         "sim_time": float(logs["t"][-1]),

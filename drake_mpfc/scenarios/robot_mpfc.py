@@ -15,7 +15,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.ocp.options import check_condensing
+from drake_mpfc.ocp.options import check_condensing, check_time_limit
 from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.plants.two_link_arm import TOOL_TIP_OFFSET, AddTwoLinkArm, TwoLinkArmModel
 from drake_mpfc.problems import MPFCProblem, braking_speed_reference, tool_speed_reference
@@ -105,6 +105,9 @@ class Config:
     """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 50
     """SQP iterations per sample at most (a real-time iteration takes one)."""
+    time_limit: float | None = None
+    """Wall-time budget of each sample's SQP after the first [s] (`SQPOptions.time_limit`;
+    None: none)."""
     condensing: int = 1
     """Partial condensing of the real-time iteration's QPs (`SQPOptions.condensing`; a
     full SQP keeps the sparse QP): the states inside blocks of this many intervals are
@@ -146,6 +149,7 @@ class Config:
     """σ_d of the estimator's torque offset per 5 ms step [N m] (offset_free)."""
 
     def __post_init__(self):
+        check_time_limit(self.time_limit)
         check_prediction_model(self.model)
         check_condensing(self.condensing)
         if not (np.isfinite(self.payload) and self.payload >= 0):
@@ -211,7 +215,7 @@ def problem(config: Config) -> MPFCProblem:
 
 def controller(config: Config) -> MPFC:
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
-                           condensing=config.condensing)
+                           condensing=config.condensing, time_limit=config.time_limit)
 
 
 ESTIMATOR_STD = ((1e-4, 1e-4, 1e-3, 1e-3), (1e-6, 1e-6, 1e-4, 1e-4))

@@ -34,6 +34,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.ocp.options import check_time_limit
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.plants.ship import Ship, ShipModel, ShipParameters
@@ -155,6 +156,9 @@ class Config:
     the constraint's multiplier while the ship is far from the path (cost ~ 1e9)."""
     max_iterations: int = 50
     """SQP iterations per sample at most (after the first sample)."""
+    time_limit: float | None = None
+    """Wall-time budget of each sample's SQP after the first [s] (`SQPOptions.time_limit`;
+    None: none)."""
     first_iterations: int = 200
     """SQP iterations at the first (cold-started) sample."""
     duration: float = 1800.0
@@ -193,6 +197,7 @@ class Config:
     offset)."""
 
     def __post_init__(self):
+        check_time_limit(self.time_limit)
         plant_parameters(self.plant_params, ShipParameters())
         if self.disturbance not in ("gain", "offset"):
             raise ValueError(f"disturbance must be 'gain' or 'offset', got {self.disturbance!r}")
@@ -239,7 +244,8 @@ def problem(config: Config) -> MPFCProblem:
 def controller(config: Config, options: SQPOptions | None = None) -> MPFC:
     """The MPFC of ``config``; ``options`` replace its SQP settings (default: the full SQP
     with ``config.max_iterations``; ``max_iterations=1`` a real-time iteration)."""
-    options = SQPOptions(max_iterations=config.max_iterations) if options is None else options
+    options = (SQPOptions(max_iterations=config.max_iterations, time_limit=config.time_limit)
+               if options is None else options)
     return MPFC(problem(config), config.period, options,
                 first_iterations=config.first_iterations)
 

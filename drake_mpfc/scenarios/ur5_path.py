@@ -29,7 +29,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.ocp.options import check_condensing
+from drake_mpfc.ocp.options import check_condensing, check_time_limit
 from drake_mpfc.paths import FunctionPath
 from drake_mpfc.plants.multibody import MultibodyPlantModel
 from drake_mpfc.plants.robots import AddUR5, ur5_plant
@@ -142,6 +142,9 @@ class Config:
     """Full SQP per sample or one real-time iteration (`Mode`)."""
     max_iterations: int = 30
     """SQP iterations per sample at most (a real-time iteration takes one)."""
+    time_limit: float | None = None
+    """Wall-time budget of each sample's SQP after the first [s] (`SQPOptions.time_limit`;
+    None: none)."""
     condensing: int = 3
     """Partial condensing of the real-time iteration's QPs (`SQPOptions.condensing`; a
     full SQP keeps the sparse QP): the states inside blocks of this many intervals are
@@ -156,6 +159,7 @@ class Config:
     """Record the run in MeshCat and export OUT/meshcat.html."""
 
     def __post_init__(self):
+        check_time_limit(self.time_limit)
         check_condensing(self.condensing)
         try:
             object.__setattr__(self, "mode", Mode(self.mode))
@@ -203,7 +207,7 @@ def problem(config: Config) -> MPFCProblem:
 
 def controller(config: Config) -> MPFC:
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
-                           condensing=config.condensing)
+                           condensing=config.condensing, time_limit=config.time_limit)
 
 
 @config_errors

@@ -1,12 +1,15 @@
 """The SQP against an independent NLP solver (CasADi + Ipopt) on the same
-discretisation: a pendulum swing-up with input bounds and soft state bounds."""
+discretisation: a pendulum swing-up with input bounds and soft state bounds; and the
+solve's wall-time budget (`SQPOptions.time_limit`) on the same OCP."""
 
 import numpy as np
 import pytest
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
-from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
+import drake_mpfc.ocp.sqp as sqp_module
+from drake_mpfc.ocp.rti import RealTimeIteration
+from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 
 casadi = pytest.importorskip("casadi")
 
@@ -152,3 +155,84 @@ def test_convergence_certified_with_the_last_multipliers():
     assert abs(sol.objective - J_ref) <= 1e-6 * abs(J_ref)
     again = SQPSolver(ocp).solve(x0, sol.x, sol.u, max_iterations=1)
     assert again.step_norm <= 1e-4
+
+
+# ------------------------------------------------------------------ the time limit
+class QPClock:
+    """A clock that stands still except in the QPs: each costs one second."""
+
+    def __init__(self, monkeypatch):
+        self.now = 0.0
+        monkeypatch.setattr(sqp_module, "_now", lambda: self.now)
+        run_qp = SQPSolver._run_qp
+
+        def timed(solver, st):
+            self.now += 1.0
+            return run_qp(solver, st)
+
+        monkeypatch.setattr(SQPSolver, "_run_qp", timed)
+
+
+@pytest.mark.parametrize("budget, iterations", [(0.5, 1), (2.5, 2), (3.5, 3)])
+def test_time_limit_stops_before_an_iteration_that_would_not_fit(monkeypatch, budget,
+                                                                  iterations):
+    """An iteration (one QP, 1 s on this clock) starts only while the time spent plus the
+    longest iteration so far fits the budget; the first always runs. The returned point
+    is the last iterate, with its objective there, as at the iteration limit."""
+    ocp = make_ocp()
+    x0, u_guess = np.array([0.0, 0.0]), np.full((ocp.intervals, 1), 0.3)
+    unlimited = SQPSolver(ocp, SQPOptions(max_iterations=200)).solve(x0, u_guess=u_guess)
+    assert unlimited.converged and unlimited.iterations > 3
+    QPClock(monkeypatch)
+    solver = SQPSolver(ocp, SQPOptions(max_iterations=200, time_limit=budget))
+    sol = solver.solve(x0, u_guess=u_guess)
+    assert sol.status is SQPStatus.TIME_LIMIT and sol.iterations == iterations
+    assert "time_limit" in sol.message and not sol.converged
+    # the iterates of an SQP capped at as many iterations (line search kept throughout)
+    capped = SQPSolver(ocp, SQPOptions(max_iterations=iterations, real_time_full_step=False)
+                       ).solve(x0, u_guess=u_guess)
+    np.testing.assert_array_equal(sol.u, capped.u)
+    assert sol.objective == pytest.approx(capped.objective, rel=1e-14)
+    at_returned = SQPSolver(ocp).solve(x0, sol.x, sol.u, max_iterations=1)
+    assert sol.objective == pytest.approx(at_returned.history[0]["objective"], rel=1e-12)
+    # per solve: inf lifts the budget, a number replaces it
+    assert solver.solve(x0, u_guess=u_guess, time_limit=np.inf).converged
+    assert solver.solve(x0, u_guess=u_guess, time_limit=1.5).iterations == 1
+
+
+def test_time_limit_of_a_prepared_solve_counts_from_the_measurement(monkeypatch):
+    """A prepared SQP (`RealTimeIteration` with more than one iteration): the
+    preparation's QP set-up is outside the budget, the feedback's QPs inside."""
+    ocp = make_ocp()
+    x0, u_guess = np.array([0.0, 0.0]), np.full((ocp.intervals, 1), 0.3)
+    QPClock(monkeypatch)
+    solver = SQPSolver(ocp, SQPOptions(max_iterations=200, time_limit=1.5))
+    phases = RealTimeIteration(solver)
+    prepared = phases.prepare(np.tile(x0, (ocp.intervals + 1, 1)), u_guess)
+    sol = phases.feedback(prepared, x0)
+    assert sol.status is SQPStatus.TIME_LIMIT and sol.iterations == 1
+    prepared = phases.prepare(sol.x, sol.u)
+    assert phases.feedback(prepared, x0, time_limit=np.inf).converged
+
+
+def test_a_budget_below_one_iteration_still_takes_one_step():
+    """On the real clock: 1 ns holds no iteration, and the solve makes exactly one (its
+    QP solved, the line search's step taken), reported as stopped by its time limit."""
+    ocp = make_ocp()
+    x0, u_guess = np.array([0.0, 0.0]), np.full((ocp.intervals, 1), 0.3)
+    sol = SQPSolver(ocp, SQPOptions(time_limit=1e-9)).solve(x0, u_guess=u_guess)
+    assert sol.status is SQPStatus.TIME_LIMIT and sol.iterations == 1
+    assert len(sol.history) == 1 and sol.history[0]["alpha"] > 0
+    start = SQPSolver(ocp).solve(x0, u_guess=u_guess, max_iterations=1)
+    assert sol.objective < start.history[0]["objective"]
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, np.nan, "1 ms", True, [0.01]])
+def test_time_limit_must_be_a_positive_number_of_seconds(bad):
+    with pytest.raises(ValueError, match="time_limit"):
+        SQPOptions(time_limit=bad)
+    ocp = make_ocp()
+    with pytest.raises(ValueError, match="time_limit"):
+        SQPSolver(ocp).solve(np.zeros(2), time_limit=bad)
+    assert SQPOptions(time_limit=np.inf).time_limit == np.inf
+    assert SQPOptions(time_limit=np.float32(0.01)).time_limit == pytest.approx(0.01)

@@ -212,6 +212,9 @@ def test_decision_log_predictions_and_reducers_are_rows_too():
     ("car_mpfc", "measurement_noise=[0.01]", "measurement_noise must have 3 entries"),
     ("car_mpfc", "input_bias=[0, NaN]", "input_bias"),
     ("ship_mpfc", "measurement_noise=[-1, 0, 0, 0]", "measurement_noise must be >= 0"),
+    ("robot_mpfc", "time_limit=0", "time_limit must be positive"),
+    ("car_mpfc", "time_limit=NaN", "time_limit must be positive"),
+    ("cstr_tracking", "time_limit=-0.01", "time_limit must be positive"),
 ])
 def test_bad_set_values_are_one_line_errors_with_status_2(scenario, assignment, message,
                                                           tmp_path, capsys):

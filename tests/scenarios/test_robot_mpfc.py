@@ -58,6 +58,20 @@ def test_thesis_initial_condition_real_time_iteration(rti_thesis):
     assert rti_thesis.logs["branch_offset"][1] == pytest.approx(-2 * np.pi)
 
 
+def test_sqp_held_to_a_time_limit_keeps_the_closed_loop(rti_thesis):
+    """An SQP whose budget (1 ns) holds no iteration: each sample after the first stops
+    after one (its QP, the line search's step) with `SQPStatus.TIME_LIMIT`, and the loop
+    is a real-time iteration with a line search: every closed-loop check holds, the path's
+    end comes when the real-time iteration's does, and metrics.json counts the samples."""
+    limited = robot.run(robot.Config(meshcat=False, time_limit=1e-9), progress=False)
+    check_closed_loop(limited)
+    assert end_time(limited.logs) == pytest.approx(end_time(rti_thesis.logs), abs=0.011)
+    s, iterations = limited.metrics["solver"], limited.logs["iterations"]
+    assert s["time_limited"] == int(limited.logs["time_limited"].sum()) > 0.9 * s["samples"]
+    assert s["time_limited"] + s["converged"] == s["samples"]  # (and the first converged)
+    assert limited.logs["converged"][0] and np.all(iterations[1:] <= 1)
+
+
 def test_condensed_real_time_iteration_gives_the_same_closed_loop(rti_thesis):
     """Partial condensing (blocks of 3 intervals) changes what Clarabel solves, not the
     answer: every closed-loop check holds and the loop stays on the sparse QP's to

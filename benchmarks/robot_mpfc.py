@@ -5,7 +5,8 @@ x(0) = (-5.86, 2.43, 0, 0), z(0) = (-5.3, 0) (angles on the path's 2π-branch,
 docs/thesis_examples.md erratum ER9) with δ = 5 ms on the OCP grid N = 30, T_p = 0.75 s (h = 25 ms):
 
 - ``sqp``: our `MPFC`, SQP with Clarabel iterated to convergence each sample, its first
-  QP prepared before the measurement (and once unprepared, every QP after it);
+  QP prepared before the measurement (and once unprepared, every QP after it, and once
+  with a time limit of 2δ for its feedback, `SQPOptions.time_limit`);
 - ``rti``: our `MPFC` as a real-time iteration (one SQP iteration per sample; the
   first sample still converges);
 - ``ipopt``: the CasADi + Ipopt peer (benchmarks/peers/robot_ipopt.py), warm-started by
@@ -34,6 +35,7 @@ import importlib.util
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import common
@@ -70,6 +72,7 @@ class Loop:
         self.qp_time = self.sqp_time = 0.0
         self.qp_times = []  # Clarabel Solve (inside Drake) per sample, our controllers
         self.theta_reached = None
+        self.time_limited = 0  # our SQP's samples stopped by its time limit
 
     def advance(self, k, ua, elapsed, iterations, ok):
         self.times.append(elapsed)
@@ -94,7 +97,7 @@ class Loop:
                                  if self.feedback else None),
                     clarabel=(float(np.nanmedian(1e3 * np.array(self.qp_times[1:])))
                               if self.qp_times else None),
-                    theta_final=float(self.xa[4]))
+                    theta_final=float(self.xa[4]), time_limited=self.time_limited)
 
 
 def run_ours(name, rp, options, steps, prepare=True):
@@ -108,6 +111,7 @@ def run_ours(name, rp, options, steps, prepare=True):
         elapsed = time.perf_counter() - t0
         loop.feedback.append(d.status.solve_time)
         loop.preparation.append(d.status.preparation_time)
+        loop.time_limited += d.status.time_limited
         if d.solution is not None:
             loop.qp_time += d.solution.qp_time
             loop.sqp_time += d.solution.solve_time
@@ -224,14 +228,16 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
               "measured initial state; the SQP from that QP to convergence, or, unprepared, "
               "its whole solve), the preparation the next sample's first QP set up after "
               "the input is applied (benchmarks/robot_rti.py splits both further for the "
-              "RTI):", "",
+              "RTI); time-limited: samples whose SQP its budget (`SQPOptions.time_limit`, "
+              "counted from the measurement) stopped:", "",
               "| controller | feedback median [ms] | feedback p99 [ms] | preparation median [ms] "
-              "| of the feedback: Clarabel Solve median [ms] |",
-              "|---|---|---|---|---|"]
+              "| of the feedback: Clarabel Solve median [ms] | time-limited samples |",
+              "|---|---|---|---|---|---|"]
     for s in summaries:
         if s["feedback"] is not None:
             lines.append(f"| {s['name']} | {s['feedback']:.1f} | {s['feedback_p99']:.1f} "
-                         f"| {s['preparation']:.1f} | {s['clarabel']:.1f} |")
+                         f"| {s['preparation']:.1f} | {s['clarabel']:.1f} "
+                         f"| {s['time_limited']} |")
     peer = next((s for s in summaries if s["name"] == PEER), None)
     ours = next((s for s in summaries if s["name"] == SQP), None)
     if peer is not None and ours is not None:
@@ -301,6 +307,8 @@ def main(argv=None):
     for make in (
             lambda: run_ours(SQP, rp, sqp, steps),
             lambda: run_ours("our SQP, unprepared", rp, sqp, steps, prepare=False),
+            lambda: run_ours("our SQP, time limit 2δ", rp,
+                             replace(sqp, time_limit=2 * PERIOD), steps),
             lambda: run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1),
                              steps),
             lambda: run_ours("our RTI, condensing 3", rp,

@@ -314,6 +314,9 @@ SOLVER_METRICS: dict[str, str] = {
     "preparation_ms_median": "median preparation phase, between samples [ms] (the next "
                              "sample's first QP; 0 where not prepared)",
     "preparation_ms_p99": "99th percentile of the preparation phase [ms]",
+    "deadline_misses": "samples after the first whose feedback and preparation together "
+                       "took longer than the period δ: the loop could not keep its rate "
+                       "(null where the period is not known)",
 }
 """The keys of `solver_summary` (metrics.json's ``solver`` record) and their meaning."""
 
@@ -364,7 +367,7 @@ def _has_field(record, name: str) -> bool:
     return name in record if isinstance(record, Mapping) else hasattr(record, name)
 
 
-def solver_summary(statuses) -> dict:
+def solver_summary(statuses, period: float | None = None) -> dict:
     """Aggregate solver status records (e.g. `SolverStatus`) of a run.
 
     Each record has ``success``, ``converged``, ``fallback``, ``solve_time`` (s) and
@@ -378,7 +381,9 @@ def solver_summary(statuses) -> dict:
     preparation phase of a prepared solve (`drake_mpfc.ocp.rti`), whose ``solve_time``
     is then the feedback phase; feedback_ms_median and feedback_ms_p99 (the same as
     solve_ms_*: what a measurement waits for) and preparation_ms_median and
-    preparation_ms_p99 report both.
+    preparation_ms_p99 report both. With the controller's ``period`` δ [s],
+    deadline_misses counts the samples after the first (a converged start) whose
+    feedback plus preparation exceeded δ (None without it).
     Records with a ``soft_violation`` (the applied prediction's largest
     soft-bound miss, in the state's units) add soft_bound_misses (converged samples,
     applied, that missed a soft bound: converged but not solved) and
@@ -416,6 +421,8 @@ def solver_summary(statuses) -> dict:
         "feedback_ms_p99": float(np.percentile(solve_ms, 99)) if n else math.nan,
         "preparation_ms_median": float(np.median(preparation_ms)) if n else math.nan,
         "preparation_ms_p99": float(np.percentile(preparation_ms, 99)) if n else math.nan,
+        "deadline_misses": (None if period is None else int(np.sum(
+            (solve_ms + preparation_ms)[1:] > 1e3 * period))),
         **soft,
     }
 

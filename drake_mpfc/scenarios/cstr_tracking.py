@@ -370,21 +370,22 @@ def loop_metrics(config: Config, loop: dict) -> dict:
     }
 
 
-def solver_metrics(loop: dict) -> dict:
-    """`solver_summary` of the NMPC's per-sample records."""
+def solver_metrics(loop: dict, period: float | None = None) -> dict:
+    """`solver_summary` of the NMPC's per-sample records (``period``: δ, for the
+    deadline misses)."""
     statuses = [{"success": bool(s), "converged": bool(c), "fallback": bool(f),
                  "solve_time": 1e-3 * ms, "iterations": int(i), "time_limited": bool(tl)}
                 for s, c, f, ms, i, tl in zip(
                     loop["success"], loop["converged"], loop["fallback"], loop["solve_ms"],
                     loop["iterations"], loop["time_limited"])]
-    return solver_summary(statuses)
+    return solver_summary(statuses, period)
 
 
-def nmpc_metrics(loop: dict) -> dict:
+def nmpc_metrics(loop: dict, period: float) -> dict:
     """Solver records, feasibility and the terminal constraint of the accepted predictions."""
     accepted = ~loop["fallback"]
     return {
-        "solver": solver_metrics(loop),
+        "solver": solver_metrics(loop, period),
         "first_sample_feasible": bool(accepted[0]),
         "infeasible_samples_after_first": int(np.sum(~accepted[1:])),
         "max_terminal_violation": float(np.max(loop["terminal_violation"][accepted],
@@ -424,7 +425,7 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
         entry = {"x0": list(x0)}
         for kind in Controller:
             entry[kind.value] = loop_metrics(config, loops[kind][i])
-        entry["nmpc"].update(nmpc_metrics(loops[Controller.NMPC][i]))
+        entry["nmpc"].update(nmpc_metrics(loops[Controller.NMPC][i], config.period))
         comparison.append(entry)
     nm = [c["nmpc"] for c in comparison]
     all_nmpc = {k: np.concatenate([lp[k] for lp in loops[Controller.NMPC]])
@@ -437,7 +438,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
         "max_input_violation": max(m["max_input_violation"] for m in nm),
         "max_state_violation": max(m["max_state_violation"] for m in nm),
         "max_terminal_violation": max(m["max_terminal_violation"] for m in nm),
-        "solver": solver_metrics(all_nmpc),
+        "solver": {**solver_metrics(all_nmpc), "deadline_misses": sum(
+            m["solver"]["deadline_misses"] for m in nm)},  # each loop's first sample apart
         "comparison": comparison,
         "design": design_metrics(d),
     }

@@ -436,7 +436,7 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
         "max_input_violation": input_violation,
         "max_state_violation": float(np.max(pb.plant.state_bounds.violation(logs["x"]),
                                             initial=0.0)),
-        "solver": solver_summary(statuses),
+        "solver": solver_summary(statuses, controller.period),
     }
     if error is not None:
         metrics["error"] = str(error)

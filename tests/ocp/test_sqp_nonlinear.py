@@ -5,9 +5,9 @@ solve's wall-time budget (`SQPOptions.time_limit`) on the same OCP."""
 import numpy as np
 import pytest
 
+import drake_mpfc.ocp.sqp as sqp_module
 from drake_mpfc.bounds import Box
 from drake_mpfc.ocp.problem import OCP, ResidualCost, TerminalCost
-import drake_mpfc.ocp.sqp as sqp_module
 from drake_mpfc.ocp.rti import RealTimeIteration
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
 

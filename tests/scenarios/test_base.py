@@ -14,6 +14,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Integrator
 
 from drake_mpfc.controllers.status import SolverStatus
+from drake_mpfc.ocp.sqp import SQPStatus
 from drake_mpfc.scenarios import SCENARIOS, describe, get_scenario
 from drake_mpfc.scenarios.base import (
     Result,
@@ -136,6 +137,16 @@ def test_solver_summary():
                 for p in (0.002, 0.004, 0.003)]
     assert solver_summary(prepared)["preparation_ms_median"] == pytest.approx(3.0)
     assert solver_summary(prepared)["feedback_ms_p99"] == pytest.approx(1.0)
+    # the loop's rate: feedback + preparation against δ, the first sample (a converged
+    # start) apart; samples the SQP's time limit stopped
+    timed = [SolverStatus(True, False, 1, 0.0, t, converged=True, preparation_time=p)
+             for t, p in ((0.2, 0.0), (0.002, 0.001), (0.001, 0.0005), (0.004, 0.0))]
+    assert solver_summary(timed, period=0.0025)["deadline_misses"] == 2
+    assert solver_summary(timed)["deadline_misses"] is None
+    limited = SolverStatus(False, False, 2, 1e-3, 0.004, outcome=SQPStatus.TIME_LIMIT)
+    assert limited.time_limited and not statuses[1].time_limited
+    assert solver_summary([limited, *statuses])["time_limited"] == 1
+    assert summary["time_limited"] == 0
     with pytest.raises(TypeError, match="no field 'solve_time'"):
         solver_summary([{"success": True, "converged": True, "fallback": False,
                          "iterations": 1}])

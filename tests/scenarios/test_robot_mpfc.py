@@ -70,6 +70,8 @@ def test_sqp_held_to_a_time_limit_keeps_the_closed_loop(rti_thesis):
     assert s["time_limited"] == int(limited.logs["time_limited"].sum()) > 0.9 * s["samples"]
     assert s["time_limited"] + s["converged"] == s["samples"]  # (and the first converged)
     assert limited.logs["converged"][0] and np.all(iterations[1:] <= 1)
+    # (how many samples overran δ is the machine's; the count covers the samples after the first)
+    assert isinstance(s["deadline_misses"], int) and 0 <= s["deadline_misses"] < s["samples"]
 
 
 def test_condensed_real_time_iteration_gives_the_same_closed_loop(rti_thesis):

@@ -138,7 +138,9 @@ class SQPOptions:
     its sample: before each iteration after the first, the solve stops with
     `SQPStatus.TIME_LIMIT` if the time spent plus its longest iteration so far exceeds the
     budget, and returns its last iterate (at least one QP step, as a real-time
-    iteration). A prepared solve (`drake_mpfc.ocp.rti`) counts from the measurement. The
+    iteration). A prepared solve (`drake_mpfc.ocp.rti`) counts from the measurement, its
+    first iteration's estimate with the preparation's linearisation, which the later
+    iterations make inside. The
     controllers' converged first sample (``first_iterations``) is not limited. Clarabel's
     own Solve is not interrupted: the budget bounds the number of iterations, and a
     budget below one iteration's time gives a real-time iteration with the SQP's line

@@ -119,7 +119,7 @@ class RealTimeIteration:
             st.point = solver._linearize(st, st.s, st.q)
         kept, solver._solver_options = solver._solver_options, self._options
         try:
-            solver._run(st, t0, time_limit)
+            solver._run(st, t0, time_limit, linearisation=prepared.preparation_time)
         finally:
             solver._solver_options = kept
         return solver._finish(st, sqp_module._now() - t0)

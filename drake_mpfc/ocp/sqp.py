@@ -183,12 +183,15 @@ class SQPSolver:
         self._run(st, t_start, time_limit)
         return self._finish(st, _now() - t_start)
 
-    def _run(self, st: _Solve, started: float, time_limit: float | None = None) -> None:
+    def _run(self, st: _Solve, started: float, time_limit: float | None = None,
+             linearisation: float = 0.0) -> None:
         """Iterate until the solve ends: converged, failed, at its iteration limit or out
-        of its time (``time_limit`` [s] from ``started``, default the options')."""
+        of its time (``time_limit`` [s] from ``started``, default the options').
+        ``linearisation`` [s]: the time of a first linearisation made before (a prepared
+        solve's), which the later iterations make inside, counted into their estimate."""
         budget = check_time_limit(self.options.time_limit if time_limit is None
                                   else time_limit)
-        longest = 0.0
+        longest, extra = 0.0, linearisation
         while st.iterations < st.limit:
             if budget is not None and st.result is not None:
                 spent = _now() - started
@@ -206,7 +209,7 @@ class SQPSolver:
                 st.status, st.message = SQPStatus.NON_FINITE, f"non_finite: {err}"
                 st.iterations -= 1  # no QP solved in this iteration
                 break
-            longest = max(longest, _now() - t_iteration)
+            longest, extra = max(longest, _now() - t_iteration + extra), 0.0
 
     def _start(self, x0, x_guess, u_guess, params, max_iterations, steps, p_end) -> _Solve:
         o, N, nx, nu, opts = self.ocp, self.N, self.nx, self.nu, self.options

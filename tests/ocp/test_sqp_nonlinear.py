@@ -202,7 +202,8 @@ def test_time_limit_stops_before_an_iteration_that_would_not_fit(monkeypatch, bu
 
 def test_time_limit_of_a_prepared_solve_counts_from_the_measurement(monkeypatch):
     """A prepared SQP (`RealTimeIteration` with more than one iteration): the
-    preparation's QP set-up is outside the budget, the feedback's QPs inside."""
+    preparation's QP set-up is outside the budget, the feedback's QPs inside, and the
+    estimate of the next iteration counts the linearisation the first one had prepared."""
     ocp = make_ocp()
     x0, u_guess = np.array([0.0, 0.0]), np.full((ocp.intervals, 1), 0.3)
     QPClock(monkeypatch)
@@ -213,6 +214,14 @@ def test_time_limit_of_a_prepared_solve_counts_from_the_measurement(monkeypatch)
     assert sol.status is SQPStatus.TIME_LIMIT and sol.iterations == 1
     prepared = phases.prepare(sol.x, sol.u)
     assert phases.feedback(prepared, x0, time_limit=np.inf).converged
+    # the later iterations linearise inside: the first one's estimate includes the
+    # preparation's linearisation (here 1 s): 1 s spent + 2 s > 2.5 s, without it 1 + 1
+    iterations = []
+    for preparation in (0.0, 1.0):
+        prepared = phases.prepare(np.tile(x0, (ocp.intervals + 1, 1)), u_guess)
+        prepared.preparation_time = preparation
+        iterations.append(phases.feedback(prepared, x0, time_limit=2.5).iterations)
+    assert iterations == [2, 1]
 
 
 def test_a_budget_below_one_iteration_still_takes_one_step():

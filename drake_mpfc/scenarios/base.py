@@ -315,8 +315,8 @@ SOLVER_METRICS: dict[str, str] = {
                              "sample's first QP; 0 where not prepared)",
     "preparation_ms_p99": "99th percentile of the preparation phase [ms]",
     "deadline_misses": "samples after the first whose feedback and preparation together "
-                       "took longer than the period δ: the loop could not keep its rate "
-                       "(null where the period is not known)",
+                       "took longer than the period δ (as wall time): the loop could not "
+                       "keep its rate (null where the period is not known)",
 }
 """The keys of `solver_summary` (metrics.json's ``solver`` record) and their meaning."""
 

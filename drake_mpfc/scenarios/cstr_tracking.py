@@ -138,7 +138,7 @@ class Config:
     """SQP iterations per sample at most."""
     time_limit: float | None = None
     """Wall-time budget of each sample's SQP after the first [s] (`SQPOptions.time_limit`;
-    None: none)."""
+    None: none): seconds of wall time, not the model's minutes."""
     two_dof_period: float | None = None
     """Sampling period of the 2-DoF feedback [min]; None: continuous in time."""
     band: float = 0.01
@@ -382,7 +382,8 @@ def solver_metrics(loop: dict, period: float | None = None) -> dict:
 
 
 def nmpc_metrics(loop: dict, period: float) -> dict:
-    """Solver records, feasibility and the terminal constraint of the accepted predictions."""
+    """Solver records (``period``: δ in wall seconds), feasibility and the terminal
+    constraint of the accepted predictions."""
     accepted = ~loop["fallback"]
     return {
         "solver": solver_metrics(loop, period),
@@ -425,7 +426,8 @@ def run(config: Config = Config(), out_dir=None, duration=None, progress=True) -
         entry = {"x0": list(x0)}
         for kind in Controller:
             entry[kind.value] = loop_metrics(config, loops[kind][i])
-        entry["nmpc"].update(nmpc_metrics(loops[Controller.NMPC][i], config.period))
+        # (the deadline in wall seconds: the model's time is in minutes)
+        entry["nmpc"].update(nmpc_metrics(loops[Controller.NMPC][i], 60.0 * config.period))
         comparison.append(entry)
     nm = [c["nmpc"] for c in comparison]
     all_nmpc = {k: np.concatenate([lp[k] for lp in loops[Controller.NMPC]])

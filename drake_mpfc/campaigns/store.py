@@ -16,13 +16,16 @@ RESULTS_FILE = "results.parquet"
 SPEC_FILE = "campaign.json"
 PARTS_DIR = "parts"
 
-TIMING_COLUMNS = ("wall_time",)
-"""Columns that measure time on the machine; `is_timing_column` adds the solver's."""
+TIMING_COLUMNS = ("wall_time", "solver.deadline_misses", "solver.time_limited")
+"""Columns that measure time on the machine (the samples that overran δ, those an SQP's
+time limit stopped); `is_timing_column` adds the solver's ``*_ms_*`` statistics."""
 
 
 def is_timing_column(name: str) -> bool:
     """Whether the column ``name`` is a wall-clock measurement (differs between two runs of
-    the same campaign): ``wall_time`` and the solver's ``*_ms_*`` statistics."""
+    the same campaign): `TIMING_COLUMNS` and the solver's ``*_ms_*`` statistics. (Under a
+    time limit, `SQPOptions.time_limit`, every solver count depends on the machine's speed
+    too.)"""
     return name in TIMING_COLUMNS or "_ms_" in name
 
 

@@ -93,6 +93,14 @@ def test_progress_line_reports_done_failed_rate_and_time_left():
     assert "0.50 runs/s" in line and "0:12 left" in line  # 6 runs at 0.5 runs/s
 
 
+def test_timing_columns_are_those_the_machine_decides():
+    for name in ("wall_time", "solver.solve_ms_median", "solver.feedback_ms_p99",
+                 "solver.deadline_misses", "solver.time_limited"):
+        assert is_timing_column(name), name
+    for name in ("solver.failures", "solver.converged", "final_path_error", "x0[1]"):
+        assert not is_timing_column(name), name
+
+
 def test_car_campaign_rows_are_the_runs_and_repeat_for_a_seed(dask_cluster, tmp_path):
     from drake_mpfc.scenarios import car_mpfc
     from drake_mpfc.scenarios.overrides import apply_overrides

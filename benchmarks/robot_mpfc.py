@@ -23,6 +23,7 @@ Clarabel's Solve and the rest (and Clarabel's time per sample against the peer's
 the bound a 15-fold speed-up sets), and the per-iteration time for N = 15, 30, 60, 120, 240
 (T_p fixed). The numbers go into benchmarks/RESULTS.md between the markers
 ``<!-- robot_mpfc:start -->`` and ``<!-- robot_mpfc:end -->``; other sections are kept.
+benchmarks/figures/robot_compute_times.png plots each sample's wait for its input.
 
     python benchmarks/robot_mpfc.py [--duration 3.5] [--quick]
 """
@@ -101,9 +102,11 @@ class Loop:
 
 
 def run_ours(name, rp, options, steps, prepare=True):
+    """Our `MPFC`'s closed loop as a generator: first its `Loop`, then one sample a step."""
     ctrl = rp.controller(options, PERIOD, prepare=prepare)
     x, z = rp.x0.copy(), rp.z0.copy()
     loop = Loop(name, ctrl.ocp.dynamics, np.r_[x, z], steps)
+    yield loop
     previous = None
     for k in range(steps):
         t0 = time.perf_counter()
@@ -118,10 +121,54 @@ def run_ours(name, rp, options, steps, prepare=True):
         loop.qp_times.append(d.solution.qp_time if d.solution is not None else np.nan)
         loop.advance(k, np.r_[d.u, d.v], elapsed, d.status.iterations, not d.status.fallback)
         previous = d
-    return loop
+        yield
+
+
+def lockstep(runs, steps):
+    """The closed loops of the generators ``runs`` one sample each in turn, the order
+    rotated every sample: a machine whose speed drifts slows them alike."""
+    loops = [next(r) for r in runs]
+    for k in range(steps):
+        for r in runs[k % len(runs):] + runs[: k % len(runs)]:
+            next(r)
+    return loops
+
+
+FIGURE = Path(__file__).resolve().parent / "figures" / "robot_compute_times.png"
+PLOTTED = (SQP, "our SQP, time limit 2δ", "our RTI, condensing 3", PEER,
+           "Ipopt, primal + dual warm start")
+
+
+def plot_waits(loops, path: Path) -> Path:
+    """Per sample, the time the measurement waits for its input (our controllers: the
+    feedback; Ipopt: its whole solve) against δ/2, δ and 2δ, log scale."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
+    for lp in loops:
+        if lp.name not in PLOTTED:
+            continue
+        wait = 1e3 * np.asarray(lp.feedback if lp.feedback else lp.times)[1:]
+        t = PERIOD * np.arange(1, wait.size + 1)
+        ax.plot(t, wait, lw=0.8, label=f"{lp.name} (median {np.median(wait):.1f} ms)")
+    for level, name in ((PERIOD / 2, "δ/2"), (PERIOD, "δ"), (2 * PERIOD, "2δ")):
+        ax.axhline(1e3 * level, color="k", lw=0.6, ls=":")
+        ax.annotate(name, (0, 1e3 * level), xytext=(2, 2), textcoords="offset points",
+                    fontsize=8)
+    ax.set(yscale="log", xlabel="t [s]", ylabel="time the measurement waits [ms]",
+           title="Robot output MPFC (N = 30, δ = 5 ms), one closed loop each, samples 2..")
+    ax.legend(fontsize=8, loc="upper right")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def run_ipopt(name, rp, peer_module, steps, tol, dual_warm_start):
+    """The peer's closed loop as a generator, as `run_ours`."""
     ctrl = rp.controller(SQPOptions(), PERIOD)  # only for the branch shift and the rollout
     r = rp.region
     peer = peer_module.RobotIpoptMPFC(r.P_xi, r.c, r.A_z, r.b_z, params=rp.params,
@@ -130,6 +177,7 @@ def run_ipopt(name, rp, peer_module, steps, tol, dual_warm_start):
                                       warm_start_init_point=dual_warm_start)
     offset = ctrl.branch_offset(rp.x0, rp.z0)
     loop = Loop(name, ctrl.ocp.dynamics, np.r_[rp.x0, rp.z0], steps)
+    yield loop
     x_pred = u_pred = grid = None
     for k in range(steps):
         t0 = time.perf_counter()
@@ -150,7 +198,7 @@ def run_ipopt(name, rp, peer_module, steps, tol, dual_warm_start):
             x_pred, u_pred = xg, ug
         elapsed = time.perf_counter() - t0
         loop.advance(k, u_pred[0], elapsed, d["iterations"], d["success"])
-    return loop
+        yield
 
 
 def scaling(peer_module, region, intervals, repeats, sqp_options, tol):
@@ -210,7 +258,9 @@ def markdown(info, args, loops, rows, sqp_tol, ipopt_tol):
         f"Ipopt: tol = constr_viol_tol = {ipopt_tol:g}, exact Hessian. Both on the OCP grid "
         "fixed in time (nodes at multiples of h = 25 ms, the first interval ending at the "
         "next one), warm-started by the previous solution shifted by δ onto it; our RTI "
-        "takes the full step. Compute time is the wall time of the whole "
+        "takes the full step. The closed loops run in lockstep (one sample of each in "
+        "turn, the order rotated every sample), so a machine whose speed drifts slows "
+        "them alike. Compute time is the wall time of the whole "
         "controller call per sample; statistics over samples 2.., the first sample (a "
         "cold start from the rollout under (ũ, 0)) apart; Ipopt's first sample includes "
         "Opti's construction of the solver.",
@@ -303,29 +353,25 @@ def main(argv=None):
     peer = load_peer()
     rp = peer.robot_problem()
     sqp = SQPOptions(max_iterations=200, tolerance=args.sqp_tolerance)
-    loops = []
-    for make in (
-            lambda: run_ours(SQP, rp, sqp, steps),
-            lambda: run_ours("our SQP, unprepared", rp, sqp, steps, prepare=False),
-            lambda: run_ours("our SQP, time limit 2δ", rp,
-                             replace(sqp, time_limit=2 * PERIOD), steps),
-            lambda: run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1),
-                             steps),
-            lambda: run_ours("our RTI, condensing 3", rp,
-                             SQPOptions(max_iterations=1, condensing=3), steps),
-            lambda: run_ipopt(PEER, rp, peer, steps, args.ipopt_tolerance, False),
-            lambda: run_ipopt("Ipopt, primal + dual warm start", rp, peer, steps,
-                              args.ipopt_tolerance, True)):
-        t0 = time.perf_counter()
-        lp = make()
+    t0 = time.perf_counter()
+    loops = lockstep([
+        run_ours(SQP, rp, sqp, steps),
+        run_ours("our SQP, unprepared", rp, sqp, steps, prepare=False),
+        run_ours("our SQP, time limit 2δ", rp, replace(sqp, time_limit=2 * PERIOD), steps),
+        run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1), steps),
+        run_ours("our RTI, condensing 3", rp, SQPOptions(max_iterations=1, condensing=3),
+                 steps),
+        run_ipopt(PEER, rp, peer, steps, args.ipopt_tolerance, False),
+        run_ipopt("Ipopt, primal + dual warm start", rp, peer, steps, args.ipopt_tolerance,
+                  True)], steps)
+    print(f"closed loops in lockstep: {time.perf_counter() - t0:.0f} s", flush=True)
+    for lp in loops:
         s = lp.summary()
         print(f"{s['name']}: median {s['median']:.1f} ms, p99 {s['p99']:.1f} ms, first "
               f"{s['first']:.0f} ms, iterations {s['mean_iterations']:.2f}, failures "
               f"{s['failures']}, feedback {s['feedback']}, preparation {s['preparation']}, "
               f"θ > {THETA_END} at {s['theta_reached']}, θ_end "
-              f"{s['theta_final']:.4f}, Clarabel share {s['clarabel_share']} "
-              f"({time.perf_counter() - t0:.0f} s)", flush=True)
-        loops.append(lp)
+              f"{s['theta_final']:.4f}, Clarabel share {s['clarabel_share']}", flush=True)
     rows = scaling(peer, rp.region, (15, 30, 60, 120, 240), args.repeats, sqp,
                    args.ipopt_tolerance)
     for r in rows:
@@ -335,6 +381,7 @@ def main(argv=None):
     print(text)
     if not args.no_write:
         common.write_section("robot_mpfc", text)
+        print(f"figure: {plot_waits(loops, FIGURE)}")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,13 @@
 """Fixtures shared by test modules of different folders; headless Chromium for the MeshCat
 pages (a screenshot and the pixels of a colour)."""
 
+import importlib.util
 import os
 import shutil
 import signal
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +24,21 @@ def ship():
     analysis = ShipPathFollowing()
     aug = augmented_system(ship_system(ShipModel()), analysis.path)
     return analysis, aug, relative_degree(aug), ExactPathFollowingInputs(aug)
+
+
+ROBOT_PEER = Path(__file__).resolve().parents[1] / "benchmarks" / "peers" / "robot_ipopt.py"
+
+
+@pytest.fixture(scope="session")
+def robot_peer():
+    """benchmarks/peers/robot_ipopt.py as a module: the robot's OCP of Section 5.2.2 on
+    our core (`robot_problem`) and its CasADi + Ipopt formulation."""
+    pytest.importorskip("casadi")
+    spec = importlib.util.spec_from_file_location("robot_ipopt_peer", ROBOT_PEER)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture

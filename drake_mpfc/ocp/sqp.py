@@ -44,6 +44,14 @@ from .shooting import rk4, rk4_with_sensitivities
 _now = time.perf_counter
 """The clock of the solves' times and time limits."""
 
+STALLED_MOVE = 1e-12
+"""A step the line search cut back until it moves no scaled variable by more than this is
+no progress: the solve goes where a failed line search goes
+(`SQPSolver._after_short_step`). The robot's SQP (tolerance 1e-8) at its path's end took
+62 iterations in 0.9 s of QP steps 5e-11 cut to lengths ~1e-6, its stationarity 1.2e-8
+throughout, and ended with a failed line search all the same. Full steps, however short,
+are Newton steps and stay (the last ones of a solve to a tight tolerance)."""
+
 
 @dataclass
 class OCPSolution:
@@ -294,7 +302,8 @@ class SQPSolver:
                                          or st.stat <= opts.tolerance)
         if st.line_search:
             st.at_trial = trial
-            if alpha <= opts.min_step_length:
+            if alpha <= opts.min_step_length or (alpha < 1.0
+                                                 and alpha * st.step <= STALLED_MOVE):
                 return self._after_short_step(st)
         return False
 

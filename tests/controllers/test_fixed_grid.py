@@ -5,9 +5,6 @@ next grid instant; the previous prediction, moved onto the new grid, keeps its n
 and its inputs, so it stays a plan (the reason for the grid: the end of the path).
 """
 
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,16 +18,10 @@ from drake_mpfc.ocp.shooting import rk4, rk4_with_sensitivities, simulate
 from drake_mpfc.ocp.sqp import SQPOptions
 from drake_mpfc.scenarios import ship_mpfc as ship
 
-PEER = Path(__file__).resolve().parents[2] / "benchmarks" / "peers" / "robot_ipopt.py"
-
 
 @pytest.fixture(scope="module")
-def robot():
-    spec = importlib.util.spec_from_file_location("robot_ipopt_peer_grid", PEER)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module.robot_problem(intervals=6, horizon=0.15)
+def robot(robot_peer):
+    return robot_peer.robot_problem(intervals=6, horizon=0.15)
 
 
 def decision(offsets, t=0.0):

@@ -9,10 +9,6 @@ All constraints are hard in both; the objectives are the stage costs of the retu
 trajectories, which both formulations define identically.
 """
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -21,20 +17,11 @@ pytest.importorskip("casadi")
 from drake_mpfc.ocp.sqp import SQPOptions  # noqa: E402
 
 IPOPT_TOL = 1e-10
-PEER = Path(__file__).resolve().parents[2] / "benchmarks" / "peers" / "robot_ipopt.py"
-
-
-def _load_peer():
-    spec = importlib.util.spec_from_file_location("robot_ipopt_peer", PEER)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve annotations through sys.modules
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
-def solved():
-    peer = _load_peer()
+def solved(robot_peer):
+    peer = robot_peer
     rp = peer.robot_problem()
     ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=1e-9))
     xa0 = np.r_[rp.x0 + ctrl.branch_offset(rp.x0, rp.z0), rp.z0]

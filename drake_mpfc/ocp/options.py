@@ -140,11 +140,10 @@ class SQPOptions:
     budget, and returns its last iterate (at least one QP step, as a real-time
     iteration). A prepared solve (`drake_mpfc.ocp.rti`) counts from the measurement, its
     first iteration's estimate with the preparation's linearisation, which the later
-    iterations make inside. The
-    controllers' converged first sample (``first_iterations``) is not limited. Clarabel's
-    own Solve is not interrupted: the budget bounds the number of iterations, and a
-    budget below one iteration's time gives a real-time iteration with the SQP's line
-    search."""
+    iterations make inside. The controllers' converged first sample
+    (``first_iterations``) is not limited. Clarabel's own Solve is not interrupted: the
+    budget bounds the number of iterations, and a budget below one iteration's time
+    gives a real-time iteration with the SQP's line search."""
     qp_tolerance: float = 1e-9
     qp_max_iterations: int = 200
     qp_options: dict = field(default_factory=dict)

@@ -63,6 +63,13 @@ def write_section(name: str, text: str, path: Path = RESULTS) -> Path:
     return path
 
 
+def turn_order(items, k: int) -> list:
+    """``items`` in the order of lockstep sample k: rotated by k, so no variant always runs
+    right after the same other (a loaded or drifting machine slows them alike)."""
+    shift = k % len(items)
+    return list(items[shift:]) + list(items[:shift])
+
+
 def stats_ms(seconds) -> tuple[float, float]:
     """Median and 99th percentile of per-sample times, in milliseconds."""
     ms = 1e3 * np.asarray(seconds, dtype=float)

@@ -129,8 +129,7 @@ def closed_loops(config: ct.Config, x0, steps: int, options: dict[str, SQPOption
     rec = {n: {k: [] for k in keys} | {"fails": 0, "terminal": 0.0} for n in names}
     for k in range(steps):
         t = k * config.period
-        shift = k % len(names)
-        for n in names[shift:] + names[:shift]:
+        for n in common.turn_order(names, k):
             r = rec[n]
             t0 = time.perf_counter()
             dec = ctrls[n].solve(x[n], t=t, previous=prev[n])

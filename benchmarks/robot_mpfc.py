@@ -129,7 +129,7 @@ def lockstep(runs, steps):
     rotated every sample: a machine whose speed drifts slows them alike."""
     loops = [next(r) for r in runs]
     for k in range(steps):
-        for r in runs[k % len(runs):] + runs[: k % len(runs)]:
+        for r in common.turn_order(runs, k):
             next(r)
     return loops
 

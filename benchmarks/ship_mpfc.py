@@ -136,8 +136,7 @@ def run_lockstep(config: ship.Config, levers: bool = True) -> dict[str, Variant]
     steps = int(round(config.duration / config.period))
     for k in range(1, steps + 1):
         t = min(k * config.period, config.duration)
-        shift = k % len(loops)
-        for v in loops[shift:] + loops[:shift]:
+        for v in common.turn_order(loops, k):
             v.advance(t)
     out = {v.name: v.finish() for v in loops}
     if RTI in out:

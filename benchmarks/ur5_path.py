@@ -187,8 +187,7 @@ def run(duration: float, period: float):
         steps = int(round(duration / period))
         for k in range(1, steps + 1):
             t = min(k * period, duration)
-            shift = k % len(variants)
-            for v in variants[shift:] + variants[:shift]:
+            for v in common.turn_order(variants, k):
                 v.advance(t, rk4_original, rk4_timed)
     finally:
         sqp_module.rk4_with_sensitivities = rk4_original

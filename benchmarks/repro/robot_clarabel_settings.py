@@ -90,7 +90,7 @@ def main(argv=None):
         rp = rb.load_peer().robot_problem()
         o = (SQPOptions(max_iterations=1, condensing=3) if args.rti
              else SQPOptions(max_iterations=200, tolerance=1e-8))
-        rb.run_ours("loop", rp, o, args.samples)
+        rb.lockstep([rb.run_ours("loop", rp, o, args.samples)], args.samples)
     finally:
         qp_module.QPSubproblem.solve = solve
     kind = "real-time iteration (condensing 3)" if args.rti else "converged SQP"
@@ -103,6 +103,7 @@ def main(argv=None):
         print(f"{name:44s} {1e3 * np.median(a[:, 0]):6.3f}  {1e3 * np.median(a[:, 1]):6.3f} "
               f"{np.median(a[:, 2]):4.0f} {100 * a[:, 3].mean():6.1f}% {a[:, 4].max():9.1e} "
               f"{np.median(a[:, 4]):8.1e}")
+    return records
 
 
 if __name__ == "__main__":

@@ -329,6 +329,8 @@ LEVERS = (
     ("prepared, tol_feas 1e-6, gap tolerances 1e-4, bound screening, condensing 3",
      dict(rti_tol=1e-6, sqp=dict(condensing=3),
           qp_options={"tol_gap_abs": 1e-4, "tol_gap_rel": 1e-4})),
+    ("prepared, tol 1e-6, bound screening, condensing 3, active-set warm start",
+     dict(rti_tol=1e-6, sqp=dict(condensing=3, active_set=True))),
     ("prepared, tol 1e-6, bound screening, condensing 3, terminal error in a call of its "
      "own", dict(rti_tol=1e-6, sqp=dict(condensing=3), without=("terminal row",))),
     ("prepared, tol 1e-6, bound screening, condensing 3, eigenvalues first at every "
@@ -365,6 +367,9 @@ SQP_VARIANTS = (("SQP, prepared (the default)", True, {}),
                 ("SQP, unprepared (every QP after the measurement)", False, {}),
                 ("SQP, prepared, bound screening 3 (an SQP's default keeps every row)",
                  True, {"bound_screening": 3.0}),
+                ("SQP, prepared, active-set warm start", True, {"active_set": True}),
+                ("SQP, prepared, active-set warm start, bound screening 3", True,
+                 {"active_set": True, "bound_screening": 3.0}),
                 *((f"SQP, prepared, time limit {name}", True, {"time_limit": budget})
                   for name, budget in (("2δ", 2 * rb.PERIOD), ("δ", rb.PERIOD),
                                        ("δ/2", rb.PERIOD / 2))))

@@ -37,6 +37,7 @@ MODULES = (
     "drake_mpfc.ocp.rti",
     "drake_mpfc.ocp.qp",
     "drake_mpfc.ocp.condensing",
+    "drake_mpfc.ocp.active_set",
     "drake_mpfc.problems",
     "drake_mpfc.design",
     "drake_mpfc.design.followability",

@@ -133,6 +133,12 @@ class SQPOptions:
     and wandered along the valley to the iteration limit once. For the same reason the
     ship's N = 100 real-time QP solved to 1e-6 moves the inputs by up to 6e-2 of their
     range (1e-2 for the sparse QP from 1e-6 to 1e-9)."""
+    active_set: bool = False
+    """Each QP first solved on the active set of the QP before (its active rows fixed as
+    equalities, the others and an inactive cone left out) and checked against the full QP's
+    KKT conditions; where the guess does not hold within two rounds, Clarabel's
+    interior-point solve of the full QP (`drake_mpfc.ocp.active_set`). The same QP
+    solutions; fewer interior-point iterations where the active set changes little."""
     time_limit: float | None = None
     """Wall-time budget of a solve [s] (None: none), for an SQP that must answer within
     its sample: before each iteration after the first, the solve stops with
@@ -170,6 +176,8 @@ class SQPOptions:
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
         check_condensing(self.condensing)
+        if not isinstance(self.active_set, (bool, np.bool_)):
+            raise ValueError(f"active_set must be True or False, got {self.active_set!r}")
         self.time_limit = check_time_limit(self.time_limit)
         if self.bound_screening is None:
             self.bound_screening = REAL_TIME_SCREENING if self.max_iterations == 1 else 0.0

@@ -32,6 +32,7 @@ from pydrake.solvers import (
     MathematicalProgram,
 )
 
+from .active_set import ActiveSetGuess, HeldGuess
 from .condensing import CondensedProgram, fixed_pattern
 from .options import check_condensing, check_screening
 from .problem import OCP
@@ -63,12 +64,13 @@ class QPSubproblem:
     """The QP of one SQP iteration of an `OCP`, in the scaled step variables ``w``."""
 
     def __init__(self, ocp: OCP, screening: float = 0.0, screening_floor: float = 0.1,
-                 condensing: int = 1):
+                 condensing: int = 1, active_set: bool = False):
         """``screening``: a box row is left out while its bound is further from d = 0
         than ``screening`` times the last step's largest |d| of its component, and than
         ``screening_floor`` (scaled units); 0 keeps every row. ``condensing``: blocks of
         that many intervals whose inner states Clarabel does not see
-        (`drake_mpfc.ocp.condensing`); 1 hands it the full QP."""
+        (`drake_mpfc.ocp.condensing`); 1 hands it the full QP. ``active_set``: each QP
+        first solved on the last one's active set (`drake_mpfc.ocp.active_set`)."""
         condensing = check_condensing(condensing)
         check_screening(screening, screening_floor)
         self.ocp = o = ocp
@@ -236,6 +238,8 @@ class QPSubproblem:
         """The sparse QP until `resume` (a longer solve's, `SQPOptions.condensing`)."""
         self._condensed = self.condensed  # the one in use for the current linearisation
         self._lifted = None  # (result, its lifted solution): `solution`
+        self.active_set = ActiveSetGuess(self) if active_set else None
+        """The `ActiveSetGuess` (None without the warm start)."""
 
     def _dyn_matrix(self, At, Bt):
         """The continuity rows [A_k B_k -I] in their fixed sparsity pattern."""
@@ -490,6 +494,11 @@ class QPSubproblem:
             prog = cp.prog
             if cp.costs_lifted != cp.lifted:  # costs set before the constraints
                 cp.update_costs()
+        if self.active_set is not None:
+            held = self.active_set.solve(prog, solver, options)
+            if held is not None:
+                self.last_iterations, self.last_result = held.iterations, held
+                return held
         result = solver.Solve(prog, None, options)
         self.last_iterations = int(result.get_solver_details().iterations)
         for attempt in range(_SCREEN_ROUNDS + 1):
@@ -506,6 +515,8 @@ class QPSubproblem:
             self.last_iterations += int(result.get_solver_details().iterations)
         if not result.is_success():
             self._radius = None  # the next QP keeps every row
+        elif self.active_set is not None:
+            self.active_set.learn(prog, result)
         self.last_result = result
         return result
 
@@ -527,7 +538,8 @@ class QPSubproblem:
         Drake's convention: L = f - lambda^T (A w (+ b)); at the QP's solution this
         equals -H d (used by the tests to check the reported KKT residual).
         """
-        if self._condensed is not None:  # the full QP's, from its rows and lifted duals
+        if self._condensed is not None or isinstance(result, HeldGuess):
+            # the full QP's, from its rows and (lifted) duals
             return self._cost_gradient() - self.rows_transposed(self.duals(result))[0]
         prog = self.prog
         grad = np.zeros(prog.num_vars())

@@ -165,7 +165,8 @@ class SQPSolver:
         for key, value in {**CLARABEL_DEFAULTS, **self.options.qp_options}.items():
             self._solver_options.SetOption(sid, key, value)
         self.qp = QPSubproblem(ocp, self.options.bound_screening,
-                               self.options.bound_screening_floor, self.options.condensing)
+                               self.options.bound_screening_floor, self.options.condensing,
+                               self.options.active_set)
         self.nx, self.nu, self.N = self.qp.nx, self.qp.nu, self.qp.N
         self.Dx, self.Du = self.qp.Dx, self.qp.Du
         # The scalings of the linearisation, made once: D (x, u) and D D^T of a node block.

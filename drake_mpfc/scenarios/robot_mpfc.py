@@ -113,6 +113,10 @@ class Config:
     full SQP keeps the sparse QP): the states inside blocks of this many intervals are
     eliminated before Clarabel (1: none). 3 gives the robot's real-time iteration its
     shortest feedback (`benchmarks/robot_rti.py`)."""
+    active_set: bool = False
+    """Each QP first solved on the active set of the QP before, checked against the full
+    QP (`SQPOptions.active_set`): fewer interior-point iterations for the converged SQP,
+    whose QPs within a sample share their active set (`benchmarks/robot_rti.py`)."""
     duration: float = 4.0
     """Simulated time [s]."""
     meshcat: bool = True
@@ -152,6 +156,8 @@ class Config:
         check_time_limit(self.time_limit)
         check_prediction_model(self.model)
         check_condensing(self.condensing)
+        if not isinstance(self.active_set, (bool, np.bool_)):
+            raise ValueError(f"active_set must be true or false, got {self.active_set!r}")
         if not (np.isfinite(self.payload) and self.payload >= 0):
             raise ValueError(f"payload must be a mass >= 0 [kg], got {self.payload}")
         if not (np.isfinite(self.disturbance_std) and self.disturbance_std > 0):
@@ -215,7 +221,8 @@ def problem(config: Config) -> MPFCProblem:
 
 def controller(config: Config) -> MPFC:
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
-                           condensing=config.condensing, time_limit=config.time_limit)
+                           condensing=config.condensing, time_limit=config.time_limit,
+                           active_set=config.active_set)
 
 
 ESTIMATOR_STD = ((1e-4, 1e-4, 1e-3, 1e-3), (1e-6, 1e-6, 1e-4, 1e-4))

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from drake_mpfc.cli.overrides import apply_overrides
+from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.plants.symbolic import SymbolicPlantModel
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel
 from drake_mpfc.scenarios import robot_mpfc as robot
@@ -86,6 +87,21 @@ def test_condensed_real_time_iteration_gives_the_same_closed_loop(rti_thesis):
     np.testing.assert_allclose(cond.logs["x"][:, :2], rti_thesis.logs["x"][:, :2], atol=1e-3)
     with pytest.raises(ValueError, match="condensing must be a positive integer"):
         robot.Config(condensing=0)
+
+
+def test_active_set_warm_start_gives_the_same_closed_loop(rti_thesis):
+    """Each QP first solved on the last one's active set (`SQPOptions.active_set`), on the
+    condensed program of blocks of 3: every closed-loop check holds, the path's end
+    comes with the interior point's, the loop stays on it to within the feedback QP's
+    tolerance, and most guesses hold."""
+    result = robot.run(robot.Config(mode=robot.Mode.RTI, meshcat=False, condensing=3,
+                                    active_set=True), progress=False)
+    check_closed_loop(result)
+    assert end_time(result.logs) == pytest.approx(end_time(rti_thesis.logs), abs=0.011)
+    np.testing.assert_allclose(result.logs["z"], rti_thesis.logs["z"], atol=1e-3)
+    ctrl, = [s for s in result.diagram.GetSystems() if isinstance(s, MPFC)]
+    guesses = ctrl.solver.qp.active_set
+    assert guesses.held > 0.8 * guesses.tried > 0.8 * 0.9 * result.metrics["solver"]["samples"]
 
 
 @pytest.mark.slow

@@ -2,8 +2,8 @@
 
 The scenario ``car_mpfc`` with the thesis's settings (T_p = 1 s, δ = 0.05 s, 20 intervals,
 inputs piecewise constant on δ, RK4) runs from x(0) = (-30, 1, 0) with the full SQP and
-with the real-time iteration (one QP per sample after a converged first sample). The
-first sample (a cold start) is reported apart. Writes the section ``car_mpfc`` of
+with the real-time iteration (one QP per sample after a converged first sample), each
+with and without the active-set warm start (`SQPOptions.active_set`). The first sample (a cold start) is reported apart. Writes the section ``car_mpfc`` of
 benchmarks/RESULTS.md.
 
     python benchmarks/car_mpfc.py [--duration 14] [--no-write]
@@ -19,11 +19,13 @@ from common import machine, machine_line, stats_ms, write_section
 from drake_mpfc.scenarios import car_mpfc as car
 
 
-def closed_loop(mode: car.Mode, duration: float) -> dict:
-    result = car.run(car.Config(mode=mode, duration=duration), progress=False)
+def closed_loop(mode: car.Mode, duration: float, active_set: bool = False) -> dict:
+    result = car.run(car.Config(mode=mode, duration=duration, active_set=active_set),
+                     progress=False)
     logs, m = result.logs, result.metrics
     median, p99 = stats_ms(logs["solve_ms"][1:] / 1e3)
-    return dict(mode=mode.value, samples=m["solver"]["samples"], median=median, p99=p99,
+    name = mode.value + (", active-set warm start" if active_set else "")
+    return dict(mode=name, samples=m["solver"]["samples"], median=median, p99=p99,
                 first=float(logs["solve_ms"][0]), iterations=float(np.mean(logs["iterations"])),
                 failures=m["solver"]["failures"], end=m["path_end_time"],
                 error=m["final_path_error"])
@@ -35,7 +37,8 @@ def main(argv=None):
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     info = machine()
-    rows = [closed_loop(mode, args.duration) for mode in (car.Mode.SQP, car.Mode.RTI)]
+    rows = [closed_loop(mode, args.duration, active_set) for mode in (car.Mode.SQP, car.Mode.RTI)
+            for active_set in (False, True)]
     lines = ["## car_mpfc (benchmarks/car_mpfc.py)", "", machine_line(info) + ".", "",
              f"Closed loop over {args.duration:g} s from x(0) = (-30, 1, 0), E1, thesis grid "
              "(N = 20, h = δ = 0.05 s). Per-sample controller time after the first sample.",
@@ -46,7 +49,9 @@ def main(argv=None):
         lines.append(f"| {r['mode']} | {r['samples']} | {r['median']:.1f} | {r['p99']:.1f} | "
                      f"{r['first']:.0f} | {r['iterations']:.2f} | {r['failures']} | "
                      f"{r['end']} | {r['error']:.1e} |")
-    lines += ["", "Target: the real-time iteration's median below δ/20 = 2.5 ms."]
+    lines += ["", "Target: the real-time iteration's median below δ/20 = 2.5 ms. The "
+              "active-set warm start (`SQPOptions.active_set`): each QP first solved on the "
+              "active set of the QP before; the runs one after the other."]
     text = "\n".join(lines)
     print(text)
     if not args.no_write:

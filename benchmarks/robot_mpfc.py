@@ -358,6 +358,7 @@ def main(argv=None):
         run_ours(SQP, rp, sqp, steps),
         run_ours("our SQP, unprepared", rp, sqp, steps, prepare=False),
         run_ours("our SQP, time limit 2δ", rp, replace(sqp, time_limit=2 * PERIOD), steps),
+        run_ours("our SQP, active-set warm start", rp, replace(sqp, active_set=True), steps),
         run_ours("our RTI (1 SQP iteration)", rp, SQPOptions(max_iterations=1), steps),
         run_ours("our RTI, condensing 3", rp, SQPOptions(max_iterations=1, condensing=3),
                  steps),

@@ -18,7 +18,10 @@ at most `_ROUNDS` times; then the interior-point solve of the full QP decides, a
 active set (a multiplier larger than the row's distance to its bound) seeds the next
 guess. A held guess hands its own active set on, so that rows active together whose
 multipliers are not unique (the robot's terminal rows at its path's end) are released
-once, not at every QP.
+once, not at every QP. A new sample's QP gets the last sample's active set as it
+stands, not moved along the horizon with the grid: on the car's grid (one interval a
+sample) moving it held more of the real-time iteration's guesses (232 against 200 of
+290) but took more rounds (529 against 412) and more time.
 
 The rows are those of the program Clarabel is handed (the sparse QP's or the condensed
 one's, `drake_mpfc.ocp.condensing`); the check is the full QP's, on the lifted solution
@@ -144,9 +147,6 @@ class ActiveSetGuess:
                                    np.where(np.isfinite(up) & (-lam > np.maximum(up - v, 0.0)),
                                             1, 0)))
         self._guess = (prog, states)
-
-    def forget(self) -> None:
-        self._guess = None
 
     # ------------------------------------------------------------------ solve
     def solve(self, prog, solver, options):

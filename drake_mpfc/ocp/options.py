@@ -79,6 +79,12 @@ def check_time_limit(time_limit) -> float | None:
     return float(time_limit)
 
 
+def check_active_set(value) -> None:
+    """`SQPOptions.active_set` (and a scenario's): a bool."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"active_set must be true or false, got {value!r}")
+
+
 REAL_TIME_SCREENING = 3.0
 """The default `SQPOptions.bound_screening` of a real-time iteration."""
 
@@ -176,8 +182,7 @@ class SQPOptions:
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
         check_condensing(self.condensing)
-        if not isinstance(self.active_set, (bool, np.bool_)):
-            raise ValueError(f"active_set must be True or False, got {self.active_set!r}")
+        check_active_set(self.active_set)
         self.time_limit = check_time_limit(self.time_limit)
         if self.bound_screening is None:
             self.bound_screening = REAL_TIME_SCREENING if self.max_iterations == 1 else 0.0

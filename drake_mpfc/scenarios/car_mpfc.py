@@ -15,7 +15,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.ocp.options import check_time_limit
+from drake_mpfc.ocp.options import check_active_set, check_time_limit
 from drake_mpfc.plants.car import Car, CarModel
 from drake_mpfc.problems import (
     EndPenalty,
@@ -120,6 +120,10 @@ class Config:
     time_limit: float | None = None
     """Wall-time budget of each sample's SQP after the first [s] (`SQPOptions.time_limit`;
     None: none)."""
+    active_set: bool = False
+    """Each QP first solved on the active set of the QP before, checked against the full
+    QP (`SQPOptions.active_set`): the car's soft bounds on θ are linear rows, which bound
+    screening keeps, and a guess leaves out (`benchmarks/car_mpfc.py`)."""
     duration: float = 20.0
     """Simulated time [s]."""
     model: str = "hand_written"
@@ -137,6 +141,7 @@ class Config:
 
     def __post_init__(self):
         check_time_limit(self.time_limit)
+        check_active_set(self.active_set)
         check_prediction_model(self.model)
         check_faults(self, 3, 2)
         check_sampling(self.period, self.horizon, self.intervals)
@@ -181,7 +186,8 @@ def controller(config: Config) -> MPFC:
     # The Newton-type Hessian: far from the path (heading off by 1 rad) the curvature of
     # the car's kinematics decides whether the first samples converge.
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
-                           hessian="exact", time_limit=config.time_limit)
+                           hessian="exact", time_limit=config.time_limit,
+                           active_set=config.active_set)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import Box
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.ocp.options import check_condensing, check_time_limit
+from drake_mpfc.ocp.options import check_active_set, check_condensing, check_time_limit
 from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.plants.two_link_arm import TOOL_TIP_OFFSET, AddTwoLinkArm, TwoLinkArmModel
 from drake_mpfc.problems import MPFCProblem, braking_speed_reference, tool_speed_reference
@@ -156,8 +156,7 @@ class Config:
         check_time_limit(self.time_limit)
         check_prediction_model(self.model)
         check_condensing(self.condensing)
-        if not isinstance(self.active_set, (bool, np.bool_)):
-            raise ValueError(f"active_set must be true or false, got {self.active_set!r}")
+        check_active_set(self.active_set)
         if not (np.isfinite(self.payload) and self.payload >= 0):
             raise ValueError(f"payload must be a mass >= 0 [kg], got {self.payload}")
         if not (np.isfinite(self.disturbance_std) and self.disturbance_std > 0):

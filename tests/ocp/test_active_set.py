@@ -125,5 +125,5 @@ def test_a_real_time_loop_with_the_guess_keeps_the_interior_points_inputs():
 
 @pytest.mark.parametrize("value", [1, "yes", None, 0.5])
 def test_active_set_must_be_a_bool(value):
-    with pytest.raises(ValueError, match="active_set"):
+    with pytest.raises(ValueError, match="active_set must be true or false"):
         SQPOptions(active_set=value)

@@ -216,6 +216,7 @@ def test_decision_log_predictions_and_reducers_are_rows_too():
     ("car_mpfc", "time_limit=NaN", "time_limit must be positive"),
     ("cstr_tracking", "time_limit=-0.01", "time_limit must be positive"),
     ("robot_mpfc", "active_set=2", "expected bool"),
+    ("car_mpfc", "active_set=null", "expected bool"),
 ])
 def test_bad_set_values_are_one_line_errors_with_status_2(scenario, assignment, message,
                                                           tmp_path, capsys):

@@ -144,7 +144,12 @@ class SQPOptions:
     equalities, the others and an inactive cone left out) and checked against the full QP's
     KKT conditions; where the guess does not hold within two rounds, Clarabel's
     interior-point solve of the full QP (`drake_mpfc.ocp.active_set`). The same QP
-    solutions; fewer interior-point iterations where the active set changes little."""
+    solutions, fewer interior-point iterations; it pays where the active set changes
+    little and the rows left out are many that bound screening keeps (linear rows, soft
+    bounds): the car's real-time iteration 0.75-0.85 of the feedback time at the median, its
+    p99 twice as long (the failed guesses); the robot's converged SQP 0.84-0.92 over its
+    whole path but 1.19 in its transient, its real-time iteration 1.15-1.25
+    (`benchmarks/car_mpfc.py`, `benchmarks/robot_mpfc.py`, `benchmarks/robot_rti.py`)."""
     time_limit: float | None = None
     """Wall-time budget of a solve [s] (None: none), for an SQP that must answer within
     its sample: before each iteration after the first, the solve stops with

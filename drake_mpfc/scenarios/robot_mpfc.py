@@ -115,8 +115,9 @@ class Config:
     shortest feedback (`benchmarks/robot_rti.py`)."""
     active_set: bool = False
     """Each QP first solved on the active set of the QP before, checked against the full
-    QP (`SQPOptions.active_set`): fewer interior-point iterations for the converged SQP,
-    whose QPs within a sample share their active set (`benchmarks/robot_rti.py`)."""
+    QP (`SQPOptions.active_set`): the converged SQP's feedback 0.84 over the whole path,
+    slower in the transient and in the real-time iteration (`benchmarks/robot_mpfc.py`,
+    `benchmarks/robot_rti.py`)."""
     duration: float = 4.0
     """Simulated time [s]."""
     meshcat: bool = True

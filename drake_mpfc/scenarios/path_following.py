@@ -439,6 +439,9 @@ def path_following_metrics(name: str, controller: MPFC, logs: dict, error=None,
                                             initial=0.0)),
         "solver": solver_summary(statuses, controller.period),
     }
+    guesses = controller.solver.qp.active_set
+    metrics["solver"]["qp_guesses_tried"] = 0 if guesses is None else guesses.tried
+    metrics["solver"]["qp_guesses_held"] = 0 if guesses is None else guesses.held
     if error is not None:
         metrics["error"] = str(error)
     return metrics
@@ -455,6 +458,10 @@ PATH_FOLLOWING_METRICS: dict[str, str] = {
     "max_state_violation": "largest violation of the state bounds X by the plant's state",
     **prefixed("solver", SOLVER_METRICS),
     **prefixed("solver", SOFT_BOUND_METRICS),
+    "solver.qp_guesses_tried": "QPs of the OCP first solved on the active set of the QP "
+                               "before (`SQPOptions.active_set`; 0 without)",
+    "solver.qp_guesses_held": "of those, the QPs whose guess held: no interior-point solve "
+                              "of the full QP",
     "error": "why the run stopped early (only then)",
 }
 """The keys of `path_following_metrics`, shared by the path-following scenarios."""

@@ -100,8 +100,11 @@ def test_active_set_warm_start_gives_the_same_closed_loop(rti_thesis):
     assert end_time(result.logs) == pytest.approx(end_time(rti_thesis.logs), abs=0.011)
     np.testing.assert_allclose(result.logs["z"], rti_thesis.logs["z"], atol=1e-3)
     ctrl, = [s for s in result.diagram.GetSystems() if isinstance(s, MPFC)]
-    guesses = ctrl.solver.qp.active_set
-    assert guesses.held > 0.8 * guesses.tried > 0.8 * 0.9 * result.metrics["solver"]["samples"]
+    guesses, solver = ctrl.solver.qp.active_set, result.metrics["solver"]
+    assert (solver["qp_guesses_tried"], solver["qp_guesses_held"]) == (guesses.tried,
+                                                                       guesses.held)
+    assert guesses.held > 0.8 * guesses.tried > 0.8 * 0.9 * solver["samples"]
+    assert rti_thesis.metrics["solver"]["qp_guesses_tried"] == 0  # (without the option)
 
 
 @pytest.mark.slow

@@ -30,6 +30,8 @@ against the bounds before screening.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 from pydrake.solvers import SolutionResult
@@ -72,6 +74,28 @@ class HeldGuess:
         return self._result.GetDualSolution(binding) if dual is None else dual
 
 
+@dataclass(eq=False)
+class _Entry:
+    """An inequality binding of the program Clarabel is handed, beside its full QP's."""
+
+    cone: bool
+    binding: object
+    """The binding in the handed program."""
+    idx: np.ndarray
+    """Its variables' indices there."""
+    full: object
+    """The full QP's binding (the same one without condensing)."""
+    full_kind: str
+    """Its kind in the full QP ("box", "linear" or "cone")."""
+    full_idx: np.ndarray
+    """Its variables' indices in the full QP."""
+    condensed_row: list | None
+    """The condensed program's row of it (`CondensedProgram._rows`), None without."""
+    evaluator: object
+    size: int
+    """Its rows (a cone's: the dimension of its cone)."""
+
+
 class ActiveSetGuess:
     """The active-set warm start of one `QPSubproblem`'s programs."""
 
@@ -89,36 +113,32 @@ class ActiveSetGuess:
 
     # ------------------------------------------------------------------ layout
     def _layout(self, prog):
-        """The inequality bindings of ``prog`` beside their full QP's: ("rows" | "cone",
-        binding in prog, its variables' indices, the full binding, the condensed
-        program's row of it or None, the binding's evaluator), and prog's variables."""
+        """The `_Entry` of every inequality binding of ``prog`` and prog's variables."""
         layout = self._layouts.get(id(prog))
         if layout is None:
             qp, cp = self.qp, self.qp._condensed
+            condensed = cp is not None and prog is cp.prog
+            rows = cp._rows if condensed else [None] * len(qp._rows)
             entries = []
-            if cp is not None and prog is cp.prog:
-                every = np.arange(cp.n_red)
-                for row in cp._rows:
-                    full, kind, _, red = row[:4]
-                    if kind != "equality":
-                        entries.append(("cone" if kind == "cone" else "rows", red, every, full,
-                                        row, red.evaluator()))
-            else:
-                for binding, kind, _, idx in qp._rows:
-                    if kind != "equality":
-                        entries.append(("cone" if kind == "cone" else "rows", binding,
-                                        np.asarray(idx), binding, None, binding.evaluator()))
+            for (full, kind, _, idx), row in zip(qp._rows, rows):
+                if kind == "equality":
+                    continue
+                binding = row[3] if condensed else full
+                e = binding.evaluator()
+                entries.append(_Entry(
+                    cone=kind == "cone", binding=binding,
+                    idx=np.arange(cp.n_red) if condensed else np.asarray(idx), full=full,
+                    full_kind=kind, full_idx=np.asarray(idx), condensed_row=row, evaluator=e,
+                    size=e.A().shape[0] if kind == "cone" else len(e.lower_bound())))
             layout = self._layouts[id(prog)] = (entries, prog.decision_variables())
         return layout
 
     def _matrix(self, entry):
         """The current A of a rows entry over its variables in its program (None: the
         identity of a box)."""
-        full, row = entry[3], entry[4]
-        if row is not None:
-            return row[5]  # (the condensed row, `CondensedProgram._mirror`)
-        qp = self.qp
-        return None if qp._rows[qp._row_index[id(full)]][1] == "box" else qp._A[id(full)]
+        if entry.condensed_row is not None:
+            return entry.condensed_row[5]  # (the condensed row, `CondensedProgram._mirror`)
+        return None if entry.full_kind == "box" else self.qp._A[id(entry.full)]
 
     def _free(self, size: int) -> np.ndarray:
         """+inf bounds of ``size`` rows (made once per size)."""
@@ -134,14 +154,13 @@ class ActiveSetGuess:
         x = result.get_x_val()
         states = []
         for entry in entries:
-            kind, binding, idx = entry[:3]
-            e = entry[5]
-            if kind == "cone":
+            e, idx = entry.evaluator, entry.idx
+            if entry.cone:
                 states.append(_cone_gap(e.A() @ x[idx] + e.b()) < _CONE_ACTIVE)
                 continue
             A = self._matrix(entry)
             v = x[idx] if A is None else A @ x[idx]
-            lam = np.asarray(result.GetDualSolution(binding))
+            lam = np.asarray(result.GetDualSolution(entry.binding))
             lo, up = e.lower_bound(), e.upper_bound()
             states.append(np.where(np.isfinite(lo) & (lam > np.maximum(v - lo, 0.0)), -1,
                                    np.where(np.isfinite(up) & (-lam > np.maximum(up - v, 0.0)),
@@ -181,12 +200,12 @@ class ActiveSetGuess:
         rows, cols, vals, rhs = [], [], [], []
         n = 0
         for entry, s in zip(entries, states):
-            if entry[0] == "cone":
+            if entry.cone:
                 if not s:
-                    removed.append(entry[1])
+                    removed.append(entry.binding)
                 fixed.append(None)
                 continue
-            e = entry[5]
+            e = entry.evaluator
             lo, up = e.lower_bound().copy(), e.upper_bound().copy()
             at = np.flatnonzero(s)
             if at.size:
@@ -196,7 +215,7 @@ class ActiveSetGuess:
             if at.size:
                 r, c, v = _rows_of(self._matrix(entry), at)
                 rows.append(r + n)
-                cols.append(entry[2][c])
+                cols.append(entry.idx[c])
                 vals.append(v)
                 rhs.append(bound)
                 n += at.size
@@ -211,11 +230,14 @@ class ActiveSetGuess:
             for binding in removed:
                 prog.RemoveConstraint(binding)
             if n:
-                A_fixed = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows),
-                                                                np.concatenate(cols))),
-                                        shape=(n, prog.num_vars()))
+                # Dense over the variables the fixed rows touch (few): Drake converts each
+                # variable, and a small dense matrix is quicker to build than a sparse one.
+                cols = np.concatenate(cols)
+                touched, cols = np.unique(cols, return_inverse=True)
+                A_fixed = np.zeros((n, touched.size))
+                A_fixed[np.concatenate(rows), cols] = np.concatenate(vals)
                 equality = prog.AddLinearEqualityConstraint(A_fixed, np.concatenate(rhs),
-                                                            variables)
+                                                            variables[touched])
             result = solver.Solve(prog, None, options)
         finally:
             if equality is not None:
@@ -231,9 +253,9 @@ class ActiveSetGuess:
         tol = _SIGN * max(1.0, float(np.abs(lam).max(initial=0.0)))
         duals, nxt, held, offset = {}, [], True, 0
         for entry, s, at in zip(entries, states, fixed):
-            if entry[0] == "cone":
+            if entry.cone:
                 if not s:
-                    duals[id(entry[1])] = np.zeros(entry[5].A().shape[0])
+                    duals[id(entry.binding)] = np.zeros(entry.size)
                 nxt.append(s)
                 continue
             dual, s_next = np.zeros(s.size), np.zeros_like(s)
@@ -246,7 +268,7 @@ class ActiveSetGuess:
                 right = np.where(side == -1, mult >= -tol, mult <= tol)
                 s_next[at] = np.where(right, side, 0)
                 held = held and bool(right.all())
-            duals[id(entry[1])] = dual
+            duals[id(entry.binding)] = dual
             nxt.append(s_next)
         # Every row and cone of the full QP at the lifted solution, its bounds unscreened.
         guess = HeldGuess(result, duals)
@@ -256,7 +278,7 @@ class ActiveSetGuess:
             if isinstance(rows, bool):
                 nxt[i] = True
                 continue
-            e = entries[i][1].evaluator()
+            e = entries[i].evaluator
             lo, up = e.lower_bound(), e.upper_bound()
             below, above = rows
             if (below & ~np.isfinite(lo)).any() or (above & ~np.isfinite(up)).any():
@@ -269,15 +291,13 @@ class ActiveSetGuess:
         and cones left out that the full step d violates."""
         qp, out = self.qp, {}
         for i, (entry, s) in enumerate(zip(entries, states)):
-            kind, full = entry[0], entry[3]
-            _, full_kind, _, idx = qp._rows[qp._row_index[id(full)]]
-            idx = np.asarray(idx)
-            if kind == "cone":
+            full, idx = entry.full, entry.full_idx
+            if entry.cone:
                 A, b = qp._A[id(full)]
                 if not s and _cone_gap(A @ d[idx] + b) < -_MARGIN:
                     out[i] = True
                 continue
-            v = d[idx] if full_kind == "box" else qp._A[id(full)] @ d[idx]
+            v = d[idx] if entry.full_kind == "box" else qp._A[id(full)] @ d[idx]
             lo, up = qp._bounds(full)
             below = v < lo - _MARGIN * np.maximum(1.0, np.abs(lo))
             above = v > up + _MARGIN * np.maximum(1.0, np.abs(up))

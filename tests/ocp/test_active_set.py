@@ -90,7 +90,7 @@ def test_rows_a_guess_gets_wrong_are_fixed_or_released():
     qp, a = solver.qp, solver.qp.active_set
     ipm = qp.last_result
     prog, right = a._guess
-    assert a._layout(prog)[0][0][1] is qp._input_box
+    assert a._layout(prog)[0][0].binding is qp._input_box
     active = np.flatnonzero(right[0])
     assert 0 < active.size < qp.n_q
     released = [s.copy() if isinstance(s, np.ndarray) else s for s in right]

@@ -146,9 +146,9 @@ class SQPOptions:
     interior-point solve of the full QP (`drake_mpfc.ocp.active_set`). The same QP
     solutions, fewer interior-point iterations; it pays where the active set changes
     little and the rows left out are many that bound screening keeps (linear rows, soft
-    bounds): the car's real-time iteration 0.75-0.85 of the feedback time at the median, its
-    p99 twice as long (the failed guesses); the robot's converged SQP 0.84-0.92 over its
-    whole path but 1.19 in its transient, its real-time iteration 1.15-1.25
+    bounds): the car's real-time iteration took 0.87 of the feedback time at the median,
+    2.3 times as long at the p99 (the failed guesses); the robot's converged SQP 0.76 over
+    its whole path and 0.89 in its transient, its real-time iteration 1.11
     (`benchmarks/car_mpfc.py`, `benchmarks/robot_mpfc.py`, `benchmarks/robot_rti.py`)."""
     time_limit: float | None = None
     """Wall-time budget of a solve [s] (None: none), for an SQP that must answer within

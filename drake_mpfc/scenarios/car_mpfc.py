@@ -123,8 +123,8 @@ class Config:
     active_set: bool = False
     """Each QP first solved on the active set of the QP before, checked against the full
     QP (`SQPOptions.active_set`): the car's soft bounds on θ are linear rows, which bound
-    screening keeps and a guess leaves out; the real-time iteration's feedback 0.75-0.85 at the
-    median, twice as long at the p99 (`benchmarks/car_mpfc.py`)."""
+    screening keeps and a guess leaves out; the real-time iteration's feedback 0.87 at the
+    median, 2.3 times as long at the p99 (`benchmarks/car_mpfc.py`)."""
     duration: float = 20.0
     """Simulated time [s]."""
     model: str = "hand_written"

@@ -115,8 +115,8 @@ class Config:
     shortest feedback (`benchmarks/robot_rti.py`)."""
     active_set: bool = False
     """Each QP first solved on the active set of the QP before, checked against the full
-    QP (`SQPOptions.active_set`): the converged SQP's feedback 0.84 over the whole path,
-    slower in the transient and in the real-time iteration (`benchmarks/robot_mpfc.py`,
+    QP (`SQPOptions.active_set`): the converged SQP's feedback 0.76 over the whole path and
+    0.89 in the transient, the real-time iteration's 1.11 (`benchmarks/robot_mpfc.py`,
     `benchmarks/robot_rti.py`)."""
     duration: float = 4.0
     """Simulated time [s]."""

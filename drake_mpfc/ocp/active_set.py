@@ -178,7 +178,7 @@ class ActiveSetGuess:
         iterations = 0
         for _ in range(_ROUNDS):
             self.rounds += 1
-            outcome = self._solve_once(prog, solver, options, states)
+            outcome = self.solve_round(prog, solver, options, states)
             if outcome is None:
                 break
             result, states, held = outcome
@@ -191,10 +191,16 @@ class ActiveSetGuess:
         self._guess = None
         return None
 
-    def _solve_once(self, prog, solver, options, states):
-        """One equality QP on ``states``: (its `HeldGuess`, the next states, whether the
-        guess held), or None if Clarabel failed or a row to fix was screened out of the
-        program."""
+    @property
+    def guess(self):
+        """(program, the active set per `_Entry` of it: -1 / +1 per row at its lower /
+        upper bound and 0, a bool per cone) the next QP is first solved on, or None."""
+        return self._guess
+
+    def solve_round(self, prog, solver, options, states):
+        """One equality QP on the active set ``states`` (`guess`'s): (its `HeldGuess`, the
+        next round's states, whether the guess held), or None if Clarabel failed or a row
+        to fix was screened out of the program. The program is left as it was."""
         entries, variables = self._layout(prog)
         fixed, saved, removed = [], [], []
         rows, cols, vals, rhs = [], [], [], []

@@ -34,7 +34,8 @@ def test_a_held_active_set_guess_is_the_full_qps_solution():
     """A guess held (rows left out satisfied, fixed rows' multipliers of the right sign)
     is a KKT point of the full, strictly convex QP: its solution, to the accuracy the
     QP's flat direction of progress leaves the interior-point solve at 1e-9."""
-    records, failures = _script("robot_active_set").main(["--samples", "12"])
+    script = _script("robot_active_set")
+    records, failures = script.main(["--samples", "12"])
     a = np.array(records, dtype=float)
     assert a.shape[0] >= 10
     assert np.all(a[:, 4] <= 1e-3)
@@ -43,5 +44,4 @@ def test_a_held_active_set_guess_is_the_full_qps_solution():
     out = a[:, 5] == 0
     assert np.all(a[out, 2] <= 1) and np.all(a[out, 4] <= 1e-6)
     assert np.median(a[~out, 2]) < np.median(a[~out, 3])
-    assert set(failures) <= {"a fixed row's multiplier of the wrong sign",
-                             "a row left out violated", "the cone left out violated"}
+    assert set(failures) <= {script.SIGN, script.LEFT_OUT, script.FAILED}

@@ -9,7 +9,7 @@ import pytest
 from drake_mpfc.ocp.active_set import HeldGuess
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver
 
-from .test_condensing import X0, car_ocp, guess
+from .test_condensing import X0, car_ocp, guess, lagrangian_gradient_is_minus_h_d
 from .test_sqp_lq import lq_problem
 
 
@@ -30,17 +30,6 @@ def assert_same_answer(qp, a, b, tol=1e-6):
     for da, db in zip(qp.duals(a), qp.duals(b)):
         size = max(1.0, float(np.abs(db).max(initial=0.0)))
         np.testing.assert_allclose(da, db, atol=1e3 * tol * size)
-
-
-def lagrangian_gradient_is_minus_h_d(qp, result):
-    grad = qp.stationarity_from_duals(result)
-    d = qp.solution(result)
-    (Hs, HN), N, nx = qp.hessian, qp.N, qp.nx
-    ds = d[: qp.n_s].reshape(N + 1, nx)
-    dq = d[qp.n_s: qp.n_s + qp.n_q].reshape(N, qp.nu)
-    Hz = np.einsum("kij,kj->ki", Hs, np.concatenate([ds[:-1], dq], axis=1))
-    Hd = np.concatenate([Hz[:, :nx].reshape(-1), HN @ ds[-1], Hz[:, nx:].reshape(-1)])
-    np.testing.assert_allclose(grad[: qp.n_s + qp.n_q], -Hd, atol=1e-6 * (1 + np.abs(Hd).max()))
 
 
 @pytest.mark.parametrize("soft, ellipsoid, equality", [(False, True, False),

@@ -189,8 +189,14 @@ def test_lagrangian_gradient_of_the_lifted_solution_is_minus_h_d(block):
     stage blocks (ds_k, dq_k) and ds_N), with the lifted step and multipliers."""
     ocp = car_ocp(soft=True)
     _, _, qp = one_qp(ocp, bound_screening=0.0, condensing=block)
-    grad = qp.stationarity_from_duals(qp.last_result)
-    d = qp.solution(qp.last_result)
+    lagrangian_gradient_is_minus_h_d(qp, qp.last_result)
+
+
+def lagrangian_gradient_is_minus_h_d(qp, result):
+    """Assert grad J - Σ A_iᵀ λ_i = -H d at a QP's solution (``result``: the step and
+    multipliers, lifted where condensed) over the stage blocks and ds_N."""
+    grad = qp.stationarity_from_duals(result)
+    d = qp.solution(result)
     (Hs, HN), N, nx = qp.hessian, qp.N, qp.nx
     ds = d[: qp.n_s].reshape(N + 1, nx)
     dq = d[qp.n_s: qp.n_s + qp.n_q].reshape(N, qp.nu)

@@ -376,8 +376,7 @@ SQP_VARIANTS = (("SQP, prepared (the default)", True, {}),
 
 
 def sqp_runs(rp, steps):
-    """The converged SQP with and without its first QP prepared, and screened, in
-    lockstep."""
+    """The converged SQP variants of `SQP_VARIANTS` in lockstep."""
     runs = []
     for name, prepared, options in SQP_VARIANTS:
         ctrl = rp.controller(SQPOptions(max_iterations=200, tolerance=SQP_TOLERANCE,
@@ -511,7 +510,8 @@ def markdown(args, info, samples, run, top, direct, lever_stats, sqp_stats):
             f"{' (loop left the path domain)' if s['dead'] else ''} |")
     lines += ["", f"The full SQP (relative stationarity {SQP_TOLERANCE:g}, as in robot_mpfc.py) "
               "with its first QP prepared before the measurement and without, prepared "
-              "with bound screening, and prepared with a wall-time budget for its feedback "
+              "with bound screening, with the active-set warm start (`SQPOptions.active_set`"
+              ") and with both, and prepared with a wall-time budget for its feedback "
               "(`SQPOptions.time_limit`: no iteration is started that the time spent plus "
               "the longest one so far would take past it; the first always runs), in "
               "lockstep over the same closed loop; |Δu| against the prepared one; Clarabel: "

@@ -120,6 +120,13 @@ def check_vector(w, n: int, name: str, names: Iterable[str] | None = None) -> np
     return w
 
 
+def check_flag(value, name: str) -> bool:
+    """value as a bool; ValueError for anything else (1, "yes", None)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return bool(value)
+
+
 def check_scalar(value, name: str, positive: bool = False) -> float:
     """value as a finite float (> 0 with ``positive``); TypeError for a non-number."""
     if isinstance(value, bool):

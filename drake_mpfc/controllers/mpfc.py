@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
+
 import numpy as np
 
+from drake_mpfc.bounds import check_flag
 from drake_mpfc.ocp.rti import RTI_QP_TOLERANCE, RealTimeIteration
 from drake_mpfc.ocp.shooting import rk4_over, simulate
 from drake_mpfc.ocp.sqp import SQPOptions, SQPSolver, SQPStatus
@@ -14,6 +18,45 @@ from drake_mpfc.timing import IntegratorChainTimingLaw
 
 from .base import Decision, SampledDataController, usable
 from .status import SolverStatus
+
+MULTISTART_ITERATIONS = 25
+"""SQP iterations of each guess of a multistart before the best goes on (the car far
+from the path, N = 40: its good guesses converge in 12-25, a bad one runs to 200)."""
+
+
+def box_corners(w, lower, upper) -> list:
+    """The inputs of a multistart's guesses: w with its entries that have a finite box at
+    the corners of that box pulled 10 % inside (2^n of them); with more than 3 such
+    entries, each at either side with the others at w (2 n, not 2^n)."""
+    w, lower, upper = (np.asarray(a, dtype=float) for a in (w, lower, upper))
+    boxed = np.flatnonzero(np.isfinite(upper - lower))
+    if not boxed.size:
+        return []
+    lo, up = lower[boxed], upper[boxed]
+    sides = np.stack([lo + 0.1 * (up - lo), up - 0.1 * (up - lo)])  # (2, n)
+    if boxed.size <= 3:
+        choices = [enumerate(c) for c in itertools.product((0, 1), repeat=boxed.size)]
+    else:
+        choices = [[(j, side)] for j in range(boxed.size) for side in (0, 1)]
+    corners = []
+    for choice in choices:
+        c = w.copy()
+        for j, side in choice:
+            c[boxed[j]] = sides[side, j]
+        corners.append(c)
+    return corners
+
+
+def preference(sol) -> tuple:
+    """Which of several solves of one sample to apply (the least key): an applicable
+    plan (`usable`, or the least-violation plan of an infeasible OCP) before a failure,
+    a feasible one before an infeasible one, then the least objective (the least
+    violation among infeasible ones)."""
+    if not (usable(sol) or sol.status is SQPStatus.INFEASIBLE):
+        return (2, 0.0)
+    if sol.constraint_violation > sol.tolerance:
+        return (1, sol.constraint_violation)
+    return (0, sol.objective)
 
 
 class MPFC(SampledDataController):
@@ -51,6 +94,14 @@ class MPFC(SampledDataController):
     still runs ``first_iterations`` SQP iterations. ``options.time_limit`` (an SQP that
     must answer within its sample, `SQPOptions.time_limit`) bounds every later sample's
     solve, from the measurement; the first sample's is not limited.
+
+    ``multistart`` (off by default): the first sample's SQP starts from `_cold_start`'s
+    guess and from the rollouts under the corners of the plant's input box
+    (`_cold_starts`), and the plan applied is the best of those solves (`preference`).
+    The OCP is not convex: a car at rest facing away from the path is a local minimum
+    (u1 >= 0 holds with a positive multiplier, and at u1 = 0 steering moves nothing), and
+    the cold start's SQP ends there; a corner (full speed, full lock) starts the SQP at
+    the turn. Later samples start from the shifted plan as always.
 
     ``fixed_grid`` (default: when the OCP's interval h is a multiple k > 1 of δ):
     the OCP's nodes stay at the instants t_0 + j h while the samples move by δ, so the
@@ -100,7 +151,8 @@ class MPFC(SampledDataController):
 
     def __init__(self, problem: MPFCProblem, period: float, options: SQPOptions | None = None,
                  first_iterations: int = 200, fixed_grid: bool | None = None,
-                 rti_qp_tolerance: float | None = RTI_QP_TOLERANCE, prepare: bool = True):
+                 rti_qp_tolerance: float | None = RTI_QP_TOLERANCE, prepare: bool = True,
+                 multistart: bool = False):
         pl = problem.plant
         super().__init__(period, pl.nx, pl.nu, nz=problem.nz, nv=1)
         if period > problem.horizon:
@@ -112,6 +164,7 @@ class MPFC(SampledDataController):
         self.prediction_grid = (self.ocp.intervals, self.ocp.step)
         self.set_input_interval(self.ocp.step)
         self.first_iterations = int(first_iterations)
+        self.multistart = check_flag(multistart, "multistart")
         ratio = self.ocp.step / period
         multiple = ratio > 1 + 1e-9 and abs(ratio - round(ratio)) < 1e-9 * ratio
         if fixed_grid and not multiple:
@@ -250,24 +303,22 @@ class MPFC(SampledDataController):
                 xg, ug = self._warm_start(previous, t, offsets)
                 xg[0] = xa0
                 iterations = time_limit = None
+                guesses = [(xg, ug)]
             else:
-                xg, ug = self._cold_start(xa0, steps)
+                guesses = self._cold_starts(xa0, steps)
                 iterations = max(self.first_iterations, self.solver.options.max_iterations)
                 time_limit = np.inf  # the converged first sample
-            if at_end:
-                xa0[self.nx] = min(xa0[self.nx], self.problem.path.domain[1])
-                xg[0] = xa0
-                sol = self.end_solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps,
-                                            time_limit=time_limit)
-            elif previous is not None and self._rti is not None:
+            if previous is not None and self._rti is not None and not at_end:
                 # both phases now: the measurement waits for both
                 prepared = self._rti.prepare(xg, ug, steps=steps)
                 sol = self._rti.feedback(prepared, xa0)
                 preparation = prepared.preparation_time
                 sol.solve_time += preparation
             else:
-                sol = self.solver.solve(xa0, xg, ug, max_iterations=iterations, steps=steps,
-                                        time_limit=time_limit)
+                if at_end:
+                    xa0[self.nx] = min(xa0[self.nx], self.problem.path.domain[1])
+                sol = self._best_of(self.end_solver if at_end else self.solver, xa0, guesses,
+                                    steps, iterations, time_limit)
         # Locally infeasible (e.g. far from the path, the terminal set out of reach in
         # T_p): apply the least-violation (elastic) solution, flagged as a fallback.
         relaxed = sol.status is SQPStatus.INFEASIBLE
@@ -361,6 +412,38 @@ class MPFC(SampledDataController):
         u = np.tile(w, (self.ocp.intervals, 1))
         h = self.ocp.step if steps is None else steps
         return simulate(self.ocp.dynamics, xa0, u, h, self.ocp.substeps), u
+
+    def _best_of(self, solver, xa0, guesses, steps, iterations, time_limit):
+        """The SQP from the one guess; from several (``multistart``): each for at most
+        `MULTISTART_ITERATIONS` iterations, and the best (`preference`) on from its end to
+        ``iterations`` unless it ended already. Its solve time is that of them all."""
+        def solve(xg, ug, limit):
+            xg[0] = xa0
+            return solver.solve(xa0, xg, ug, max_iterations=limit, steps=steps,
+                                time_limit=time_limit)
+
+        if len(guesses) == 1:
+            return solve(*guesses[0], iterations)
+        solves = [solve(xg, ug, min(iterations, MULTISTART_ITERATIONS)) for xg, ug in guesses]
+        best = min(solves, key=preference)
+        if best.status is SQPStatus.MAX_ITERATIONS and iterations > best.iterations:
+            best = solve(best.x.copy(), best.u.copy(), iterations - best.iterations)
+            solves.append(best)
+        return dataclasses.replace(best, solve_time=sum(s.solve_time for s in solves))
+
+    def _cold_starts(self, xa0, steps):
+        """[(x, u)] of the first sample's solves: `_cold_start`'s; with ``multistart`` also
+        the rollouts under `box_corners` of the plant's inputs (v as in `_cold_start`)."""
+        first = self._cold_start(xa0, steps)
+        if not self.multistart:
+            return [first]
+        nu, box, w = self.nu, self.ocp.input_bounds, first[1][0]
+        h = self.ocp.step if steps is None else steps
+        guesses = [first]
+        for corner in box_corners(w[:nu], box.lower[:nu], box.upper[:nu]):
+            u = np.tile(np.r_[corner, w[nu:]], (self.ocp.intervals, 1))
+            guesses.append((simulate(self.ocp.dynamics, xa0, u, h, self.ocp.substeps), u))
+        return guesses
 
     def _fallback_input(self, t, x, z):
         """The problem's terminal law, else: hold ũ and stop moving along the path."""

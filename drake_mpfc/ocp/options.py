@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from drake_mpfc.bounds import check_flag
+
 CLARABEL_DEFAULTS = {"iterative_refinement_reltol": 1e-10, "iterative_refinement_abstol": 1e-10}
 """Clarabel's iterative refinement of the KKT solves stops at 1e-10 instead of 1e-13 and
 1e-12: enough for QPs solved to 1e-9, and 6 % less time per QP for the robot."""
@@ -81,8 +83,7 @@ def check_time_limit(time_limit) -> float | None:
 
 def check_active_set(value) -> None:
     """`SQPOptions.active_set` (and a scenario's): a bool."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"active_set must be true or false, got {value!r}")
+    check_flag(value, "active_set")
 
 
 REAL_TIME_SCREENING = 3.0

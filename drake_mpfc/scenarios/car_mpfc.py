@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_mpfc.bounds import check_flag
 from drake_mpfc.controllers.mpfc import MPFC
 from drake_mpfc.ocp.options import check_active_set, check_time_limit
 from drake_mpfc.plants.car import Car, CarModel
@@ -125,6 +126,13 @@ class Config:
     QP (`SQPOptions.active_set`): the car's soft bounds on θ are linear rows, which bound
     screening keeps and a guess leaves out; the real-time iteration's feedback 0.87 at the
     median, 2.3 times as long at the p99 (`benchmarks/car_mpfc.py`)."""
+    multistart: bool = False
+    """The first sample's SQP also from the rollouts under the corners of the input box,
+    the best plan applied (`MPFC` ``multistart``). From x0 = (-20, 5, 1.5), facing away
+    from the path, the cold start's SQP keeps the car at rest (a local minimum) for good;
+    with the multistart it turns, reaches the path and its end (README, "Far from the
+    path"). Without a terminal constraint and with T_p = 1 s, rest is the OCP's best
+    plan among them (turning costs path error within T_p): the car does not turn."""
     duration: float = 20.0
     """Simulated time [s]."""
     model: str = "hand_written"
@@ -143,6 +151,7 @@ class Config:
     def __post_init__(self):
         check_time_limit(self.time_limit)
         check_active_set(self.active_set)
+        check_flag(self.multistart, "multistart")
         check_prediction_model(self.model)
         check_faults(self, 3, 2)
         check_sampling(self.period, self.horizon, self.intervals)
@@ -188,7 +197,7 @@ def controller(config: Config) -> MPFC:
     # the car's kinematics decides whether the first samples converge.
     return mpfc_controller(problem(config), config.period, config.mode, config.max_iterations,
                            hessian="exact", time_limit=config.time_limit,
-                           active_set=config.active_set)
+                           active_set=config.active_set, multistart=config.multistart)
 
 
 @dataclass

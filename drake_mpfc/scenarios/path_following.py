@@ -56,12 +56,13 @@ def check_prediction_model(model: str) -> str:
 
 def mpfc_controller(problem: MPFCProblem, period: float, mode: Mode, max_iterations: int,
                     hessian: str = "gauss_newton", condensing: int = 1,
-                    time_limit: float | None = None, active_set: bool = False) -> MPFC:
+                    time_limit: float | None = None, active_set: bool = False,
+                    multistart: bool = False) -> MPFC:
     """The MPFC of a scenario: full SQP or real-time iteration."""
     iterations = 1 if mode is Mode.RTI else max_iterations
     return MPFC(problem, period, SQPOptions(max_iterations=iterations, hessian=hessian,
                                             condensing=condensing, time_limit=time_limit,
-                                            active_set=active_set))
+                                            active_set=active_set), multistart=multistart)
 
 
 @dataclass(frozen=True)

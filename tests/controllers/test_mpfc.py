@@ -15,16 +15,18 @@ r = (e, [e'], θ, u - ũ, v) of (5.11)/Remark 5.2 is checked against central dif
 
 import re
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from drake_mpfc.controllers import mpfc as mpfc_module
 from drake_mpfc.controllers.base import Decision
-from drake_mpfc.controllers.mpfc import MPFC
+from drake_mpfc.controllers.mpfc import MPFC, box_corners, preference
 from drake_mpfc.controllers.status import SolverStatus
 from drake_mpfc.ocp.shooting import rk4
-from drake_mpfc.ocp.sqp import SQPOptions
+from drake_mpfc.ocp.sqp import SQPOptions, SQPStatus
 from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.problems import EllipsoidTerminalRegion, PathErrorResidual, ZeroTerminalConstraint
 from drake_mpfc.scenarios import car_mpfc, robot_mpfc, ship_mpfc
@@ -445,3 +447,76 @@ def test_period_longer_than_the_horizon_is_refused(problems):
     with pytest.raises(ValueError, match="exceeds the horizon"):
         MPFC(pb, 1.5 * pb.horizon, OPTIONS)
     assert MPFC(pb, pb.horizon, OPTIONS).period == pb.horizon  # δ = T_p is allowed
+
+
+# ------------------------------------------------------------------------- multistart
+FAR = (np.array([-20.0, 5.0, 1.5]), np.array([-18.340249828992015]))
+"""The car 5 m off the path facing away from it, θ(0) its minimum-distance point (5.7)."""
+
+
+def test_box_corners_pull_the_boxed_inputs_inside():
+    corners = box_corners([0.6, -0.03, 7.0], [0.0, -0.63, -np.inf], [6.0, 0.63, np.inf])
+    np.testing.assert_allclose(corners, [[0.6, -0.504, 7.0], [0.6, 0.504, 7.0],
+                                         [5.4, -0.504, 7.0], [5.4, 0.504, 7.0]])
+    many = box_corners(np.zeros(4), -np.ones(4), np.ones(4))  # 2 n, not 2^n
+    np.testing.assert_allclose(many, np.kron(np.eye(4), [[-0.8], [0.8]]))
+    assert box_corners([1.0], [-np.inf], [np.inf]) == []
+
+
+def test_preference_orders_plans_then_feasibility_then_objective():
+    def sol(status, violation, objective):
+        return SimpleNamespace(status=status, constraint_violation=violation,
+                               tolerance=1e-7, objective=objective)
+
+    plans = [sol(SQPStatus.QP_FAILED, 0.0, 0.0), sol(SQPStatus.INFEASIBLE, 3.0, 1.0),
+             sol(SQPStatus.INFEASIBLE, 2.0, 9.0), sol(SQPStatus.MAX_ITERATIONS, 0.0, 5.0),
+             sol(SQPStatus.CONVERGED, 1e-9, 4.0)]
+    order = sorted(range(len(plans)), key=lambda i: preference(plans[i]))
+    assert order == [4, 3, 2, 1, 0]
+
+
+def test_multistart_guesses_are_rollouts_from_the_measurement(problems):
+    pb = problems["car"]
+    one = MPFC(pb, 0.05, OPTIONS)
+    several = MPFC(pb, 0.05, OPTIONS, multistart=True)
+    xa0 = np.r_[FAR[0], FAR[1]]
+    assert len(one._cold_starts(xa0, None)) == 1
+    guesses = several._cold_starts(xa0, None)
+    assert len(guesses) == 5  # the cold start and the 4 corners of (u1, u2)
+    np.testing.assert_array_equal(guesses[0][1], one._cold_start(xa0, None)[1])
+    box = several.ocp.input_bounds
+    for x, u in guesses:
+        np.testing.assert_array_equal(x[0], xa0)
+        assert np.all((u >= box.lower) & (u <= box.upper))
+        np.testing.assert_allclose(x[1:], rk4(several.ocp.dynamics, x[:-1], u,
+                                              several.ocp.step, several.ocp.substeps),
+                                   rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="multistart"):
+        MPFC(pb, 0.05, OPTIONS, multistart="yes")
+
+
+def test_multistart_turns_the_car_the_cold_start_leaves_at_rest(problems):
+    """At rest facing away from the path is a local minimum (u1 >= 0 active, steering
+    moves nothing at u1 = 0): the cold start's first plan stays there; a corner's
+    turns (heading past π/2, towards the path) with a smaller terminal violation."""
+    pb = problems["car"]
+    rest = MPFC(pb, 0.05, OPTIONS).solve(*FAR, 0.0, None)
+    turn = MPFC(pb, 0.05, OPTIONS, multistart=True).solve(*FAR, 0.0, None)
+    assert np.abs(rest.x_pred[:, :3] - FAR[0]).max() < 1e-3
+    assert abs(turn.x_pred[-1, 2] - FAR[0][2]) > np.pi / 2
+    assert turn.u[0] > 1.0  # driving
+    assert (turn.solution.constraint_violation
+            < rest.solution.constraint_violation - 1.0)
+    assert turn.status.solve_time > rest.status.solve_time  # it took them all
+
+
+def test_multistart_continues_its_best_guess_to_convergence(problems, monkeypatch):
+    """Each guess stopped after 2 iterations: the best goes on and reaches the cold
+    start's optimum from the thesis's start (where every guess converges)."""
+    x, z, period = measurement("car")
+    cold = MPFC(problems["car"], period, OPTIONS).solve(x, z, 0.0, None)
+    monkeypatch.setattr(mpfc_module, "MULTISTART_ITERATIONS", 2)
+    d = MPFC(problems["car"], period, OPTIONS, multistart=True).solve(x, z, 0.0, None)
+    assert cold.status.outcome is d.status.outcome is SQPStatus.CONVERGED
+    assert d.status.iterations > 2  # its own, after the guesses' 2
+    assert d.solution.objective == pytest.approx(cold.solution.objective, rel=1e-9)

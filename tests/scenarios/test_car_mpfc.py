@@ -76,6 +76,27 @@ def test_other_initial_conditions(x0):
     check_theorem_5_1(*closed_loop(x0=x0, theta0=None))
 
 
+def test_far_start_facing_away_with_multistart():
+    """5 m off the path facing away from it: the cold start's SQP leaves the car at rest
+    for good (tests/controllers/test_mpfc.py); the multistart turns it. The terminal
+    set is out of reach in T_p at first (least-violation plans, flagged as fallbacks);
+    then Theorem 5.1's convergence and forward motion, and the path's end."""
+    h, logs, metrics = closed_loop(x0=(-20.0, 5.0, 1.5), theta0=None, multistart=True,
+                                   duration=12.0)
+    path, th, t = car_path(), logs["z"][:, 0], logs["t"]
+    e = np.linalg.norm(logs["x"] - path(np.clip(th, -30, 0)), axis=1)
+    assert np.max(e[t >= 9.0]) < 1e-3
+    assert np.max(np.abs(logs["x"][:, 2] - 1.5)) > np.pi / 2  # it turned round
+    assert np.all(1e-3 * -th[th < -1e-9] + logs["v"][th < -1e-9, 0] > 0)
+    u, v = logs["sample_u"], logs["sample_v"][:, 0]
+    assert np.all((u[:, 0] >= 0) & (u[:, 0] <= 6) & (np.abs(u[:, 1]) <= 0.63))
+    assert np.all((v >= 0) & (v <= 6))
+    fallback = logs["fallback"].astype(bool)
+    assert 0 < fallback.sum() == metrics["solver"]["fallbacks"]
+    assert np.all(logs["sample_t"][fallback] < 1.0)
+    assert metrics["path_end_time"] is not None
+
+
 def test_e2_advances_faster_first_and_crawls_near_the_end(e1, e2):
     """The trade-off of Fig. 5.5: θ(t) of the two closed loops at fixed times."""
     def theta_at(run, t):
@@ -149,6 +170,8 @@ def test_bad_configs_are_refused():
         car.Config(theta0=5.0)
     with pytest.raises(ValueError, match="x0"):
         car.Config(x0=(0.0, np.nan, 0.0))
+    with pytest.raises(ValueError, match="multistart"):
+        car.Config(multistart=1)
 
 
 def assert_same_closed_loop(a, b, atol):

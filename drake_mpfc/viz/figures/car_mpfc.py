@@ -17,11 +17,13 @@ def closed_loops(path, runs: dict, out_dir) -> list:
     fig, ax = subplots(figsize=(9, 3.2))
     ax.plot(path(th)[:, 0], path(th)[:, 1], "k--", lw=1, label="path p(θ)")
     for label, logs in runs.items():
-        ax.plot(logs["x"][:, 0], logs["x"][:, 1], label=f"car, {label}")
+        line, = ax.plot(logs["x"][:, 0], logs["x"][:, 1], label=f"car, {label}")
+        # the start, marked: a car that never moves draws no line
+        ax.plot(logs["x"][0, 0], logs["x"][0, 1], "o", ms=4, color=line.get_color())
     ax.set_xlabel("x1 [m]")
     ax.set_ylabel("x2 [m]")
     ax.set_aspect("equal")
-    ax.legend(loc="upper center")
+    ax.legend(loc="best")
     paths = [save(fig, out_dir, "car_plane")]
     series = {label: {"theta": (lg["t"], lg["z"][:, 0]), "v": (lg["t"], lg["v"][:, 0]),
                       "u1": (lg["t"], lg["u"][:, 0]), "u2": (lg["t"], lg["u"][:, 1])}

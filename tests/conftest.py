@@ -12,8 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drake_mpfc.design.followability import ExactPathFollowingInputs, relative_degree
-from drake_mpfc.design.symbolic_systems import augmented_system
+from drake_mpfc.design.followability import (
+    ExactPathFollowingInputs,
+    augmented_system,
+    relative_degree,
+)
 from drake_mpfc.plants.ship import ShipModel
 from drake_mpfc.thesis.ship import ShipPathFollowing, ship_system
 

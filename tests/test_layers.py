@@ -11,7 +11,8 @@ else of the package, so any closed loop can use it; the scenarios call it to wri
 figures, the command line above them.
 
 Read from the source (every import statement, relative ones resolved), not from what
-happens to be loaded.
+happens to be loaded. No two modules import each other, directly or round a circle, not
+even inside a function (an import for annotations only, under ``TYPE_CHECKING``, aside).
 """
 
 import ast
@@ -79,6 +80,95 @@ def test_no_import_runs_up_the_layers(path):
         assert LAYERS[dst] < LAYERS[src] or (src, dst) in SIBLINGS, (
             f"{importer}:{line} imports {target}, a layer above or beside it "
             f"({src} {LAYERS[src]} -> {dst} {LAYERS[dst]})")
+
+
+def _module(path: Path, package: Path = PACKAGE) -> str:
+    parts = path.relative_to(package).with_suffix("").parts
+    return ".".join(("drake_mpfc",) + (parts[:-1] if parts[-1] == "__init__" else parts))
+
+
+def _is_type_checking(node) -> bool:
+    test = getattr(node, "test", None)
+    return isinstance(node, ast.If) and (getattr(test, "id", None) == "TYPE_CHECKING"
+                                         or getattr(test, "attr", None) == "TYPE_CHECKING")
+
+
+def _runtime_imports(path: Path, name: str, modules) -> set:
+    """The package's modules ``path`` imports when run (function bodies included), each
+    target resolved to its module (a name imported from a package: its submodule if
+    there is one)."""
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    found, stack = set(), list(ast.parse(path.read_text(), str(path)).body)
+    while stack:
+        node = stack.pop()
+        if _is_type_checking(node):
+            stack.extend(node.orelse)
+            continue
+        stack.extend(ast.iter_child_nodes(node))
+        if isinstance(node, ast.ImportFrom):
+            base = package.split(".")[: len(package.split(".")) - node.level + 1]
+            target = (".".join(base + ([node.module] if node.module else [])) if node.level
+                      else node.module or "")
+            subs = [f"{target}.{a.name}" for a in node.names if f"{target}.{a.name}" in modules]
+            targets = subs or [target]
+        elif isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        else:
+            continue
+        for target in targets:
+            while target not in modules and "." in target:
+                target = target.rsplit(".", 1)[0]
+            if target in modules and target != name:
+                found.add(target)
+    return found
+
+
+def import_circles(package: Path = PACKAGE) -> list:
+    """The sets of modules that import each other round a circle (Tarjan's strongly
+    connected components of more than one module)."""
+    modules = {_module(p, package): p for p in sorted(package.rglob("*.py"))}
+    graph = {m: _runtime_imports(p, m, modules) for m, p in modules.items()}
+    index, low, stack, on, circles = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while not component or component[-1] != v:
+                component.append(stack.pop())
+                on.discard(component[-1])
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return circles
+
+
+def test_no_import_circles():
+    assert import_circles() == []
+
+
+def test_an_import_circle_inside_a_function_is_found(tmp_path):
+    pkg = tmp_path / "drake_mpfc"
+    (pkg / "design").mkdir(parents=True)
+    for init in (pkg / "__init__.py", pkg / "design" / "__init__.py"):
+        init.write_text("")
+    (pkg / "design" / "a.py").write_text("from drake_mpfc.design.b import g\n")
+    (pkg / "design" / "b.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .c import h\n"
+        "def g():\n    from drake_mpfc.design import a\n")
+    (pkg / "design" / "c.py").write_text("from .b import g\n")
+    assert import_circles(pkg) == [["drake_mpfc.design.a", "drake_mpfc.design.b"]]
 
 
 def test_plants_import_nothing_from_the_ocp_design_or_timing():

@@ -46,6 +46,7 @@ from drake_mpfc.design.followability import (
     RelativeDegree,
     SingularDecouplingError,
     SingularPoints,
+    augmented_system,
     relative_degree,
     singular_points,
 )
@@ -113,7 +114,6 @@ from drake_mpfc.design.symbolic_systems import (
     AugmentedSystem,
     SymbolicPath,
     SymbolicSystem,
-    augmented_system,
     plant_variables,
 )
 from drake_mpfc.design.terminal_regions import (

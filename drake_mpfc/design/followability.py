@@ -4,6 +4,8 @@
   Lie derivatives, the decoupling matrix (4.9c)/(4.19), a function whose zero set is where
   it is singular, and the transverse coordinates Φ_ξ (4.20a) of the normal form;
   `singular_points` lists that singular set in a region.
+- `augmented_system` is (4.14) with the thesis's defaults: the chain length from the
+  plant's relative degree.
 - `ExactPathFollowingInputs` solves (4.29): the inputs that keep e ≡ 0 on the zero-path-error
   manifold of the augmented system (4.14) (`drake_mpfc.design.SymbolicSystem`).
 
@@ -19,7 +21,7 @@ import numpy as np
 from pydrake.symbolic import Expression, Variable
 from scipy.optimize import brentq
 
-from drake_mpfc.design.symbolic_systems import AugmentedSystem, SymbolicSystem
+from drake_mpfc.design.symbolic_systems import AugmentedSystem, SymbolicPath, SymbolicSystem
 from drake_mpfc.symbolic import (
     NumpyFunction,
     determinant,
@@ -33,6 +35,7 @@ __all__ = [
     "SingularDecouplingError",
     "SingularPoints",
     "ExactPathFollowingInputs",
+    "augmented_system",
     "relative_degree",
     "singular_points",
 ]
@@ -188,6 +191,31 @@ def relative_degree(system: SymbolicSystem, at=None, input=None,
     if at is not None:
         rd.check_regular(at, input)
     return rd
+
+
+def augmented_system(plant: SymbolicSystem, path: SymbolicPath, chain_length: int | None = None,
+                     theta_output: bool | None = None) -> AugmentedSystem:
+    """(4.14) with the defaults of the thesis.
+
+    Square plants (n_u = n_y): output (e, θ) and θ^(r̂+1) = v (Assumption 4.3, Lemma 4.1).
+    One input short (n_y = n_u + 1, the ship): output e only, (u, v) square and θ^(r̂) = v
+    (Remark 4.5, (4.37)). r̂ is the largest relative degree of the plant's outputs.
+    """
+    if not isinstance(plant, SymbolicSystem) or not isinstance(path, SymbolicPath):
+        raise TypeError(f"augmented_system needs a SymbolicSystem and a SymbolicPath, got "
+                        f"{type(plant).__name__} and {type(path).__name__}")
+    if theta_output is None:
+        if plant.ny == plant.nu:
+            theta_output = True
+        elif plant.ny == plant.nu + 1:
+            theta_output = False
+        else:
+            raise ValueError(f"no default augmentation for n_u = {plant.nu}, n_y = {plant.ny}: "
+                             "give chain_length and theta_output")
+    if chain_length is None:
+        r_hat = max(relative_degree(plant).r)
+        chain_length = r_hat + 1 if theta_output else r_hat
+    return AugmentedSystem(plant, path, chain_length, theta_output)
 
 
 def singular_points(rd: RelativeDegree, region, fixed=None, num: int = 101,

@@ -4,8 +4,9 @@
   with compiled numpy maps; `plant_variables` names its variables after a `PlantModel`,
   `SymbolicSystem.plant_model` makes a `SymbolicPlantModel` (generated Jacobians) of it.
 - `SymbolicPath` is p(θ) (4.2) as expressions, made from a `FunctionPath` formula.
-- `augmented_system` builds (4.14): plant, integrator-chain timing law (4.12) and the path
-  error e = h(x) - p(θ) as output, optionally with θ (Lemma 4.1) or without (Remark 4.5).
+- `AugmentedSystem` is (4.14): plant, integrator-chain timing law (4.12) and the path
+  error e = h(x) - p(θ) as output, optionally with θ (Lemma 4.1) or without (Remark 4.5);
+  `drake_mpfc.design.followability.augmented_system` gives it the thesis's defaults.
 """
 
 from __future__ import annotations
@@ -33,7 +34,6 @@ __all__ = [
     "SymbolicSystem",
     "SymbolicPath",
     "AugmentedSystem",
-    "augmented_system",
     "plant_variables",
 ]
 
@@ -174,7 +174,8 @@ class AugmentedSystem(SymbolicSystem):
     def __init__(self, plant: SymbolicSystem, path: SymbolicPath, chain_length: int,
                  theta_output: bool):
         if not isinstance(plant, SymbolicSystem) or not isinstance(path, SymbolicPath):
-            raise TypeError("augmented_system needs a SymbolicSystem and a SymbolicPath")
+            raise TypeError(f"AugmentedSystem needs a SymbolicSystem and a SymbolicPath, got "
+                            f"{type(plant).__name__} and {type(path).__name__}")
         if path.dim != plant.ny:
             raise ValueError(f"path of dimension {path.dim} for {plant.ny} outputs")
         if int(chain_length) < 1:
@@ -200,28 +201,3 @@ class AugmentedSystem(SymbolicSystem):
         x = np.broadcast_to(x, lead + (self.plant.nx,))
         z = np.broadcast_to(z, lead + (self.nz,))
         return np.concatenate([x, z], axis=-1)
-
-
-def augmented_system(plant: SymbolicSystem, path: SymbolicPath, chain_length: int | None = None,
-                     theta_output: bool | None = None) -> AugmentedSystem:
-    """(4.14) with the defaults of the thesis.
-
-    Square plants (n_u = n_y): output (e, θ) and θ^(r̂+1) = v (Assumption 4.3, Lemma 4.1).
-    One input short (n_y = n_u + 1, the ship): output e only, (u, v) square and θ^(r̂) = v
-    (Remark 4.5, (4.37)). r̂ is the largest relative degree of the plant's outputs.
-    """
-    if theta_output is None:
-        if plant.ny == plant.nu:
-            theta_output = True
-        elif plant.ny == plant.nu + 1:
-            theta_output = False
-        else:
-            raise ValueError(f"no default augmentation for n_u = {plant.nu}, n_y = {plant.ny}: "
-                             "give chain_length and theta_output")
-    if chain_length is None:
-        # The relative degree's module builds on this one: imported here, not at the top.
-        from drake_mpfc.design.followability import relative_degree
-
-        r_hat = max(relative_degree(plant).r)
-        chain_length = r_hat + 1 if theta_output else r_hat
-    return AugmentedSystem(plant, path, chain_length, theta_output)

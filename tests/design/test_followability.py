@@ -11,10 +11,11 @@ from scipy.integrate import solve_ivp
 from drake_mpfc.design.followability import (
     ExactPathFollowingInputs,
     SingularDecouplingError,
+    augmented_system,
     relative_degree,
     singular_points,
 )
-from drake_mpfc.design.symbolic_systems import SymbolicPath, SymbolicSystem, augmented_system
+from drake_mpfc.design.symbolic_systems import SymbolicPath, SymbolicSystem
 from drake_mpfc.plants.ship import ShipModel
 from drake_mpfc.plants.two_link_arm import TwoLinkArmModel
 from drake_mpfc.thesis.car import car_system
@@ -174,6 +175,8 @@ def test_bad_dimensions_are_refused(ship, robot):
     with pytest.raises(ValueError, match="dimension"):
         t = Variable("t")
         augmented_system(ship_system(), SymbolicPath([t], t))
+    with pytest.raises(TypeError, match="augmented_system needs a SymbolicSystem"):
+        augmented_system("ship", SymbolicPath([t], t))
     with pytest.raises(ValueError, match="shape"):
         rd.matrix(np.zeros(5))
     with pytest.raises(ValueError, match=r"x must have shape \(\.\.\., 4\)"):

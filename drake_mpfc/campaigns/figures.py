@@ -4,10 +4,12 @@ Each run's outcome (`outcomes`):
 
 - ``reached``: no failed solve, the path's end reached (``path_end_time``) and the final
   path error within ``tolerance`` (converged and reached the path's end),
+- ``recovered``: the same after failed solves (the controller fell back on some samples,
+  e.g. least-violation plans while the terminal set is out of reach from a far start),
 - ``slow``: no failed solve, but the path's end not reached within the run's duration
   (converged but slow),
 - ``failed solves``: at least one sample whose solve failed (``solver.failures``, the
-  controller fell back),
+  controller fell back), and the path's end not reached within ``tolerance``,
 - ``error``: the run raised, timed out, stopped on a non-finite state or lost its worker.
 
 For a robot_mpfc campaign over ``x0[0]`` and ``x0[1]`` (q1(0), q2(0)) the outcome map is
@@ -22,9 +24,9 @@ import numpy as np
 
 from .store import columns, read_results
 
-OUTCOMES = ("reached", "slow", "failed solves", "error")
-LABELS = ("converged, reached the path's end", "converged but slow", "failed solves",
-          "error")
+OUTCOMES = ("reached", "recovered", "slow", "failed solves", "error")
+LABELS = ("converged, reached the path's end", "reached the path's end after failed solves",
+          "converged but slow", "failed solves", "error")
 
 
 def outcomes(cols: dict, tolerance: float = 1e-2) -> np.ndarray:
@@ -36,10 +38,12 @@ def outcomes(cols: dict, tolerance: float = 1e-2) -> np.ndarray:
     failed = ~error & (np.nan_to_num(failures) > 0)
     end = cols.get("path_end_time", nan)
     final = cols.get("final_path_error", nan)
-    reached = ~error & ~failed & np.isfinite(end) & (np.nan_to_num(final, nan=np.inf)
-                                                      <= tolerance)
-    out = np.ones(n, dtype=int)
-    out[reached], out[failed], out[error] = 0, 2, 3
+    at_end = ~error & np.isfinite(end) & (np.nan_to_num(final, nan=np.inf) <= tolerance)
+    out = np.full(n, OUTCOMES.index("slow"))
+    out[at_end & ~failed] = OUTCOMES.index("reached")
+    out[at_end & failed] = OUTCOMES.index("recovered")
+    out[~at_end & failed] = OUTCOMES.index("failed solves")
+    out[error] = OUTCOMES.index("error")
     return out
 
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from .plots import save, subplots
 
-OUTCOME_COLOURS = ("tab:green", "tab:orange", "tab:red", "black")
+OUTCOME_COLOURS = ("tab:green", "tab:olive", "tab:orange", "tab:red", "black")
 
 
 def outcome_map(x, y, outcome, labels, xlabel: str, ylabel: str, out_dir, name: str,

@@ -9,6 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from drake_mpfc.campaigns import (
+    OUTCOMES,
     Campaign,
     CampaignError,
     columns,
@@ -72,14 +73,18 @@ def test_outcomes_and_figures_of_the_campaign(faulty, tmp_path):
     cols = columns(read_results(out))
     code = outcomes(cols)
     ok = cols["status"] == "ok"
-    assert np.all(code[~ok] == 3)
+    assert np.all(code[~ok] == OUTCOMES.index("error"))
     # x0 = (0, 0.5): no failure, the end at 1.5 but the final error 0.5 > 1e-2: slow;
-    # x0[0] = 1, 2: solver.failures = 1
-    assert np.all(code[ok & (cols["x0[0]"] == 0.0)] == 1)
-    assert np.all(code[ok & (cols["x0[0]"] > 0.5)] == 2)
-    assert outcomes({"run_id": np.arange(1), "status": np.array(["ok"], dtype=object),
-                     "final_path_error": np.array([1e-3]), "path_end_time": np.array([2.0]),
-                     "solver.failures": np.array([0.0])})[0] == 0
+    # x0[0] = 1, 2: solver.failures = 1, the final error > 1e-2
+    assert np.all(code[ok & (cols["x0[0]"] == 0.0)] == OUTCOMES.index("slow"))
+    assert np.all(code[ok & (cols["x0[0]"] > 0.5)] == OUTCOMES.index("failed solves"))
+    # at the end within 1e-2, without and with failed solves; not at the end, no failure
+    four = {"run_id": np.arange(4), "status": np.array(["ok"] * 4, dtype=object),
+            "final_path_error": np.array([1e-3, 1e-3, 1e-3, 1e-3]),
+            "path_end_time": np.array([2.0, 2.0, np.nan, np.nan]),
+            "solver.failures": np.array([0.0, 3.0, 0.0, 3.0])}
+    assert [OUTCOMES[k] for k in outcomes(four)] == ["reached", "recovered", "slow",
+                                                     "failed solves"]
     status = main(["figures", "robot_mpfc", "--campaign", str(out), "--out", str(tmp_path)])
     assert status == 0
     names = sorted(p.name for p in tmp_path.glob("*.png"))

@@ -12,7 +12,7 @@ figures, the command line above them.
 
 Read from the source (every import statement, relative ones resolved), not from what
 happens to be loaded. No two modules import each other, directly or round a circle, not
-even inside a function (an import for annotations only, under ``TYPE_CHECKING``, aside).
+even inside a function or for annotations only.
 """
 
 import ast
@@ -46,8 +46,10 @@ def _unit(module: str) -> str:
     return parts[1] if len(parts) > 1 else "__init__"
 
 
-def _imports(path: Path):
-    name = "drake_mpfc." + ".".join(path.relative_to(PACKAGE).with_suffix("").parts)
+def _imports(path: Path, root: Path = PACKAGE):
+    """(importer, target, line, names imported) of every import statement in ``path``
+    (relative ones resolved; ``root``: the package's folder)."""
+    name = "drake_mpfc." + ".".join(path.relative_to(root).with_suffix("").parts)
     package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
     tree = ast.parse(path.read_text(), str(path))
     for node in ast.walk(tree):
@@ -58,10 +60,10 @@ def _imports(path: Path):
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
                 target = node.module or ""
-            yield name, target, node.lineno
+            yield name, target, node.lineno, [a.name for a in node.names]
         elif isinstance(node, ast.Import):
             for alias in node.names:
-                yield name, alias.name, node.lineno
+                yield name, alias.name, node.lineno, []
 
 
 MODULES = sorted(PACKAGE.rglob("*.py"))
@@ -69,7 +71,7 @@ MODULES = sorted(PACKAGE.rglob("*.py"))
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
 def test_no_import_runs_up_the_layers(path):
-    for importer, target, line in _imports(path):
+    for importer, target, line, _ in _imports(path):
         if not target.startswith("drake_mpfc"):
             continue
         src, dst = _unit(importer), _unit(target)
@@ -87,47 +89,24 @@ def _module(path: Path, package: Path = PACKAGE) -> str:
     return ".".join(("drake_mpfc",) + (parts[:-1] if parts[-1] == "__init__" else parts))
 
 
-def _is_type_checking(node) -> bool:
-    test = getattr(node, "test", None)
-    return isinstance(node, ast.If) and (getattr(test, "id", None) == "TYPE_CHECKING"
-                                         or getattr(test, "attr", None) == "TYPE_CHECKING")
-
-
-def _runtime_imports(path: Path, name: str, modules) -> set:
-    """The package's modules ``path`` imports when run (function bodies included), each
+def _module_imports(path: Path, root: Path, modules) -> set:
+    """The package's modules ``path`` imports anywhere (function bodies included), each
     target resolved to its module (a name imported from a package: its submodule if
     there is one)."""
-    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
-    found, stack = set(), list(ast.parse(path.read_text(), str(path)).body)
-    while stack:
-        node = stack.pop()
-        if _is_type_checking(node):
-            stack.extend(node.orelse)
-            continue
-        stack.extend(ast.iter_child_nodes(node))
-        if isinstance(node, ast.ImportFrom):
-            base = package.split(".")[: len(package.split(".")) - node.level + 1]
-            target = (".".join(base + ([node.module] if node.module else [])) if node.level
-                      else node.module or "")
-            subs = [f"{target}.{a.name}" for a in node.names if f"{target}.{a.name}" in modules]
-            targets = subs or [target]
-        elif isinstance(node, ast.Import):
-            targets = [a.name for a in node.names]
-        else:
-            continue
-        for target in targets:
-            while target not in modules and "." in target:
-                target = target.rsplit(".", 1)[0]
-            if target in modules and target != name:
-                found.add(target)
-    return found
+    found = set()
+    for _, target, _, names in _imports(path, root):
+        for t in [f"{target}.{n}" for n in names if f"{target}.{n}" in modules] or [target]:
+            while t not in modules and "." in t:
+                t = t.rsplit(".", 1)[0]
+            found.add(t)
+    return found & set(modules) - {_module(path, root)}
 
 
 def import_circles(package: Path = PACKAGE) -> list:
     """The sets of modules that import each other round a circle (Tarjan's strongly
     connected components of more than one module)."""
     modules = {_module(p, package): p for p in sorted(package.rglob("*.py"))}
-    graph = {m: _runtime_imports(p, m, modules) for m, p in modules.items()}
+    graph = {m: _module_imports(p, package, modules) for m, p in modules.items()}
     index, low, stack, on, circles = {}, {}, [], set(), []
 
     def visit(v):
@@ -164,16 +143,14 @@ def test_an_import_circle_inside_a_function_is_found(tmp_path):
     for init in (pkg / "__init__.py", pkg / "design" / "__init__.py"):
         init.write_text("")
     (pkg / "design" / "a.py").write_text("from drake_mpfc.design.b import g\n")
-    (pkg / "design" / "b.py").write_text(
-        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .c import h\n"
-        "def g():\n    from drake_mpfc.design import a\n")
+    (pkg / "design" / "b.py").write_text("def g():\n    from drake_mpfc.design import a\n")
     (pkg / "design" / "c.py").write_text("from .b import g\n")
     assert import_circles(pkg) == [["drake_mpfc.design.a", "drake_mpfc.design.b"]]
 
 
 def test_plants_import_nothing_from_the_ocp_design_or_timing():
     for path in (PACKAGE / "plants").rglob("*.py"):
-        for importer, target, line in _imports(path):
+        for importer, target, line, _ in _imports(path):
             assert not target.startswith(("drake_mpfc.ocp", "drake_mpfc.design",
                                           "drake_mpfc.timing")), f"{importer}:{line}"
 

@@ -7,8 +7,7 @@
 - `flat_systems`: flat systems (4.49), the output derivatives (4.53), jet helpers.
 - `path_projection`: the projection (4.55)/(4.56) onto the path's chain.
 - `consistency`: steady-state consistency (Definition 4.4), input scaling (4.60).
-- `feedforward_solution`: solutions of (4.57), the chain's exact flow.
-- `minimum_time`: the minimum-time OCP (4.57).
+- `minimum_time`: the minimum-time OCP (4.57), its solutions, the chain's exact flow.
 - `reference`: references by system inversion (Assumption 3.2).
 - `riccati`: the RDE (3.21), K(t) (3.24), V(t, e) (3.25).
 - `level_sets`: level sets π(t) of LP (3.39), π~(t) of (3.44).
@@ -24,13 +23,10 @@ thesis; the thesis's instances are in `drake_mpfc.thesis`.
 from drake_mpfc.design.consistency import (
     ConsistencyViolation,
     InputScaling,
+    PathConsistencyError,
     SteadyStateConsistency,
     input_scaling,
     steady_state_consistency,
-)
-from drake_mpfc.design.feedforward_solution import (
-    FeedforwardSolution,
-    chain_flow,
 )
 from drake_mpfc.design.flat_systems import (
     FlatSystem,
@@ -64,7 +60,9 @@ from drake_mpfc.design.level_sets import (
     solve_level_set_lp,
 )
 from drake_mpfc.design.minimum_time import (
+    FeedforwardSolution,
     MinimumTimeFeedforward,
+    chain_flow,
 )
 from drake_mpfc.design.path_parameter_region import (
     PathParameterRegion,
@@ -72,7 +70,6 @@ from drake_mpfc.design.path_parameter_region import (
     path_parameter_region,
 )
 from drake_mpfc.design.path_projection import (
-    PathConsistencyError,
     PathProjection,
     PathValidityError,
     ProjectedMaps,

@@ -1,6 +1,7 @@
 """Steady-state consistency of a path (Definition 4.4) and input scaling (4.60).
 
-`steady_state_consistency` checks Definition 4.4 along a path and says where it fails;
+`steady_state_consistency` checks Definition 4.4 along a path and says where it fails
+(`PathConsistencyError` carries its report where a path must be consistent);
 `input_scaling` checks the input scaling property (4.60) of Corollary 4.1.
 """
 
@@ -14,12 +15,22 @@ from drake_mpfc.bounds import Box
 from drake_mpfc.design.path_projection import PathProjection
 
 __all__ = [
+    "PathConsistencyError",
     "ConsistencyViolation",
     "SteadyStateConsistency",
     "steady_state_consistency",
     "InputScaling",
     "input_scaling",
 ]
+
+
+class PathConsistencyError(ValueError):
+    """The path is not steady-state consistent (Definition 4.4); ``report`` (a
+    `SteadyStateConsistency`) says where."""
+
+    def __init__(self, message: str, report: SteadyStateConsistency):
+        super().__init__(message)
+        self.report = report
 
 
 @dataclass(frozen=True)

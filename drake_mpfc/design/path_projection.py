@@ -3,11 +3,10 @@
 `PathProjection`: z = (θ, θ', ..., θ^(n-1)), y^(j) = d^j/dt^j p(θ(t)) (4.53), x = Φ(z),
 u = Ψ(z) with exact Jacobians (first-order jets through the path derivatives, the maps and,
 for implicit maps, the implicit-function theorem), returned as `ProjectedMaps`. A path that
-leaves the parametrisation's domain raises `PathValidityError`; `PathConsistencyError` is
-the error of a path that is not steady-state consistent (Definition 4.4).
+leaves the parametrisation's domain raises `PathValidityError`.
 """
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -21,10 +20,7 @@ from drake_mpfc.design.flat_systems import (
 )
 from drake_mpfc.jets import Jet
 
-if TYPE_CHECKING:
-    from drake_mpfc.design.consistency import SteadyStateConsistency
-
-__all__ = ["PathValidityError", "PathConsistencyError", "ProjectedMaps", "PathProjection"]
+__all__ = ["PathValidityError", "ProjectedMaps", "PathProjection"]
 
 
 class PathValidityError(ValueError):
@@ -34,14 +30,6 @@ class PathValidityError(ValueError):
     def __init__(self, message: str, theta: float, reason: str):
         super().__init__(message)
         self.theta, self.reason = float(theta), reason
-
-
-class PathConsistencyError(ValueError):
-    """The path is not steady-state consistent (Definition 4.4); ``report`` says where."""
-
-    def __init__(self, message: str, report: "SteadyStateConsistency"):
-        super().__init__(message)
-        self.report = report
 
 
 class ProjectedMaps(NamedTuple):

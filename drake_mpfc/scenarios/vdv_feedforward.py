@@ -24,8 +24,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 
-from drake_mpfc.design.feedforward_solution import FeedforwardSolution
-from drake_mpfc.design.minimum_time import MinimumTimeFeedforward
+from drake_mpfc.design.minimum_time import FeedforwardSolution, MinimumTimeFeedforward
 from drake_mpfc.design.path_projection import PathProjection
 from drake_mpfc.plants.van_de_vusse import VanDeVusse, VanDeVusseModel
 from drake_mpfc.thesis.van_de_vusse import VanDeVusseFlat, vdv_path_p1, vdv_path_p2

@@ -15,15 +15,14 @@ import pytest
 from scipy.optimize import brentq
 
 from drake_mpfc.bounds import Box
-from drake_mpfc.design.consistency import input_scaling, steady_state_consistency
-from drake_mpfc.design.feedforward_solution import chain_flow
-from drake_mpfc.design.flat_systems import FlatSystem, ImplicitEquation, output_derivatives
-from drake_mpfc.design.minimum_time import MinimumTimeFeedforward
-from drake_mpfc.design.path_projection import (
+from drake_mpfc.design.consistency import (
     PathConsistencyError,
-    PathProjection,
-    PathValidityError,
+    input_scaling,
+    steady_state_consistency,
 )
+from drake_mpfc.design.flat_systems import FlatSystem, ImplicitEquation, output_derivatives
+from drake_mpfc.design.minimum_time import MinimumTimeFeedforward, chain_flow
+from drake_mpfc.design.path_projection import PathProjection, PathValidityError
 from drake_mpfc.jets import Jet
 from drake_mpfc.paths import FunctionPath
 from drake_mpfc.plants.base import PlantModel

@@ -433,7 +433,8 @@ class MPFC(SampledDataController):
 
     def _cold_starts(self, xa0, steps):
         """[(x, u)] of the first sample's solves: `_cold_start`'s; with ``multistart`` also
-        the rollouts under `box_corners` of the plant's inputs (v as in `_cold_start`)."""
+        the rollouts under `box_corners` of the plant's inputs (v as in `_cold_start`), but
+        for one that leaves the model's finite range (a plant driven unstable, say)."""
         first = self._cold_start(xa0, steps)
         if not self.multistart:
             return [first]
@@ -442,7 +443,10 @@ class MPFC(SampledDataController):
         guesses = [first]
         for corner in box_corners(w[:nu], box.lower[:nu], box.upper[:nu]):
             u = np.tile(np.r_[corner, w[nu:]], (self.ocp.intervals, 1))
-            guesses.append((simulate(self.ocp.dynamics, xa0, u, h, self.ocp.substeps), u))
+            with np.errstate(all="ignore"):
+                x = simulate(self.ocp.dynamics, xa0, u, h, self.ocp.substeps)
+            if np.all(np.isfinite(x)):
+                guesses.append((x, u))
         return guesses
 
     def _fallback_input(self, t, x, z):

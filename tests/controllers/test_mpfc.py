@@ -495,6 +495,22 @@ def test_multistart_guesses_are_rollouts_from_the_measurement(problems):
         MPFC(pb, 0.05, OPTIONS, multistart="yes")
 
 
+def test_multistart_drops_a_guess_whose_rollout_leaves_the_finite_range(problems,
+                                                                        monkeypatch):
+    real = mpfc_module.simulate
+
+    def overflowing(dynamics, x0, u, h, substeps):  # full speed "overflows"
+        x = real(dynamics, x0, u, h, substeps)
+        return np.full_like(x, np.nan) if u[0, 0] > 5.0 else x
+
+    monkeypatch.setattr(mpfc_module, "simulate", overflowing)
+    ctrl = MPFC(problems["car"], 0.05, OPTIONS, multistart=True)
+    guesses = ctrl._cold_starts(np.r_[FAR[0], FAR[1]], None)
+    assert len(guesses) == 3 and all(np.isfinite(x).all() for x, _ in guesses)
+    d = ctrl.solve(*FAR, 0.0, None)  # from the guesses left, no exception
+    assert d.solution is not None
+
+
 def test_multistart_turns_the_car_the_cold_start_leaves_at_rest(problems):
     """At rest facing away from the path is a local minimum (u1 >= 0 active, steering
     moves nothing at u1 = 0): the cold start's first plan stays there; a corner's

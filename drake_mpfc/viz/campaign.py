@@ -15,7 +15,7 @@ def outcome_map(x, y, outcome, labels, xlabel: str, ylabel: str, out_dir, name: 
     """Each run at (x, y), coloured by ``outcome`` (an index into ``labels``; the colours
     of `OUTCOME_COLOURS` in order); ``curve`` an (n, 2) polyline drawn over it."""
     x, y, outcome = np.asarray(x, float), np.asarray(y, float), np.asarray(outcome, int)
-    fig, ax = subplots(figsize=(6.4, 5.2))
+    fig, ax = subplots(figsize=(6.4, 6.2))
     for k, label in enumerate(labels):
         hit = outcome == k
         ax.scatter(x[hit], y[hit], s=60, marker="s", color=OUTCOME_COLOURS[k],
@@ -23,7 +23,8 @@ def outcome_map(x, y, outcome, labels, xlabel: str, ylabel: str, out_dir, name: 
     if curve is not None:
         ax.plot(*np.asarray(curve, float).T, "k--", lw=1.2, label=curve_label)
     _finish(ax, xlabel, ylabel, title)
-    ax.legend(fontsize=8, loc="best")
+    # below the axes: on the grid it hides runs
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     return save(fig, out_dir, name)
 
 

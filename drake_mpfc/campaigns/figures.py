@@ -7,7 +7,9 @@ Each run's outcome (`outcomes`):
 - ``recovered``: the same after failed solves (the controller fell back on some samples,
   e.g. least-violation plans while the terminal set is out of reach from a far start),
 - ``slow``: no failed solve, but the path's end not reached within the run's duration
-  (converged but slow),
+  and the final path error: a loop that converges slowly (E2 near the end), or one that
+  applies unconverged plans without moving (the car at rest facing backwards, every
+  sample at its iteration limit),
 - ``failed solves``: at least one sample whose solve failed (``solver.failures``, the
   controller fell back), and the path's end not reached within ``tolerance``,
 - ``error``: the run raised, timed out, stopped on a non-finite state or lost its worker.
@@ -26,7 +28,7 @@ from .store import columns, read_results
 
 OUTCOMES = ("reached", "recovered", "slow", "failed solves", "error")
 LABELS = ("converged, reached the path's end", "reached the path's end after failed solves",
-          "converged but slow", "failed solves", "error")
+          "the end not reached, no failed solve", "failed solves", "error")
 
 
 def outcomes(cols: dict, tolerance: float = 1e-2) -> np.ndarray:

@@ -410,8 +410,13 @@ class MPFC(SampledDataController):
         width = np.where(np.isfinite(box.upper - box.lower), box.upper - box.lower, 0.0)
         w = np.clip(w, box.lower + 0.1 * width, box.upper - 0.1 * width)
         u = np.tile(w, (self.ocp.intervals, 1))
+        return self._rollout(xa0, u, steps), u
+
+    def _rollout(self, xa0, u, steps):
+        """The OCP's prediction from xa0 under the inputs u (RK4 on its grid ``steps``,
+        None: uniform)."""
         h = self.ocp.step if steps is None else steps
-        return simulate(self.ocp.dynamics, xa0, u, h, self.ocp.substeps), u
+        return simulate(self.ocp.dynamics, xa0, u, h, self.ocp.substeps)
 
     def _best_of(self, solver, xa0, guesses, steps, iterations, time_limit):
         """The SQP from the one guess; from several (``multistart``): each for at most
@@ -439,12 +444,11 @@ class MPFC(SampledDataController):
         if not self.multistart:
             return [first]
         nu, box, w = self.nu, self.ocp.input_bounds, first[1][0]
-        h = self.ocp.step if steps is None else steps
         guesses = [first]
         for corner in box_corners(w[:nu], box.lower[:nu], box.upper[:nu]):
             u = np.tile(np.r_[corner, w[nu:]], (self.ocp.intervals, 1))
             with np.errstate(all="ignore"):
-                x = simulate(self.ocp.dynamics, xa0, u, h, self.ocp.substeps)
+                x = self._rollout(xa0, u, steps)
             if np.all(np.isfinite(x)):
                 guesses.append((x, u))
         return guesses

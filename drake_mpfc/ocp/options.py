@@ -81,11 +81,6 @@ def check_time_limit(time_limit) -> float | None:
     return float(time_limit)
 
 
-def check_active_set(value) -> None:
-    """`SQPOptions.active_set` (and a scenario's): a bool."""
-    check_flag(value, "active_set")
-
-
 REAL_TIME_SCREENING = 3.0
 """The default `SQPOptions.bound_screening` of a real-time iteration."""
 
@@ -188,7 +183,7 @@ class SQPOptions:
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
         check_condensing(self.condensing)
-        check_active_set(self.active_set)
+        check_flag(self.active_set, "active_set")
         self.time_limit = check_time_limit(self.time_limit)
         if self.bound_screening is None:
             self.bound_screening = REAL_TIME_SCREENING if self.max_iterations == 1 else 0.0

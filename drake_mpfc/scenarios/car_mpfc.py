@@ -16,7 +16,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drake_mpfc.bounds import check_flag
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.ocp.options import check_active_set, check_time_limit
+from drake_mpfc.ocp.options import check_time_limit
 from drake_mpfc.plants.car import Car, CarModel
 from drake_mpfc.problems import (
     EndPenalty,
@@ -150,7 +150,7 @@ class Config:
 
     def __post_init__(self):
         check_time_limit(self.time_limit)
-        check_active_set(self.active_set)
+        check_flag(self.active_set, "active_set")
         check_flag(self.multistart, "multistart")
         check_prediction_model(self.model)
         check_faults(self, 3, 2)

@@ -13,9 +13,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_mpfc.bounds import Box
+from drake_mpfc.bounds import Box, check_flag
 from drake_mpfc.controllers.mpfc import MPFC
-from drake_mpfc.ocp.options import check_active_set, check_condensing, check_time_limit
+from drake_mpfc.ocp.options import check_condensing, check_time_limit
 from drake_mpfc.plants.disturbance import InputDisturbanceModel
 from drake_mpfc.plants.two_link_arm import TOOL_TIP_OFFSET, AddTwoLinkArm, TwoLinkArmModel
 from drake_mpfc.problems import MPFCProblem, braking_speed_reference, tool_speed_reference
@@ -157,7 +157,7 @@ class Config:
         check_time_limit(self.time_limit)
         check_prediction_model(self.model)
         check_condensing(self.condensing)
-        check_active_set(self.active_set)
+        check_flag(self.active_set, "active_set")
         if not (np.isfinite(self.payload) and self.payload >= 0):
             raise ValueError(f"payload must be a mass >= 0 [kg], got {self.payload}")
         if not (np.isfinite(self.disturbance_std) and self.disturbance_std > 0):
